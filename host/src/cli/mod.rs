@@ -1,0 +1,31 @@
+//! Argument parsing and dispatch. Each stage's arguments and driver live in their own
+//! file here; the stage's logic lives in the library.
+
+use clap::{Parser, Subcommand};
+
+mod classes;
+
+/// Ground-surface labelling from traffic-participant trajectories (TrackletMapper).
+///
+/// Every stage reads the previous stage's outputs from disk and writes its own atomically,
+/// so an interrupted run can simply be started again.
+#[derive(Debug, Parser)]
+#[command(name = "trackletmapper", version, about, long_about = None)]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Print the surface classes: train ids, colours, loss weights.
+    Classes,
+}
+
+impl Cli {
+    pub fn run(self) -> anyhow::Result<()> {
+        match self.command {
+            Command::Classes => classes::run(),
+        }
+    }
+}

@@ -1,0 +1,19 @@
+#!/usr/bin/env bash
+# The test command of README.md: sets up what it needs (idempotently), then runs every
+# check CI runs. Fails on the first failing step.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bash scripts/setup.sh
+export ORT_DYLIB_PATH="${ORT_DYLIB_PATH:-$(ls "$PWD"/.ort/onnxruntime/capi/libonnxruntime.so.* | head -n1)}"
+export TRACKLETMAPPER_PYTHON="$PWD/.venv/bin/python"
+
+step() { printf '\n== %s\n' "$*"; }
+
+step "format"
+cargo fmt --all --check
+step "clippy"
+cargo clippy --workspace --all-targets --quiet -- -D warnings
+step "tests (workspace)"
+cargo test --workspace --quiet
+step "no_std / no-alloc proof"
+bash scripts/check-nostd.sh
