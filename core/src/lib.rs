@@ -18,3 +18,7 @@
 
 pub mod camera;
 pub mod classes;
+pub mod costmap;
+pub mod grid;
+pub mod plan;
+pub mod quant;

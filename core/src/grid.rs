@@ -1,0 +1,937 @@
+//! Rolling fixed-size log-odds map of surface classes (the paper's §3.3 belief update).
+//!
+//! # Model
+//!
+//! Every map cell holds, per class `k`, the paper's log-odds belief `h_k`. The update is
+//! `h_{t+1} = h_t + (l_t − h_0)` with `l = ln(p/(1−p))` and `h_0 = ln(1/(K−1))` the
+//! log-odds of the uniform prior; afterwards `softmax(h)` gives class probabilities and
+//! the argmax the class. We store the *evidence* `d = h − h_0` (0 for a fresh cell), so
+//! the update is `d += l − h_0`, and we clamp `d` to a configurable interval
+//! `[clamp_min, clamp_max]` after every step, as OctoMap clamps occupancy log-odds, so a
+//! cell that has seen the same class many times can still change its mind. Softmax and
+//! argmax are invariant to the common shift `h_0`, so they are computed on `d` directly.
+//! Clamping makes the result order-dependent: observations are applied strictly in the
+//! order given.
+//!
+//! # Fixed point and memory
+//!
+//! `d` is an `i8` in units of 1/16 nat ([`crate::quant::LOGODDS_SCALE`]), range ±7.94 nats
+//! (probabilities up to 1 − 3·10⁻⁴ against a uniform rest). Observations arrive as the
+//! wire codes of [`crate::quant`], which are evidence values in exactly these units, so an
+//! update is `K` saturating integer additions with **no rounding**: the fixed-point map
+//! equals the `f64` evaluation of the paper's rule on the dequantised probabilities up to
+//! `f64` round-off (tested), and host and firmware agree bit for bit. The only precision
+//! loss is the quantisation of each observation to the nearest 1/16 nat (≤ 1/32 nat).
+//! `i8` rather than `i16` halves the dominant RAM term: the default coprocessor map
+//! (128 × 128 cells, 4 classes) is 64 KiB of evidence plus 16 KiB of `u8` observation
+//! counts (saturating at 255), which is what lets map + costmap + planner fit the 192 KiB
+//! stretch budget (see `docs/BENCHMARKS.md`).
+//!
+//! # Window and addressing
+//!
+//! Cells are addressed by **global** integer coordinates ([`CellCoord`], `i32`) everywhere,
+//! the wire included. A grid covers the window `[origin.x, origin.x + W) × [origin.y,
+//! origin.y + H)`. Storage is a ring buffer: global cell `(x, y)` lives in slot
+//! `(x mod W, y mod H)` (Euclidean modulo), so moving the window ([`LogOddsGrid::roll_to`],
+//! [`LogOddsGrid::recenter`]) never moves memory; it only clears the slots of the cells
+//! that leave (they become the slots of the cells that enter). Conversion from metres is
+//! `floor((x − origin) / cell_size)` ([`cell_from_metres`]), done once, on the host, in `f64`;
+//! it is correct for negative coordinates (−0.1 m with 0.2 m cells is cell −1).
+//!
+//! # Merge
+//!
+//! Two grids combine as `h = h_0 + (h_a − h_0) + (h_b − h_0)`, i.e. `d = d_a + d_b`
+//! (saturating, then clamped), counts add (saturating), over the cells both windows hold
+//! ([`LogOddsGrid::merge`]). Merge is commutative, and associative whenever no
+//! intermediate sum saturates (tested), so maps can be built in shards and reduced.
+//!
+//! # Ground height
+//!
+//! [`HeightGrid`] is a separate, optional layer (running mean of `i16` millimetres per cell
+//! with its own saturating count) with the same window and ring addressing; the host keeps
+//! one beside each semantic tile to build a non-planar mesh ([`SurfaceGrid`] bundles both),
+//! the coprocessor leaves it out.
+//!
+//! # Usage
+//!
+//! ```
+//! use trackletmapper_core::grid::{CellCoord, GridConfig, LogOddsGrid};
+//! use trackletmapper_core::quant;
+//!
+//! // In firmware: `static MAP: Mutex<RefCell<LogOddsGrid<128, 128, 4>>> = ...(LogOddsGrid::new(..))`.
+//! let mut map: LogOddsGrid<16, 16, 4> =
+//!     LogOddsGrid::new(CellCoord::new(-8, -8), GridConfig::DEFAULT);
+//! let cell = CellCoord::new(-3, 2);
+//! let codes = quant::quantize_distribution::<4>(&[0.05, 0.1, 0.8, 0.05]);
+//! map.fuse(cell, &codes).unwrap();
+//! assert_eq!(map.class_at(cell), Ok(Some(2)));       // pedestrian
+//! assert_eq!(map.class_at(CellCoord::new(0, 0)), Ok(None)); // unobserved = unknown
+//! map.recenter(CellCoord::new(100, 100));               // the robot moved far: all cleared
+//! assert!(map.class_at(cell).is_err());
+//! ```
+
+use crate::classes::UNKNOWN_ID;
+use crate::quant::{evidence_of_code, LOGODDS_SCALE};
+
+/// A global map cell (integer coordinates; x forward/east, y left/north of the map origin).
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    Default,
+    PartialEq,
+    Eq,
+    Hash,
+    PartialOrd,
+    Ord,
+    serde::Serialize,
+    serde::Deserialize,
+    postcard::experimental::max_size::MaxSize,
+)]
+pub struct CellCoord {
+    pub x: i32,
+    pub y: i32,
+}
+
+impl CellCoord {
+    pub const fn new(x: i32, y: i32) -> Self {
+        CellCoord { x, y }
+    }
+}
+
+/// Errors of the grid.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum GridError {
+    /// The cell is not inside the grid's current window.
+    OutsideWindow,
+    /// Clamp bounds must satisfy `clamp_min <= 0 <= clamp_max`.
+    InvalidClamp,
+    /// A metric conversion got a non-finite value or a non-positive cell size.
+    InvalidMetric,
+    /// A metric conversion fell outside the `i32` cell range.
+    CoordinateOutOfRange,
+}
+
+impl core::fmt::Display for GridError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        let s = match self {
+            GridError::OutsideWindow => "cell is outside the grid window",
+            GridError::InvalidClamp => "clamp bounds must satisfy clamp_min <= 0 <= clamp_max",
+            GridError::InvalidMetric => "non-finite coordinate or non-positive cell size",
+            GridError::CoordinateOutOfRange => "coordinate is outside the i32 cell range",
+        };
+        f.write_str(s)
+    }
+}
+
+impl core::error::Error for GridError {}
+
+/// Float → cell conversion: `floor((x − origin) / cell_size)` in `f64` (host side, done
+/// once per point). Correct for negative values; errors on non-finite input, a
+/// non-positive cell size, or a result outside `i32`.
+pub fn cell_from_metres(x: f64, origin: f64, cell_size: f64) -> Result<i32, GridError> {
+    if !x.is_finite() || !origin.is_finite() || !cell_size.is_finite() || cell_size <= 0.0 {
+        return Err(GridError::InvalidMetric);
+    }
+    let c = libm::floor((x - origin) / cell_size);
+    if !(c >= f64::from(i32::MIN) && c <= f64::from(i32::MAX)) {
+        return Err(GridError::CoordinateOutOfRange);
+    }
+    Ok(c as i32)
+}
+
+/// The metric centre of cell `c` along one axis: `origin + (c + 0.5) · cell_size`.
+pub fn cell_centre_metres(c: i32, origin: f64, cell_size: f64) -> f64 {
+    origin + (f64::from(c) + 0.5) * cell_size
+}
+
+/// Clamp bounds of the accumulated evidence `d = h − h_0`, in 1/16-nat units.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct GridConfig {
+    clamp_min: i8,
+    clamp_max: i8,
+}
+
+impl GridConfig {
+    /// Default: `d ∈ [−6, +6]` nats (±96 units). One confident observation (p ≈ 0.95,
+    /// ≈ +4 nats) nearly saturates a class, and two contradicting confident observations
+    /// flip a saturated cell.
+    pub const DEFAULT: GridConfig = GridConfig {
+        clamp_min: -96,
+        clamp_max: 96,
+    };
+
+    /// Bounds in 1/16-nat units; requires `clamp_min <= 0 <= clamp_max`.
+    pub const fn new(clamp_min: i8, clamp_max: i8) -> Result<Self, GridError> {
+        if clamp_min > 0 || clamp_max < 0 {
+            return Err(GridError::InvalidClamp);
+        }
+        Ok(GridConfig {
+            clamp_min,
+            clamp_max,
+        })
+    }
+
+    pub const fn clamp_min(&self) -> i8 {
+        self.clamp_min
+    }
+
+    pub const fn clamp_max(&self) -> i8 {
+        self.clamp_max
+    }
+
+    #[inline]
+    fn clamp(&self, v: i16) -> i8 {
+        // clamp_min <= 0 <= clamp_max is an invariant, and both are i8.
+        let c = v
+            .max(i16::from(self.clamp_min))
+            .min(i16::from(self.clamp_max));
+        c as i8
+    }
+}
+
+impl Default for GridConfig {
+    fn default() -> Self {
+        GridConfig::DEFAULT
+    }
+}
+
+/// One observation: a global cell and the wire codes of its `K` class probabilities.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Observation<const K: usize> {
+    pub cell: CellCoord,
+    pub codes: [u8; K],
+}
+
+/// What [`LogOddsGrid::fuse_batch`] did.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct FuseStats {
+    /// Observations applied.
+    pub applied: usize,
+    /// Observations skipped because their cell is outside the window.
+    pub outside: usize,
+}
+
+/// The stored state of one cell.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct CellState<const K: usize> {
+    /// `h − h_0` per class, 1/16-nat units.
+    pub evidence: [i8; K],
+    /// Number of observations fused (saturating at 255); 0 = unobserved.
+    pub count: u8,
+}
+
+impl<const K: usize> CellState<K> {
+    /// Argmax class (ties to the lowest id), `None` when unobserved.
+    pub fn class(&self) -> Option<u8> {
+        if self.count == 0 {
+            return None;
+        }
+        Some(argmax(&self.evidence))
+    }
+
+    /// Softmax of the beliefs, `None` when unobserved.
+    pub fn probabilities(&self) -> Option<[f32; K]> {
+        if self.count == 0 {
+            return None;
+        }
+        Some(softmax(&self.evidence).0)
+    }
+
+    /// Entropy of the class distribution in nats, `None` when unobserved.
+    pub fn entropy(&self) -> Option<f32> {
+        if self.count == 0 {
+            return None;
+        }
+        Some(softmax(&self.evidence).1)
+    }
+}
+
+/// `EXP_NEG[j] = e^{−j/16}`, built at compile time.
+const EXP_NEG: [f32; 256] = {
+    let mut t = [0.0f32; 256];
+    let mut j = 0usize;
+    while j < 256 {
+        t[j] = crate::quant::const_exp(-(j as f64) / (LOGODDS_SCALE as f64)) as f32;
+        j += 1;
+    }
+    t
+};
+
+fn argmax<const K: usize>(d: &[i8; K]) -> u8 {
+    let mut best = 0usize;
+    let mut best_v = i8::MIN;
+    for (k, &v) in d.iter().enumerate() {
+        if k == 0 || v > best_v {
+            best = k;
+            best_v = v;
+        }
+    }
+    best.min(usize::from(u8::MAX)) as u8
+}
+
+/// Softmax (f32, table exponentials, deterministic) and entropy in nats.
+fn softmax<const K: usize>(d: &[i8; K]) -> ([f32; K], f32) {
+    let m = d.iter().copied().max().unwrap_or(0);
+    let mut w = [0.0f32; K];
+    let mut s = 0.0f32;
+    let mut sj = [0u8; K];
+    for ((wk, jk), &dk) in w.iter_mut().zip(sj.iter_mut()).zip(d.iter()) {
+        // 0 <= m - dk <= 255
+        let j = (i16::from(m) - i16::from(dk)) as u8;
+        *jk = j;
+        *wk = EXP_NEG[usize::from(j)];
+        s += *wk;
+    }
+    // s >= 1 (the max term is e^0).
+    let mut ent = 0.0f32;
+    for (wk, &jk) in w.iter_mut().zip(sj.iter()) {
+        *wk /= s;
+        ent += *wk * (f32::from(jk) / LOGODDS_SCALE as f32);
+    }
+    // H = −Σ p ln p = ln s + Σ p_k (m − d_k)/16
+    let ent = libm::logf(s) + ent;
+    (w, ent)
+}
+
+/// Which part of a ring window to clear when it moves.
+enum RollPlan {
+    Nothing,
+    All,
+    /// Global x range `[x0, x0 + nx)` and global y range `[y0, y0 + ny)` leave.
+    Strips {
+        x0: i64,
+        nx: usize,
+        y0: i64,
+        ny: usize,
+    },
+}
+
+fn roll_plan(old: CellCoord, new: CellCoord, w: usize, h: usize) -> RollPlan {
+    let dx = i64::from(new.x) - i64::from(old.x);
+    let dy = i64::from(new.y) - i64::from(old.y);
+    if dx == 0 && dy == 0 {
+        return RollPlan::Nothing;
+    }
+    let (wi, hi) = (w as i64, h as i64);
+    if dx.abs() >= wi || dy.abs() >= hi {
+        return RollPlan::All;
+    }
+    // Leaving columns: moving right, [old.x, new.x); moving left, [new.x + W, old.x + W).
+    let x0 = if dx > 0 {
+        i64::from(old.x)
+    } else {
+        i64::from(new.x) + wi
+    };
+    let y0 = if dy > 0 {
+        i64::from(old.y)
+    } else {
+        i64::from(new.y) + hi
+    };
+    RollPlan::Strips {
+        x0,
+        nx: dx.unsigned_abs() as usize,
+        y0,
+        ny: dy.unsigned_abs() as usize,
+    }
+}
+
+#[inline]
+fn in_window(origin: CellCoord, w: usize, h: usize, cell: CellCoord) -> bool {
+    let dx = i64::from(cell.x) - i64::from(origin.x);
+    let dy = i64::from(cell.y) - i64::from(origin.y);
+    dx >= 0 && dy >= 0 && dx < w as i64 && dy < h as i64
+}
+
+#[inline]
+fn ring_slot(v: i64, n: usize) -> usize {
+    // n >= 1 for every real grid; rem_euclid(1) is 0.
+    v.rem_euclid((n as i64).max(1)) as usize
+}
+
+/// Window origin that centres the window on `centre` (saturating at the `i32` range).
+fn centred_origin(centre: CellCoord, w: usize, h: usize) -> CellCoord {
+    let hx = i32::try_from(w / 2).unwrap_or(i32::MAX);
+    let hy = i32::try_from(h / 2).unwrap_or(i32::MAX);
+    CellCoord::new(centre.x.saturating_sub(hx), centre.y.saturating_sub(hy))
+}
+
+/// Overlap of two windows as global ranges `[x0, x1) × [y0, y1)`.
+fn overlap(
+    a: CellCoord,
+    aw: usize,
+    ah: usize,
+    b: CellCoord,
+    bw: usize,
+    bh: usize,
+) -> (i64, i64, i64, i64) {
+    let x0 = i64::from(a.x).max(i64::from(b.x));
+    let y0 = i64::from(a.y).max(i64::from(b.y));
+    let x1 = (i64::from(a.x) + aw as i64).min(i64::from(b.x) + bw as i64);
+    let y1 = (i64::from(a.y) + ah as i64).min(i64::from(b.y) + bh as i64);
+    (x0, x1, y0, y1)
+}
+
+/// A `W × H` rolling window of `K`-class log-odds cells (see the module docs).
+#[derive(Clone)]
+pub struct LogOddsGrid<const W: usize, const H: usize, const K: usize> {
+    origin: CellCoord,
+    config: GridConfig,
+    evidence: [[[i8; K]; W]; H],
+    counts: [[u8; W]; H],
+}
+
+impl<const W: usize, const H: usize, const K: usize> LogOddsGrid<W, H, K> {
+    const VALID: () = assert!(
+        W >= 1 && H >= 1 && K >= 2 && K <= 255,
+        "grid needs W, H >= 1 and 2 <= K <= 255"
+    );
+
+    /// An empty grid whose window starts at `origin`. `const`, so it can initialise a
+    /// `static` (no stack copy of the map on the microcontroller).
+    pub const fn new(origin: CellCoord, config: GridConfig) -> Self {
+        let () = Self::VALID;
+        LogOddsGrid {
+            origin,
+            config,
+            evidence: [[[0; K]; W]; H],
+            counts: [[0; W]; H],
+        }
+    }
+
+    pub const fn origin(&self) -> CellCoord {
+        self.origin
+    }
+
+    pub const fn config(&self) -> GridConfig {
+        self.config
+    }
+
+    /// Changes the clamp bounds (existing cells are clamped lazily, on their next update).
+    pub fn set_config(&mut self, config: GridConfig) {
+        self.config = config;
+    }
+
+    pub const fn width(&self) -> usize {
+        W
+    }
+
+    pub const fn height(&self) -> usize {
+        H
+    }
+
+    /// Whether `cell` is inside the current window.
+    pub fn contains(&self, cell: CellCoord) -> bool {
+        in_window(self.origin, W, H, cell)
+    }
+
+    #[inline]
+    fn slot(&self, cell: CellCoord) -> Option<(usize, usize)> {
+        if !self.contains(cell) {
+            return None;
+        }
+        Some((
+            ring_slot(i64::from(cell.x), W),
+            ring_slot(i64::from(cell.y), H),
+        ))
+    }
+
+    /// Fuses one observation (wire codes, one per class) into `cell`.
+    pub fn fuse(&mut self, cell: CellCoord, codes: &[u8; K]) -> Result<(), GridError> {
+        let (sx, sy) = self.slot(cell).ok_or(GridError::OutsideWindow)?;
+        let config = self.config;
+        if let Some(d) = self.evidence.get_mut(sy).and_then(|r| r.get_mut(sx)) {
+            for (dk, &c) in d.iter_mut().zip(codes.iter()) {
+                *dk = config.clamp(i16::from(*dk) + i16::from(evidence_of_code(c)));
+            }
+        }
+        if let Some(n) = self.counts.get_mut(sy).and_then(|r| r.get_mut(sx)) {
+            *n = n.saturating_add(1);
+        }
+        Ok(())
+    }
+
+    /// Fuses a batch in order, skipping (and counting) observations outside the window.
+    pub fn fuse_batch(&mut self, observations: &[Observation<K>]) -> FuseStats {
+        let mut stats = FuseStats::default();
+        for o in observations {
+            match self.fuse(o.cell, &o.codes) {
+                Ok(()) => stats.applied += 1,
+                Err(_) => stats.outside += 1,
+            }
+        }
+        stats
+    }
+
+    /// The stored state of a cell.
+    pub fn cell(&self, cell: CellCoord) -> Result<CellState<K>, GridError> {
+        let (sx, sy) = self.slot(cell).ok_or(GridError::OutsideWindow)?;
+        let evidence = self
+            .evidence
+            .get(sy)
+            .and_then(|r| r.get(sx))
+            .copied()
+            .unwrap_or([0; K]);
+        let count = self
+            .counts
+            .get(sy)
+            .and_then(|r| r.get(sx))
+            .copied()
+            .unwrap_or(0);
+        Ok(CellState { evidence, count })
+    }
+
+    /// Number of observations fused into the cell (saturating at 255).
+    pub fn count(&self, cell: CellCoord) -> Result<u8, GridError> {
+        Ok(self.cell(cell)?.count)
+    }
+
+    /// Argmax class id (ties to the lowest id); `Ok(None)` = unobserved (unknown).
+    pub fn class_at(&self, cell: CellCoord) -> Result<Option<u8>, GridError> {
+        Ok(self.cell(cell)?.class())
+    }
+
+    /// Train id for export: the argmax class, or [`UNKNOWN_ID`] when unobserved or outside.
+    pub fn train_id_at(&self, cell: CellCoord) -> u8 {
+        match self.class_at(cell) {
+            Ok(Some(c)) => c,
+            _ => UNKNOWN_ID,
+        }
+    }
+
+    /// Softmax class probabilities; `Ok(None)` = unobserved.
+    pub fn probabilities(&self, cell: CellCoord) -> Result<Option<[f32; K]>, GridError> {
+        Ok(self.cell(cell)?.probabilities())
+    }
+
+    /// Entropy (nats) of the class distribution; `Ok(None)` = unobserved.
+    pub fn entropy(&self, cell: CellCoord) -> Result<Option<f32>, GridError> {
+        Ok(self.cell(cell)?.entropy())
+    }
+
+    /// Clears every cell (the window stays).
+    pub fn clear(&mut self) {
+        for row in self.evidence.iter_mut() {
+            for c in row.iter_mut() {
+                *c = [0; K];
+            }
+        }
+        for row in self.counts.iter_mut() {
+            for c in row.iter_mut() {
+                *c = 0;
+            }
+        }
+    }
+
+    fn clear_slot_column(&mut self, sx: usize) {
+        for (row, crow) in self.evidence.iter_mut().zip(self.counts.iter_mut()) {
+            if let Some(c) = row.get_mut(sx) {
+                *c = [0; K];
+            }
+            if let Some(c) = crow.get_mut(sx) {
+                *c = 0;
+            }
+        }
+    }
+
+    fn clear_slot_row(&mut self, sy: usize) {
+        if let Some(row) = self.evidence.get_mut(sy) {
+            for c in row.iter_mut() {
+                *c = [0; K];
+            }
+        }
+        if let Some(row) = self.counts.get_mut(sy) {
+            for c in row.iter_mut() {
+                *c = 0;
+            }
+        }
+    }
+
+    /// Moves the window so that it starts at `new_origin`. Cells that stay keep their
+    /// state (no memory moves); cells that leave are cleared.
+    pub fn roll_to(&mut self, new_origin: CellCoord) {
+        match roll_plan(self.origin, new_origin, W, H) {
+            RollPlan::Nothing => {}
+            RollPlan::All => self.clear(),
+            RollPlan::Strips { x0, nx, y0, ny } => {
+                for i in 0..nx {
+                    self.clear_slot_column(ring_slot(x0 + i as i64, W));
+                }
+                for j in 0..ny {
+                    self.clear_slot_row(ring_slot(y0 + j as i64, H));
+                }
+            }
+        }
+        self.origin = new_origin;
+    }
+
+    /// Moves the window so that `centre` is its centre cell (`origin = centre − (W/2, H/2)`).
+    pub fn recenter(&mut self, centre: CellCoord) {
+        self.roll_to(centred_origin(centre, W, H));
+    }
+
+    /// Adds the evidence of `other` (log-odds shards: `d = d_a + d_b`, saturating and
+    /// clamped to this grid's bounds; counts add, saturating) on the cells both windows
+    /// hold. Returns the number of cells of `other` with observations that were merged.
+    pub fn merge<const W2: usize, const H2: usize>(
+        &mut self,
+        other: &LogOddsGrid<W2, H2, K>,
+    ) -> usize {
+        let (x0, x1, y0, y1) = overlap(self.origin, W, H, other.origin, W2, H2);
+        let config = self.config;
+        let mut merged = 0usize;
+        let mut y = y0;
+        while y < y1 {
+            let (sy, oy) = (ring_slot(y, H), ring_slot(y, H2));
+            let mut x = x0;
+            while x < x1 {
+                let (sx, ox) = (ring_slot(x, W), ring_slot(x, W2));
+                let on = other
+                    .counts
+                    .get(oy)
+                    .and_then(|r| r.get(ox))
+                    .copied()
+                    .unwrap_or(0);
+                if on > 0 {
+                    let od = other
+                        .evidence
+                        .get(oy)
+                        .and_then(|r| r.get(ox))
+                        .copied()
+                        .unwrap_or([0; K]);
+                    if let Some(d) = self.evidence.get_mut(sy).and_then(|r| r.get_mut(sx)) {
+                        for (dk, &ok) in d.iter_mut().zip(od.iter()) {
+                            *dk = config.clamp(i16::from(*dk) + i16::from(ok));
+                        }
+                    }
+                    if let Some(n) = self.counts.get_mut(sy).and_then(|r| r.get_mut(sx)) {
+                        *n = n.saturating_add(on);
+                    }
+                    merged += 1;
+                }
+                x += 1;
+            }
+            y += 1;
+        }
+        merged
+    }
+
+    /// Every cell of the window in row-major global order (`y` outer, `x` inner).
+    pub fn cells(&self) -> impl Iterator<Item = (CellCoord, CellState<K>)> + '_ {
+        let origin = self.origin;
+        (0..H).flat_map(move |ly| {
+            (0..W).filter_map(move |lx| {
+                let x = i64::from(origin.x) + lx as i64;
+                let y = i64::from(origin.y) + ly as i64;
+                let cell = CellCoord::new(i32::try_from(x).ok()?, i32::try_from(y).ok()?);
+                Some((cell, self.cell(cell).ok()?))
+            })
+        })
+    }
+
+    /// Observed cells only.
+    pub fn observed(&self) -> impl Iterator<Item = (CellCoord, CellState<K>)> + '_ {
+        self.cells().filter(|(_, s)| s.count > 0)
+    }
+}
+
+/// Optional per-cell ground height: running mean of `i16` millimetres, with its own count
+/// (saturating at 255; beyond that the mean becomes an exponential average with weight
+/// 1/255). Same window and ring addressing as [`LogOddsGrid`].
+#[derive(Clone)]
+pub struct HeightGrid<const W: usize, const H: usize> {
+    origin: CellCoord,
+    mean_mm: [[i16; W]; H],
+    counts: [[u8; W]; H],
+}
+
+/// Integer division rounding to nearest (halves away from zero); `n > 0`.
+fn div_round(a: i32, n: i32) -> i32 {
+    let n = n.max(1);
+    if a >= 0 {
+        (a + n / 2) / n
+    } else {
+        -((-a + n / 2) / n)
+    }
+}
+
+impl<const W: usize, const H: usize> HeightGrid<W, H> {
+    pub const fn new(origin: CellCoord) -> Self {
+        HeightGrid {
+            origin,
+            mean_mm: [[0; W]; H],
+            counts: [[0; W]; H],
+        }
+    }
+
+    pub const fn origin(&self) -> CellCoord {
+        self.origin
+    }
+
+    pub fn contains(&self, cell: CellCoord) -> bool {
+        in_window(self.origin, W, H, cell)
+    }
+
+    fn slot(&self, cell: CellCoord) -> Option<(usize, usize)> {
+        if !self.contains(cell) {
+            return None;
+        }
+        Some((
+            ring_slot(i64::from(cell.x), W),
+            ring_slot(i64::from(cell.y), H),
+        ))
+    }
+
+    /// Adds one height sample (mm) to the cell's running mean.
+    pub fn add(&mut self, cell: CellCoord, height_mm: i16) -> Result<(), GridError> {
+        let (sx, sy) = self.slot(cell).ok_or(GridError::OutsideWindow)?;
+        let n = self.counts.get_mut(sy).and_then(|r| r.get_mut(sx));
+        let m = self.mean_mm.get_mut(sy).and_then(|r| r.get_mut(sx));
+        if let (Some(n), Some(m)) = (n, m) {
+            *n = n.saturating_add(1);
+            let diff = i32::from(height_mm) - i32::from(*m);
+            let next = i32::from(*m) + div_round(diff, i32::from(*n));
+            *m = next.clamp(i32::from(i16::MIN), i32::from(i16::MAX)) as i16;
+        }
+        Ok(())
+    }
+
+    /// Mean height (mm); `Ok(None)` when no sample was added.
+    pub fn height_mm(&self, cell: CellCoord) -> Result<Option<i16>, GridError> {
+        let (sx, sy) = self.slot(cell).ok_or(GridError::OutsideWindow)?;
+        let n = self
+            .counts
+            .get(sy)
+            .and_then(|r| r.get(sx))
+            .copied()
+            .unwrap_or(0);
+        if n == 0 {
+            return Ok(None);
+        }
+        Ok(self.mean_mm.get(sy).and_then(|r| r.get(sx)).copied())
+    }
+
+    /// Number of samples in the cell (saturating at 255).
+    pub fn count(&self, cell: CellCoord) -> Result<u8, GridError> {
+        let (sx, sy) = self.slot(cell).ok_or(GridError::OutsideWindow)?;
+        Ok(self
+            .counts
+            .get(sy)
+            .and_then(|r| r.get(sx))
+            .copied()
+            .unwrap_or(0))
+    }
+
+    pub fn clear(&mut self) {
+        for row in self.mean_mm.iter_mut() {
+            row.fill(0);
+        }
+        for row in self.counts.iter_mut() {
+            row.fill(0);
+        }
+    }
+
+    /// Same semantics as [`LogOddsGrid::roll_to`].
+    pub fn roll_to(&mut self, new_origin: CellCoord) {
+        match roll_plan(self.origin, new_origin, W, H) {
+            RollPlan::Nothing => {}
+            RollPlan::All => self.clear(),
+            RollPlan::Strips { x0, nx, y0, ny } => {
+                for i in 0..nx {
+                    let sx = ring_slot(x0 + i as i64, W);
+                    for (m, n) in self.mean_mm.iter_mut().zip(self.counts.iter_mut()) {
+                        if let Some(v) = m.get_mut(sx) {
+                            *v = 0;
+                        }
+                        if let Some(v) = n.get_mut(sx) {
+                            *v = 0;
+                        }
+                    }
+                }
+                for j in 0..ny {
+                    let sy = ring_slot(y0 + j as i64, H);
+                    if let Some(r) = self.mean_mm.get_mut(sy) {
+                        r.fill(0);
+                    }
+                    if let Some(r) = self.counts.get_mut(sy) {
+                        r.fill(0);
+                    }
+                }
+            }
+        }
+        self.origin = new_origin;
+    }
+
+    pub fn recenter(&mut self, centre: CellCoord) {
+        self.roll_to(centred_origin(centre, W, H));
+    }
+
+    /// Count-weighted mean of both layers on the overlap (counts add, saturating).
+    pub fn merge<const W2: usize, const H2: usize>(&mut self, other: &HeightGrid<W2, H2>) -> usize {
+        let (x0, x1, y0, y1) = overlap(self.origin, W, H, other.origin, W2, H2);
+        let mut merged = 0usize;
+        let mut y = y0;
+        while y < y1 {
+            let (sy, oy) = (ring_slot(y, H), ring_slot(y, H2));
+            let mut x = x0;
+            while x < x1 {
+                let (sx, ox) = (ring_slot(x, W), ring_slot(x, W2));
+                let on = other
+                    .counts
+                    .get(oy)
+                    .and_then(|r| r.get(ox))
+                    .copied()
+                    .unwrap_or(0);
+                let om = other
+                    .mean_mm
+                    .get(oy)
+                    .and_then(|r| r.get(ox))
+                    .copied()
+                    .unwrap_or(0);
+                let n = self.counts.get_mut(sy).and_then(|r| r.get_mut(sx));
+                let m = self.mean_mm.get_mut(sy).and_then(|r| r.get_mut(sx));
+                if let (true, Some(n), Some(m)) = (on > 0, n, m) {
+                    let (na, nb) = (i32::from(*n), i32::from(on));
+                    let sum = i32::from(*m) * na + i32::from(om) * nb;
+                    let mean = div_round(sum, na + nb);
+                    *m = mean.clamp(i32::from(i16::MIN), i32::from(i16::MAX)) as i16;
+                    *n = n.saturating_add(on);
+                    merged += 1;
+                }
+                x += 1;
+            }
+            y += 1;
+        }
+        merged
+    }
+}
+
+/// A semantic grid plus its ground-height layer, moved together (the host's map tile).
+#[derive(Clone)]
+pub struct SurfaceGrid<const W: usize, const H: usize, const K: usize> {
+    pub semantics: LogOddsGrid<W, H, K>,
+    pub height: HeightGrid<W, H>,
+}
+
+impl<const W: usize, const H: usize, const K: usize> SurfaceGrid<W, H, K> {
+    pub const fn new(origin: CellCoord, config: GridConfig) -> Self {
+        SurfaceGrid {
+            semantics: LogOddsGrid::new(origin, config),
+            height: HeightGrid::new(origin),
+        }
+    }
+
+    /// Fuses the class codes and, if given, a ground-height sample.
+    pub fn fuse(
+        &mut self,
+        cell: CellCoord,
+        codes: &[u8; K],
+        height_mm: Option<i16>,
+    ) -> Result<(), GridError> {
+        self.semantics.fuse(cell, codes)?;
+        if let Some(z) = height_mm {
+            self.height.add(cell, z)?;
+        }
+        Ok(())
+    }
+
+    pub fn roll_to(&mut self, new_origin: CellCoord) {
+        self.semantics.roll_to(new_origin);
+        self.height.roll_to(new_origin);
+    }
+
+    pub fn recenter(&mut self, centre: CellCoord) {
+        self.semantics.recenter(centre);
+        self.height.recenter(centre);
+    }
+
+    pub fn merge<const W2: usize, const H2: usize>(
+        &mut self,
+        other: &SurfaceGrid<W2, H2, K>,
+    ) -> usize {
+        self.height.merge(&other.height);
+        self.semantics.merge(&other.semantics)
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn metric_conversion_floors_negative_values() {
+        assert_eq!(cell_from_metres(-0.1, 0.0, 0.2), Ok(-1));
+        assert_eq!(cell_from_metres(-0.2, 0.0, 0.2), Ok(-1));
+        assert_eq!(cell_from_metres(0.0, 0.0, 0.2), Ok(0));
+        assert_eq!(cell_from_metres(0.39, 0.0, 0.2), Ok(1));
+        assert_eq!(cell_from_metres(5.0, 10.0, 1.0), Ok(-5));
+        assert_eq!(
+            cell_from_metres(f64::NAN, 0.0, 1.0),
+            Err(GridError::InvalidMetric)
+        );
+        assert_eq!(
+            cell_from_metres(1.0, 0.0, 0.0),
+            Err(GridError::InvalidMetric)
+        );
+        assert_eq!(
+            cell_from_metres(1e12, 0.0, 1.0),
+            Err(GridError::CoordinateOutOfRange)
+        );
+        assert!((cell_centre_metres(-1, 0.0, 0.2) + 0.1).abs() < 1e-12);
+    }
+
+    #[test]
+    fn argmax_ties_break_to_lowest_id() {
+        assert_eq!(argmax(&[3i8, 5, 5, 1]), 1);
+        assert_eq!(argmax(&[0i8, 0, 0, 0]), 0);
+        assert_eq!(argmax(&[-128i8, -128, -127, -128]), 2);
+    }
+
+    #[test]
+    fn softmax_and_entropy() {
+        let (p, h) = softmax(&[0i8, 0, 0, 0]);
+        for pk in p {
+            assert!((pk - 0.25).abs() < 1e-6);
+        }
+        assert!((h - libm::logf(4.0)).abs() < 1e-5);
+        let (p, h) = softmax(&[127i8, -128, -128, -128]);
+        assert!(p[0] > 0.99999);
+        assert!(h < 1e-4);
+    }
+
+    #[test]
+    fn clamping_lets_a_cell_change_its_mind() {
+        let mut g: LogOddsGrid<4, 4, 4> =
+            LogOddsGrid::new(CellCoord::new(0, 0), GridConfig::DEFAULT);
+        let c = CellCoord::new(1, 1);
+        let road = crate::quant::quantize_distribution::<4>(&[0.02, 0.94, 0.02, 0.02]);
+        let ped = crate::quant::quantize_distribution::<4>(&[0.02, 0.02, 0.94, 0.02]);
+        for _ in 0..50 {
+            g.fuse(c, &road).unwrap();
+        }
+        assert_eq!(g.class_at(c), Ok(Some(1)));
+        g.fuse(c, &ped).unwrap();
+        g.fuse(c, &ped).unwrap();
+        g.fuse(c, &ped).unwrap();
+        assert_eq!(g.class_at(c), Ok(Some(2)));
+        assert_eq!(g.count(c), Ok(53));
+        let s = g.cell(c).unwrap();
+        assert!(s.evidence.iter().all(|&d| (-96..=96).contains(&d)));
+    }
+
+    #[test]
+    fn height_running_mean() {
+        let mut h: HeightGrid<4, 4> = HeightGrid::new(CellCoord::new(-2, -2));
+        let c = CellCoord::new(-1, 1);
+        assert_eq!(h.height_mm(c), Ok(None));
+        for z in [100i16, 200, 300] {
+            h.add(c, z).unwrap();
+        }
+        assert_eq!(h.height_mm(c), Ok(Some(200)));
+        assert_eq!(
+            h.add(CellCoord::new(2, 0), 5),
+            Err(GridError::OutsideWindow)
+        );
+    }
+}

@@ -1,0 +1,657 @@
+//! A* route planning on a costmap: 8-connected, integer costs, bounded memory.
+//!
+//! # Cost model
+//!
+//! A step into cell `c` costs `L · (base + cost[c])`, `L` = [`STEP_STRAIGHT`] (1000) or
+//! [`STEP_DIAGONAL`] (1414, ≈ 1000·√2), in `u32`. Cells with cost ≥ 253 (inscribed,
+//! lethal) are impassable, and a diagonal step is not allowed past an impassable
+//! orthogonal neighbour (no corner cutting). `base` ([`PlanConfig`], default
+//! [`DEFAULT_BASE`] = 30) is the price of distance itself; with the default cost table a
+//! road step costs (30+150)/(30+5) ≈ 5× a sidewalk step, an unknown one ≈ 6.6×. Integer
+//! costs make A* and any reference (the tests use `pathfinding::dijkstra`) agree exactly.
+//!
+//! # Search
+//!
+//! Heuristic: octile distance scaled by `base`, `base · (1000·(max−min) + 1414·min)` of
+//! `|dx|, |dy|`. Every step costs at least `L · base`, so it is admissible, and it is
+//! consistent (a move changes the octile distance by at most its own `L`), so each cell
+//! is expanded at most once and the returned cost is optimal.
+//!
+//! # Memory (caller-provided, sized at compile time)
+//!
+//! [`PlanScratch<CELLS, OPEN>`] holds one `u32` g-cost per cell and a binary heap of at
+//! most `OPEN` entries (12 bytes: f, h, cell). No parent pointers are stored: the path is
+//! recovered by walking back from the goal to any neighbour `p` with
+//! `g[p] + step(p → cur) == g[cur]` — such a neighbour is on an optimal path because every
+//! finite `g` is the cost of a real path, and the cell that last improved `cur` satisfies
+//! it — saving a per-cell parent array. Stale heap entries (a cell whose `g` improved after
+//! the push) are skipped on pop and compacted away when the heap fills; if the heap is
+//! still full the search fails with [`PlanError::OpenListFull`] rather than returning a
+//! wrong answer. For the default coprocessor map (128 × 128) with `OPEN = 1536` this is
+//! 64 KiB + 18 KiB. The path goes into a caller's `&mut [CellCoord]` (start first);
+//! [`PlanError::PathTooLong`] says how long it would have been.
+//!
+//! Ties in `f` are broken towards smaller `h` (deeper nodes), then by the heap order,
+//! which is deterministic.
+//!
+//! # Usage
+//!
+//! ```
+//! use trackletmapper_core::costmap::Costmap;
+//! use trackletmapper_core::grid::CellCoord;
+//! use trackletmapper_core::plan::{PlanConfig, PlanScratch};
+//!
+//! // Firmware: `static SCRATCH: ... = PlanScratch::new();`
+//! let costs: Costmap<16, 16> = Costmap::filled(CellCoord::new(-8, -8), 5);
+//! let mut scratch: PlanScratch<256, 256> = PlanScratch::new();
+//! let mut path = [CellCoord::default(); 64];
+//! let out = costs
+//!     .plan(CellCoord::new(-8, -8), CellCoord::new(7, -8), &PlanConfig::DEFAULT, &mut scratch, &mut path)
+//!     .unwrap();
+//! assert_eq!(out.len, 16);
+//! assert_eq!(out.cost, 15 * 1000 * (30 + 5));
+//! assert_eq!(path[15], CellCoord::new(7, -8));
+//! ```
+
+use crate::costmap::{CostView, Costmap, COST_INSCRIBED};
+use crate::grid::CellCoord;
+
+/// Length factor of an axis-aligned step.
+pub const STEP_STRAIGHT: u32 = 1000;
+/// Length factor of a diagonal step (≈ 1000·√2).
+pub const STEP_DIAGONAL: u32 = 1414;
+/// Default price of distance, added to every cell cost.
+pub const DEFAULT_BASE: u32 = 30;
+/// Largest accepted `base` (keeps a single step within `u32`).
+pub const MAX_BASE: u32 = 1_000_000;
+
+/// Planner configuration.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PlanConfig {
+    base: u32,
+}
+
+impl PlanConfig {
+    pub const DEFAULT: PlanConfig = PlanConfig { base: DEFAULT_BASE };
+
+    /// `1 <= base <= MAX_BASE`.
+    pub const fn new(base: u32) -> Result<Self, PlanError> {
+        if base == 0 || base > MAX_BASE {
+            return Err(PlanError::InvalidConfig);
+        }
+        Ok(PlanConfig { base })
+    }
+
+    pub const fn base(&self) -> u32 {
+        self.base
+    }
+
+    /// Cost of stepping into a cell of cost `cost` (`diagonal` selects L = 1414).
+    pub const fn step_cost(&self, cost: u8, diagonal: bool) -> u32 {
+        let l = if diagonal {
+            STEP_DIAGONAL
+        } else {
+            STEP_STRAIGHT
+        };
+        l * (self.base + cost as u32)
+    }
+
+    /// The admissible, consistent heuristic between two local cells.
+    pub fn heuristic(&self, dx: u32, dy: u32) -> u64 {
+        let (mx, mn) = if dx > dy { (dx, dy) } else { (dy, dx) };
+        u64::from(self.base)
+            * (u64::from(STEP_STRAIGHT) * u64::from(mx - mn)
+                + u64::from(STEP_DIAGONAL) * u64::from(mn))
+    }
+}
+
+impl Default for PlanConfig {
+    fn default() -> Self {
+        PlanConfig::DEFAULT
+    }
+}
+
+/// Planner errors.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PlanError {
+    /// `base` out of range.
+    InvalidConfig,
+    StartOutside,
+    GoalOutside,
+    /// The start cell is impassable (cost ≥ 253).
+    StartBlocked,
+    /// The goal cell is impassable (cost ≥ 253).
+    GoalBlocked,
+    /// The goal is not reachable.
+    NoPath,
+    /// The path has `needed` cells, more than the output buffer holds.
+    PathTooLong {
+        needed: usize,
+    },
+    /// The g-cost scratch has fewer cells than the map.
+    ScratchTooSmall {
+        needed: usize,
+    },
+    /// The open list (heap) capacity was exhausted.
+    OpenListFull,
+    /// A path cost exceeded `u32`.
+    CostOverflow,
+}
+
+impl core::fmt::Display for PlanError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            PlanError::InvalidConfig => write!(f, "base must be in 1..={MAX_BASE}"),
+            PlanError::StartOutside => f.write_str("start is outside the costmap"),
+            PlanError::GoalOutside => f.write_str("goal is outside the costmap"),
+            PlanError::StartBlocked => f.write_str("start cell is impassable"),
+            PlanError::GoalBlocked => f.write_str("goal cell is impassable"),
+            PlanError::NoPath => f.write_str("no path from start to goal"),
+            PlanError::PathTooLong { needed } => {
+                write!(f, "path of {needed} cells does not fit the output buffer")
+            }
+            PlanError::ScratchTooSmall { needed } => {
+                write!(f, "planner scratch too small: {needed} cells needed")
+            }
+            PlanError::OpenListFull => f.write_str("planner open list is full"),
+            PlanError::CostOverflow => f.write_str("path cost exceeds u32"),
+        }
+    }
+}
+
+impl core::error::Error for PlanError {}
+
+/// One open-list entry: `[f, h, cell index]`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct OpenEntry {
+    f: u32,
+    h: u32,
+    idx: u32,
+}
+
+impl OpenEntry {
+    pub const EMPTY: OpenEntry = OpenEntry { f: 0, h: 0, idx: 0 };
+
+    #[inline]
+    fn before(&self, other: &OpenEntry) -> bool {
+        (self.f, self.h) < (other.f, other.h)
+    }
+}
+
+/// Borrowed planner scratch (the host builds it from `Vec`s; firmware from a
+/// [`PlanScratch`]).
+pub struct ScratchMut<'a> {
+    g: &'a mut [u32],
+    open: &'a mut [OpenEntry],
+}
+
+impl<'a> ScratchMut<'a> {
+    /// `g` needs one element per map cell; `open` is the heap capacity.
+    pub fn new(g: &'a mut [u32], open: &'a mut [OpenEntry]) -> Self {
+        ScratchMut { g, open }
+    }
+}
+
+/// Planner scratch owned in static memory: `CELLS` g-costs and an `OPEN`-entry heap.
+#[derive(Clone)]
+pub struct PlanScratch<const CELLS: usize, const OPEN: usize> {
+    g: [u32; CELLS],
+    open: [OpenEntry; OPEN],
+}
+
+impl<const CELLS: usize, const OPEN: usize> PlanScratch<CELLS, OPEN> {
+    pub const fn new() -> Self {
+        PlanScratch {
+            g: [u32::MAX; CELLS],
+            open: [OpenEntry::EMPTY; OPEN],
+        }
+    }
+
+    pub fn as_mut(&mut self) -> ScratchMut<'_> {
+        ScratchMut {
+            g: &mut self.g,
+            open: &mut self.open,
+        }
+    }
+}
+
+impl<const CELLS: usize, const OPEN: usize> Default for PlanScratch<CELLS, OPEN> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// Result of a successful plan.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PlanOutcome {
+    /// Total cost (sum of step costs).
+    pub cost: u32,
+    /// Cells in the path (start and goal included), written to `path[..len]`.
+    pub len: usize,
+    /// Cells expanded.
+    pub expanded: u32,
+    /// Largest heap size reached.
+    pub max_open: u32,
+}
+
+/// Binary min-heap over a caller slice.
+struct Heap<'a> {
+    data: &'a mut [OpenEntry],
+    len: usize,
+}
+
+impl Heap<'_> {
+    fn push(&mut self, e: OpenEntry) -> bool {
+        let Some(slot) = self.data.get_mut(self.len) else {
+            return false;
+        };
+        *slot = e;
+        let mut i = self.len;
+        self.len += 1;
+        while i > 0 {
+            let p = (i - 1) / 2;
+            let (Some(&pe), Some(&ie)) = (self.data.get(p), self.data.get(i)) else {
+                break;
+            };
+            if ie.before(&pe) {
+                self.data.swap(p, i);
+                i = p;
+            } else {
+                break;
+            }
+        }
+        true
+    }
+
+    fn sift_down(&mut self, mut i: usize) {
+        loop {
+            let l = 2 * i + 1;
+            if l >= self.len {
+                break;
+            }
+            let r = l + 1;
+            let (Some(&le), Some(&ie)) = (self.data.get(l), self.data.get(i)) else {
+                break;
+            };
+            let mut m = l;
+            let mut me = le;
+            if r < self.len {
+                if let Some(&re) = self.data.get(r) {
+                    if re.before(&le) {
+                        m = r;
+                        me = re;
+                    }
+                }
+            }
+            if me.before(&ie) {
+                self.data.swap(i, m);
+                i = m;
+            } else {
+                break;
+            }
+        }
+    }
+
+    fn pop(&mut self) -> Option<OpenEntry> {
+        if self.len == 0 {
+            return None;
+        }
+        let top = self.data.first().copied()?;
+        self.len -= 1;
+        self.data.swap(0, self.len);
+        self.sift_down(0);
+        Some(top)
+    }
+
+    /// Drops entries for which `keep` is false and restores the heap property.
+    fn retain(&mut self, mut keep: impl FnMut(&OpenEntry) -> bool) {
+        let mut w = 0usize;
+        for r in 0..self.len {
+            let Some(&e) = self.data.get(r) else { break };
+            if keep(&e) {
+                if let Some(d) = self.data.get_mut(w) {
+                    *d = e;
+                }
+                w += 1;
+            }
+        }
+        self.len = w;
+        for i in (0..self.len / 2).rev() {
+            self.sift_down(i);
+        }
+    }
+}
+
+/// The 8 moves: (dx, dy, diagonal).
+const MOVES: [(i8, i8, bool); 8] = [
+    (1, 0, false),
+    (-1, 0, false),
+    (0, 1, false),
+    (0, -1, false),
+    (1, 1, true),
+    (1, -1, true),
+    (-1, 1, true),
+    (-1, -1, true),
+];
+
+#[inline]
+fn passable(cost: u8) -> bool {
+    cost < COST_INSCRIBED
+}
+
+/// The neighbour of local (x, y) along a move, if the move is legal (inside, passable,
+/// no corner cutting).
+#[inline]
+fn neighbour(
+    cells: &[u8],
+    width: usize,
+    height: usize,
+    x: usize,
+    y: usize,
+    mv: (i8, i8, bool),
+) -> Option<(usize, usize, u8)> {
+    let nx = x.checked_add_signed(isize::from(mv.0))?;
+    let ny = y.checked_add_signed(isize::from(mv.1))?;
+    if nx >= width || ny >= height {
+        return None;
+    }
+    let c = *cells.get(ny * width + nx)?;
+    if !passable(c) {
+        return None;
+    }
+    if mv.2 {
+        let a = *cells.get(y * width + nx)?;
+        let b = *cells.get(ny * width + x)?;
+        if !passable(a) || !passable(b) {
+            return None;
+        }
+    }
+    Some((nx, ny, c))
+}
+
+/// Plans an optimal path from `start` to `goal` (global cells) on `map`.
+pub fn plan(
+    map: &CostView<'_>,
+    start: CellCoord,
+    goal: CellCoord,
+    config: &PlanConfig,
+    scratch: &mut ScratchMut<'_>,
+    path: &mut [CellCoord],
+) -> Result<PlanOutcome, PlanError> {
+    let (w, h) = (map.width(), map.height());
+    let cells = map.cells();
+    let n = w * h; // CostView guarantees w·h == cells.len()
+    let (sx, sy) = map.local(start).ok_or(PlanError::StartOutside)?;
+    let (gx, gy) = map.local(goal).ok_or(PlanError::GoalOutside)?;
+    if config.base == 0 || config.base > MAX_BASE {
+        return Err(PlanError::InvalidConfig);
+    }
+    if !cells.get(sy * w + sx).copied().is_some_and(passable) {
+        return Err(PlanError::StartBlocked);
+    }
+    if !cells.get(gy * w + gx).copied().is_some_and(passable) {
+        return Err(PlanError::GoalBlocked);
+    }
+    if n > u32::MAX as usize {
+        return Err(PlanError::ScratchTooSmall { needed: n });
+    }
+    let g = scratch
+        .g
+        .get_mut(..n)
+        .ok_or(PlanError::ScratchTooSmall { needed: n })?;
+    g.fill(u32::MAX);
+    let mut heap = Heap {
+        data: &mut *scratch.open,
+        len: 0,
+    };
+    let hfn = |x: usize, y: usize| -> Result<u32, PlanError> {
+        let dx = x.abs_diff(gx) as u32;
+        let dy = y.abs_diff(gy) as u32;
+        u32::try_from(config.heuristic(dx, dy)).map_err(|_| PlanError::CostOverflow)
+    };
+
+    let s_idx = sy * w + sx;
+    let g_idx = gy * w + gx;
+    if let Some(gs) = g.get_mut(s_idx) {
+        *gs = 0;
+    }
+    let h0 = hfn(sx, sy)?;
+    if !heap.push(OpenEntry {
+        f: h0,
+        h: h0,
+        idx: s_idx as u32,
+    }) {
+        return Err(PlanError::OpenListFull);
+    }
+    let mut expanded = 0u32;
+    let mut max_open = 1u32;
+    let mut found = false;
+    while let Some(e) = heap.pop() {
+        let idx = e.idx as usize;
+        let ge = e.f - e.h;
+        let gcur = g.get(idx).copied().unwrap_or(u32::MAX);
+        if ge != gcur {
+            continue; // stale: improved after this push
+        }
+        if idx == g_idx {
+            found = true;
+            break;
+        }
+        expanded = expanded.saturating_add(1);
+        let (x, y) = (idx % w, idx / w);
+        for mv in MOVES {
+            let Some((nx, ny, c)) = neighbour(cells, w, h, x, y, mv) else {
+                continue;
+            };
+            let ni = ny * w + nx;
+            let ng = gcur
+                .checked_add(config.step_cost(c, mv.2))
+                .filter(|&v| v != u32::MAX)
+                .ok_or(PlanError::CostOverflow)?;
+            let Some(gn) = g.get_mut(ni) else { continue };
+            if ng < *gn {
+                *gn = ng;
+                let hn = hfn(nx, ny)?;
+                let f = ng.checked_add(hn).ok_or(PlanError::CostOverflow)?;
+                let entry = OpenEntry {
+                    f,
+                    h: hn,
+                    idx: ni as u32,
+                };
+                if !heap.push(entry) {
+                    let gv: &[u32] = g;
+                    heap.retain(|e| gv.get(e.idx as usize).copied() == Some(e.f - e.h));
+                    if !heap.push(entry) {
+                        return Err(PlanError::OpenListFull);
+                    }
+                }
+                max_open = max_open.max(heap.len as u32);
+            }
+        }
+    }
+    if !found {
+        return Err(PlanError::NoPath);
+    }
+    let total = g.get(g_idx).copied().unwrap_or(u32::MAX);
+
+    // Walk back from the goal along g-equalities, writing goal → start.
+    let mut len = 0usize;
+    let (mut x, mut y) = (gx, gy);
+    loop {
+        if let Some(p) = path.get_mut(len) {
+            *p = map.global(x, y);
+        }
+        len += 1;
+        if (x, y) == (sx, sy) {
+            break;
+        }
+        if len > n {
+            return Err(PlanError::NoPath); // unreachable: g strictly decreases
+        }
+        let gcur = g.get(y * w + x).copied().unwrap_or(u32::MAX);
+        let c = cells.get(y * w + x).copied().unwrap_or(u8::MAX);
+        let mut prev = None;
+        for mv in MOVES {
+            let Some((px, py, _)) = neighbour(cells, w, h, x, y, mv) else {
+                continue;
+            };
+            let gp = g.get(py * w + px).copied().unwrap_or(u32::MAX);
+            if gp != u32::MAX && gp.checked_add(config.step_cost(c, mv.2)) == Some(gcur) {
+                prev = Some((px, py));
+                break;
+            }
+        }
+        match prev {
+            Some((px, py)) => (x, y) = (px, py),
+            None => return Err(PlanError::NoPath), // unreachable, see the module docs
+        }
+    }
+    if len > path.len() {
+        return Err(PlanError::PathTooLong { needed: len });
+    }
+    if let Some(p) = path.get_mut(..len) {
+        p.reverse();
+    }
+    Ok(PlanOutcome {
+        cost: total,
+        len,
+        expanded,
+        max_open,
+    })
+}
+
+impl<const W: usize, const H: usize> Costmap<W, H> {
+    /// Plans on this costmap with static scratch (`CELLS` ≥ `W·H`).
+    pub fn plan<const CELLS: usize, const OPEN: usize>(
+        &self,
+        start: CellCoord,
+        goal: CellCoord,
+        config: &PlanConfig,
+        scratch: &mut PlanScratch<CELLS, OPEN>,
+        path: &mut [CellCoord],
+    ) -> Result<PlanOutcome, PlanError> {
+        let view = self
+            .view()
+            .map_err(|_| PlanError::ScratchTooSmall { needed: W * H })?;
+        plan(&view, start, goal, config, &mut scratch.as_mut(), path)
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn straight_and_diagonal_costs() {
+        let cells = [0u8; 25];
+        let view = CostView::new(CellCoord::new(0, 0), 5, 5, &cells).unwrap();
+        let mut g = [0u32; 25];
+        let mut open = [OpenEntry::EMPTY; 64];
+        let mut path = [CellCoord::default(); 8];
+        let cfg = PlanConfig::new(1).unwrap();
+        let out = plan(
+            &view,
+            CellCoord::new(0, 0),
+            CellCoord::new(4, 4),
+            &cfg,
+            &mut ScratchMut::new(&mut g, &mut open),
+            &mut path,
+        )
+        .unwrap();
+        assert_eq!(out.cost, 4 * 1414);
+        assert_eq!(out.len, 5);
+        assert_eq!(path[0], CellCoord::new(0, 0));
+        assert_eq!(path[4], CellCoord::new(4, 4));
+    }
+
+    #[test]
+    fn no_corner_cutting_and_errors() {
+        // 3x3, obstacles at (1,0) and (0,1): (0,0) is sealed off diagonally.
+        let mut cells = [0u8; 9];
+        cells[1] = 254;
+        cells[3] = 254;
+        let view = CostView::new(CellCoord::new(10, 10), 3, 3, &cells).unwrap();
+        let mut g = [0u32; 9];
+        let mut open = [OpenEntry::EMPTY; 16];
+        let mut path = [CellCoord::default(); 9];
+        let cfg = PlanConfig::DEFAULT;
+        let mut s = ScratchMut::new(&mut g, &mut open);
+        let r = plan(
+            &view,
+            CellCoord::new(10, 10),
+            CellCoord::new(12, 12),
+            &cfg,
+            &mut s,
+            &mut path,
+        );
+        assert_eq!(r, Err(PlanError::NoPath));
+        let r = plan(
+            &view,
+            CellCoord::new(11, 10),
+            CellCoord::new(12, 12),
+            &cfg,
+            &mut s,
+            &mut path,
+        );
+        assert_eq!(r, Err(PlanError::StartBlocked));
+        let r = plan(
+            &view,
+            CellCoord::new(12, 12),
+            CellCoord::new(10, 11),
+            &cfg,
+            &mut s,
+            &mut path,
+        );
+        assert_eq!(r, Err(PlanError::GoalBlocked));
+        let r = plan(
+            &view,
+            CellCoord::new(9, 10),
+            CellCoord::new(12, 12),
+            &cfg,
+            &mut s,
+            &mut path,
+        );
+        assert_eq!(r, Err(PlanError::StartOutside));
+        let r = plan(
+            &view,
+            CellCoord::new(12, 12),
+            CellCoord::new(13, 12),
+            &cfg,
+            &mut s,
+            &mut path,
+        );
+        assert_eq!(r, Err(PlanError::GoalOutside));
+        let r = plan(
+            &view,
+            CellCoord::new(12, 12),
+            CellCoord::new(12, 12),
+            &cfg,
+            &mut s,
+            &mut path,
+        );
+        assert_eq!(r.map(|o| (o.cost, o.len)), Ok((0, 1)));
+        let mut short = [CellCoord::default(); 2];
+        let r = plan(
+            &view,
+            CellCoord::new(12, 10),
+            CellCoord::new(10, 12),
+            &cfg,
+            &mut s,
+            &mut short,
+        );
+        assert_eq!(r, Err(PlanError::PathTooLong { needed: 4 }));
+        let mut g2 = [0u32; 4];
+        let mut s2 = ScratchMut::new(&mut g2, &mut open);
+        let r = plan(
+            &view,
+            CellCoord::new(12, 10),
+            CellCoord::new(10, 12),
+            &cfg,
+            &mut s2,
+            &mut path,
+        );
+        assert_eq!(r, Err(PlanError::ScratchTooSmall { needed: 9 }));
+        assert_eq!(PlanConfig::new(0), Err(PlanError::InvalidConfig));
+    }
+}
