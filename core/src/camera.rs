@@ -25,7 +25,9 @@
 //! Transforms are `nalgebra::Isometry3<f32>` named for what they map. The paper's Eq. 1,
 //! `u = K · T^B_C · T^W_B · p`, is [`PinholeCamera::project`]`(camera_from_base,
 //! base_from_world, p_in_world)`; Eq. 2 (back-projection with a depth `d`) is
-//! [`PinholeCamera::unproject`] / [`PinholeCamera::unproject_to_world`].
+//! [`PinholeCamera::unproject`] / [`PinholeCamera::unproject_to_world`]. Rigid transforms
+//! of points are applied in f64 ([`transform_point`]) and rounded once: inputs and outputs
+//! are f32, but a point far from the world origin and near the camera keeps its precision.
 //!
 //! ## Failure model
 //! Nothing here panics. Points at or behind the near plane ([`PinholeCamera::near`],
@@ -157,8 +159,10 @@ impl Distortion {
         (xd, yd)
     }
 
-    /// Inverts [`Distortion::distort`] by the fixed-point iteration of
-    /// `cv2.undistortPoints`, at most [`UNDISTORT_MAX_ITERATIONS`] steps.
+    /// Inverts [`Distortion::distort`]: a few steps of the fixed-point iteration of
+    /// `cv2.undistortPoints` (robust start), then Newton steps on the 2×2 Jacobian
+    /// (quadratic convergence where the lens is strong); at most
+    /// [`UNDISTORT_MAX_ITERATIONS`] steps in all.
     pub fn undistort(&self, xd: f32, yd: f32) -> Result<(f32, f32), CameraError> {
         if !(xd.is_finite() && yd.is_finite()) {
             return Err(CameraError::NonFinite);
@@ -166,9 +170,10 @@ impl Distortion {
         if self.is_none() {
             return Ok((xd, yd));
         }
+        const FIXED_POINT_STEPS: u32 = 8;
         let (mut x, mut y) = (xd, yd);
         let tol2 = UNDISTORT_TOLERANCE * UNDISTORT_TOLERANCE;
-        for _ in 0..UNDISTORT_MAX_ITERATIONS {
+        for _ in 0..FIXED_POINT_STEPS {
             let r2 = x * x + y * y;
             let radial = 1.0 + r2 * (self.k1 + r2 * (self.k2 + r2 * self.k3));
             if !(radial > 0.0) || !radial.is_finite() {
@@ -177,20 +182,44 @@ impl Distortion {
             let xy2 = 2.0 * x * y;
             let dx = self.p1 * xy2 + self.p2 * (r2 + 2.0 * x * x);
             let dy = self.p1 * (r2 + 2.0 * y * y) + self.p2 * xy2;
-            let nx = (xd - dx) / radial;
-            let ny = (yd - dy) / radial;
-            let step2 = (nx - x) * (nx - x) + (ny - y) * (ny - y);
-            x = nx;
-            y = ny;
+            x = (xd - dx) / radial;
+            y = (yd - dy) / radial;
             if !(x.is_finite() && y.is_finite()) {
                 return Err(CameraError::UndistortDiverged);
             }
-            if step2 < tol2 * 1e-4 {
+        }
+        let mut err2 = f32::INFINITY;
+        for _ in FIXED_POINT_STEPS..UNDISTORT_MAX_ITERATIONS {
+            let r2 = x * x + y * y;
+            let radial = 1.0 + r2 * (self.k1 + r2 * (self.k2 + r2 * self.k3));
+            let drad = self.k1 + r2 * (2.0 * self.k2 + 3.0 * r2 * self.k3);
+            let (fx, fy) = self.distort(x, y);
+            let (ex, ey) = (fx - xd, fy - yd);
+            err2 = ex * ex + ey * ey;
+            if !err2.is_finite() {
+                return Err(CameraError::UndistortDiverged);
+            }
+            if err2 <= tol2 * 1e-4 {
                 break;
             }
+            let j11 = radial + 2.0 * x * x * drad + 2.0 * self.p1 * y + 6.0 * self.p2 * x;
+            let j12 = 2.0 * x * y * drad + 2.0 * self.p1 * x + 2.0 * self.p2 * y;
+            let j22 = radial + 2.0 * y * y * drad + 6.0 * self.p1 * y + 2.0 * self.p2 * x;
+            let det = j11 * j22 - j12 * j12;
+            if !(libm::fabsf(det) > 1e-12) || !det.is_finite() {
+                break;
+            }
+            x -= (j22 * ex - j12 * ey) / det;
+            y -= (j11 * ey - j12 * ex) / det;
+            if !(x.is_finite() && y.is_finite()) {
+                return Err(CameraError::UndistortDiverged);
+            }
+            err2 = f32::INFINITY;
         }
-        let (rx, ry) = self.distort(x, y);
-        let err2 = (rx - xd) * (rx - xd) + (ry - yd) * (ry - yd);
+        if !err2.is_finite() {
+            let (rx, ry) = self.distort(x, y);
+            err2 = (rx - xd) * (rx - xd) + (ry - yd) * (ry - yd);
+        }
         if err2 <= tol2 {
             Ok((x, y))
         } else {
@@ -432,6 +461,57 @@ pub fn clip_polygon_planes<const N: usize>(
     Ok(())
 }
 
+/// `a_from_b * p_in_b`, computed in f64 and rounded once to f32.
+///
+/// A world point tens of metres from the origin but close to the camera would otherwise
+/// lose most of its f32 precision in the cancellation `R p + t` (0.01 px at 0.3 m depth
+/// with 60 m coordinates). The quaternion is re-normalised in f64 first, so the rotation
+/// is exactly the one its four f32 numbers describe. IEEE f64 is deterministic, so host and
+/// target still agree bit for bit (soft-float on a Cortex-M4: a few hundred cycles).
+pub fn transform_point(a_from_b: &Isometry3<f32>, p_in_b: &Point3<f32>) -> Point3<f32> {
+    let r = transform_point_f64(
+        a_from_b,
+        [p_in_b.x as f64, p_in_b.y as f64, p_in_b.z as f64],
+    );
+    Point3::new(r[0] as f32, r[1] as f32, r[2] as f32)
+}
+/// `a_from_b * b_from_c * p_in_c` without rounding the intermediate point to f32.
+pub fn transform_point_chain(
+    a_from_b: &Isometry3<f32>,
+    b_from_c: &Isometry3<f32>,
+    p_in_c: &Point3<f32>,
+) -> Point3<f32> {
+    // Compose in f64 by applying both rotations to the f64 point.
+    let p = transform_point_f64(
+        b_from_c,
+        [p_in_c.x as f64, p_in_c.y as f64, p_in_c.z as f64],
+    );
+    let r = transform_point_f64(a_from_b, p);
+    Point3::new(r[0] as f32, r[1] as f32, r[2] as f32)
+}
+
+fn transform_point_f64(a_from_b: &Isometry3<f32>, v: [f64; 3]) -> [f64; 3] {
+    let q = a_from_b.rotation.quaternion();
+    let (mut w, mut x, mut y, mut z) = (q.w as f64, q.i as f64, q.j as f64, q.k as f64);
+    let n = libm::sqrt(w * w + x * x + y * y + z * z);
+    if n > 0.0 && n.is_finite() {
+        w /= n;
+        x /= n;
+        y /= n;
+        z /= n;
+    }
+    let [vx, vy, vz] = v;
+    let tx = 2.0 * (y * vz - z * vy);
+    let ty = 2.0 * (z * vx - x * vz);
+    let tz = 2.0 * (x * vy - y * vx);
+    let t = &a_from_b.translation.vector;
+    [
+        vx + w * tx + (y * tz - z * ty) + t.x as f64,
+        vy + w * ty + (z * tx - x * tz) + t.y as f64,
+        vz + w * tz + (x * ty - y * tx) + t.z as f64,
+    ]
+}
+
 /// Pinhole camera with OpenCV radial-tangential distortion (see the module doc).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PinholeCamera {
@@ -544,8 +624,11 @@ impl PinholeCamera {
         base_from_world: &Isometry3<f32>,
         p_in_world: &Point3<f32>,
     ) -> Result<ImagePoint, CameraError> {
-        let p_in_base = base_from_world * p_in_world;
-        self.project_in_camera(&(camera_from_base * p_in_base))
+        self.project_in_camera(&transform_point_chain(
+            camera_from_base,
+            base_from_world,
+            p_in_world,
+        ))
     }
 
     /// Projects a world point with a precomposed `camera_from_world`.
@@ -555,7 +638,7 @@ impl PinholeCamera {
         camera_from_world: &Isometry3<f32>,
         p_in_world: &Point3<f32>,
     ) -> Result<ImagePoint, CameraError> {
-        self.project_in_camera(&(camera_from_world * p_in_world))
+        self.project_in_camera(&transform_point(camera_from_world, p_in_world))
     }
 
     /// Normalised undistorted coordinates `(x/z, y/z)` of pixel `(u, v)`.
@@ -601,7 +684,7 @@ impl PinholeCamera {
         v: f32,
         depth: f32,
     ) -> Result<Point3<f32>, CameraError> {
-        let p = world_from_camera * self.unproject(u, v, depth)?;
+        let p = transform_point(world_from_camera, &self.unproject(u, v, depth)?);
         if p.coords.iter().all(|c| c.is_finite()) {
             Ok(p)
         } else {

@@ -19,6 +19,9 @@
 pub mod camera;
 pub mod classes;
 pub mod costmap;
+pub mod footprint;
 pub mod grid;
+pub mod obstacle;
 pub mod plan;
 pub mod quant;
+pub mod raster;
