@@ -375,15 +375,27 @@ pub fn clip_segment_near(
 }
 
 /// The point where the segment crosses the plane, given signed values of different sign.
+/// Interpolates from the endpoint nearer the plane, so a far-away (huge) endpoint does not
+/// swamp the result.
 #[inline]
 fn lerp_at(a: &Point3<f32>, b: &Point3<f32>, da: f32, db: f32) -> Point3<f32> {
-    let t = da / (da - db);
+    let (from, to, df, dt) = if libm::fabsf(da) <= libm::fabsf(db) {
+        (a, b, da, db)
+    } else {
+        (b, a, db, da)
+    };
+    let t = df / (df - dt);
     let t = if t.is_finite() {
         t.clamp(0.0, 1.0)
     } else {
-        0.5
+        0.0
     };
-    a + (b - a) * t
+    let p = from + (to - from) * t;
+    if p.coords.iter().all(|c| c.is_finite()) {
+        p
+    } else {
+        *from
+    }
 }
 
 /// Sutherland–Hodgman clip of a closed polygon against one half-space, into `out`
