@@ -20,19 +20,19 @@
 //! # Memory (caller-provided, sized at compile time)
 //!
 //! [`PlanScratch<CELLS, OPEN>`] holds one `u32` g-cost per cell and a binary heap of at
-//! most `OPEN` entries (12 bytes: f, h, cell). No parent pointers are stored: the path is
+//! most `OPEN` entries (8 bytes: `f << 32 | cell`). No parent pointers are stored: the path is
 //! recovered by walking back from the goal to any neighbour `p` with
 //! `g[p] + step(p → cur) == g[cur]` — such a neighbour is on an optimal path because every
 //! finite `g` is the cost of a real path, and the cell that last improved `cur` satisfies
 //! it — saving a per-cell parent array. Stale heap entries (a cell whose `g` improved after
 //! the push) are skipped on pop and compacted away when the heap fills; if the heap is
 //! still full the search fails with [`PlanError::OpenListFull`] rather than returning a
-//! wrong answer. For the default coprocessor map (128 × 128) with `OPEN = 1536` this is
-//! 64 KiB + 18 KiB. The path goes into a caller's `&mut [CellCoord]` (start first);
+//! wrong answer. For the default coprocessor map (128 × 128) with
+//! `OPEN = `[`DEFAULT_OPEN_CAPACITY`]` = 2048` this is 64 KiB + 16 KiB (random 128 × 128
+//! costmaps need at most ~1000 live entries, see `core/tests/map_plan.rs`). The path goes into a caller's `&mut [CellCoord]` (start first);
 //! [`PlanError::PathTooLong`] says how long it would have been.
 //!
-//! Ties in `f` are broken towards smaller `h` (deeper nodes), then by the heap order,
-//! which is deterministic.
+//! Ties in `f` are broken by the lower cell index (deterministic).
 //!
 //! # Usage
 //!
@@ -62,6 +62,8 @@ pub const STEP_STRAIGHT: u32 = 1000;
 pub const STEP_DIAGONAL: u32 = 1414;
 /// Default price of distance, added to every cell cost.
 pub const DEFAULT_BASE: u32 = 30;
+/// Heap capacity recommended for the 128 × 128 coprocessor map (16 KiB).
+pub const DEFAULT_OPEN_CAPACITY: usize = 2048;
 /// Largest accepted `base` (keeps a single step within `u32`).
 pub const MAX_BASE: u32 = 1_000_000;
 
@@ -161,20 +163,31 @@ impl core::fmt::Display for PlanError {
 
 impl core::error::Error for PlanError {}
 
-/// One open-list entry: `[f, h, cell index]`.
+/// One open-list entry: `f << 32 | cell index` (8 bytes; ordered by f, then index).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub struct OpenEntry {
-    f: u32,
-    h: u32,
-    idx: u32,
-}
+pub struct OpenEntry(u64);
 
 impl OpenEntry {
-    pub const EMPTY: OpenEntry = OpenEntry { f: 0, h: 0, idx: 0 };
+    pub const EMPTY: OpenEntry = OpenEntry(0);
+
+    #[inline]
+    fn new(f: u32, idx: u32) -> Self {
+        OpenEntry((u64::from(f) << 32) | u64::from(idx))
+    }
+
+    #[inline]
+    fn f(&self) -> u32 {
+        (self.0 >> 32) as u32
+    }
+
+    #[inline]
+    fn idx(&self) -> usize {
+        (self.0 & 0xFFFF_FFFF) as usize
+    }
 
     #[inline]
     fn before(&self, other: &OpenEntry) -> bool {
-        (self.f, self.h) < (other.f, other.h)
+        self.0 < other.0
     }
 }
 
@@ -416,21 +429,16 @@ pub fn plan(
         *gs = 0;
     }
     let h0 = hfn(sx, sy)?;
-    if !heap.push(OpenEntry {
-        f: h0,
-        h: h0,
-        idx: s_idx as u32,
-    }) {
+    if !heap.push(OpenEntry::new(h0, s_idx as u32)) {
         return Err(PlanError::OpenListFull);
     }
     let mut expanded = 0u32;
     let mut max_open = 1u32;
     let mut found = false;
     while let Some(e) = heap.pop() {
-        let idx = e.idx as usize;
-        let ge = e.f - e.h;
+        let idx = e.idx();
         let gcur = g.get(idx).copied().unwrap_or(u32::MAX);
-        if ge != gcur {
+        if e.f() != gcur.saturating_add(hfn(idx % w, idx / w)?) {
             continue; // stale: improved after this push
         }
         if idx == g_idx {
@@ -453,14 +461,14 @@ pub fn plan(
                 *gn = ng;
                 let hn = hfn(nx, ny)?;
                 let f = ng.checked_add(hn).ok_or(PlanError::CostOverflow)?;
-                let entry = OpenEntry {
-                    f,
-                    h: hn,
-                    idx: ni as u32,
-                };
+                let entry = OpenEntry::new(f, ni as u32);
                 if !heap.push(entry) {
                     let gv: &[u32] = g;
-                    heap.retain(|e| gv.get(e.idx as usize).copied() == Some(e.f - e.h));
+                    heap.retain(|e| {
+                        let i = e.idx();
+                        let hi = hfn(i % w, i / w).unwrap_or(u32::MAX);
+                        gv.get(i).map(|&gi| gi.saturating_add(hi)) == Some(e.f())
+                    });
                     if !heap.push(entry) {
                         return Err(PlanError::OpenListFull);
                     }
