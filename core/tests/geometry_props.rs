@@ -158,7 +158,10 @@ proptest! {
     fn near_clip_output_in_front(poly in prop::collection::vec(pt3(), 0..8), near in 0.01f32..2.0) {
         let mut out: heapless::Vec<Point3<f32>, 16> = heapless::Vec::new();
         if clip_polygon_near(&poly, near, &mut out).is_ok() {
-            prop_assert!(out.iter().all(|p| p.z >= near - 1e-3 * near.max(p.z.abs())));
+            // A crossing lies on the plane up to f32 rounding of the inputs' magnitude.
+            let scale = poly.iter().flat_map(|p| p.coords.iter().map(|c| c.abs())).fold(near, f32::max);
+            prop_assert!(out.iter().all(|p| p.z >= near - 1e-6 * scale), "{:?}", out);
+            prop_assert!(out.len() <= 2 * poly.len());
         }
     }
 
