@@ -47,3 +47,92 @@ pub extern "C" fn nostd_check_map(x: i32, y: i32, code: u8) -> u32 {
     }
     acc
 }
+
+/// Links the geometry / annotation path of the core: camera projection and unprojection,
+/// ray–ground intersection, footprint clipping + rasterization with the occlusion test,
+/// LiDAR splat + densification + obstacle marking, boxes, train-id resolution.
+#[no_mangle]
+pub extern "C" fn nostd_check_geometry(x: f32, y: f32, yaw: f32, k1: f32) -> u32 {
+    use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion};
+    use trackletmapper_core::camera::{Distortion, PinholeCamera, Plane};
+    use trackletmapper_core::footprint::{
+        resolve_in_place, Annotator, DepthImage, FlagImage, GroundPose, Occlusion, SourceFlags,
+    };
+    use trackletmapper_core::obstacle::{
+        fill_boxes, obstacles_from_points, DensifyParams, PixelBox, PlaneGround,
+        DEFAULT_OBSTACLE_HEIGHT_M,
+    };
+    const W: usize = 32;
+    const H: usize = 24;
+    let Ok(cam) = PinholeCamera::new(20.0, 20.0, 15.5, 11.5, W as u32, H as u32)
+        .and_then(|c| c.with_distortion(Distortion::from_opencv([k1, 0.0, 0.0, 0.0, 0.0])))
+    else {
+        return 0;
+    };
+    let world_from_camera = Isometry3::from_parts(
+        Translation3::new(x, y, 1.5),
+        UnitQuaternion::from_euler_angles(
+            -core::f32::consts::FRAC_PI_2,
+            0.0,
+            yaw - core::f32::consts::FRAC_PI_2,
+        ),
+    );
+    let camera_from_world = world_from_camera.inverse();
+    let mut acc = 0u32;
+    if let Ok((p, _)) = cam.pixel_to_plane(&world_from_camera, 16.0, 20.0, &Plane::ground(0.0)) {
+        acc = acc.wrapping_add(p.x.to_bits());
+    }
+    let mut flags = [0u8; W * H];
+    let mut depth = [0.0f32; W * H];
+    let mut height = [0.0f32; W * H];
+    let Ok(mut img) = FlagImage::new(W, H, &mut flags) else {
+        return acc;
+    };
+    let pts = (0..64).map(|i| Point3::new(x + 3.0 + i as f32 * 0.1, y, (i % 8) as f32 * 0.1));
+    if let Ok(n) = obstacles_from_points(
+        &cam,
+        &camera_from_world,
+        pts,
+        &PlaneGround(Plane::ground(0.0)),
+        DEFAULT_OBSTACLE_HEIGHT_M,
+        &DensifyParams::default(),
+        &mut depth,
+        &mut height,
+        &mut img,
+    ) {
+        acc = acc.wrapping_add(n as u32);
+    }
+    acc = acc.wrapping_add(fill_boxes(
+        &[PixelBox {
+            x0: 1.0,
+            y0: 1.0,
+            x1: 4.0,
+            y1: 3.0,
+        }],
+        &mut img,
+    ) as u32);
+    let poses = [
+        GroundPose::new(x, y, 0.0, yaw),
+        GroundPose::new(x + 5.0, y, 0.0, yaw),
+        GroundPose::new(x + 9.0, y + 1.0, 0.0, yaw),
+    ];
+    if let (Ok(ann), Ok(d)) = (
+        Annotator::new(&cam, &camera_from_world),
+        DepthImage::new(W, H, &depth),
+    ) {
+        if let Ok(s) = ann.paint_track(
+            &poses,
+            0.5,
+            SourceFlags::EGO,
+            &mut img,
+            Some((&d, &Occlusion::default())),
+        ) {
+            acc = acc.wrapping_add(s.pixels as u32);
+        }
+    }
+    resolve_in_place(img.data_mut());
+    if let Ok(q) = cam.unproject(3.0, 4.0, 2.0) {
+        acc = acc.wrapping_add(q.x.to_bits());
+    }
+    acc.wrapping_add(u32::from(img.data().iter().fold(0u8, |a, b| a ^ b)))
+}
