@@ -25,3 +25,4 @@ pub mod obstacle;
 pub mod plan;
 pub mod quant;
 pub mod raster;
+pub mod wire;
