@@ -1,0 +1,188 @@
+//! The firmware loop under arbitrary input (stable property tests): it never panics,
+//! answers at most one frame per delimiter, every answer is a well-formed frame no longer
+//! than `MAX_FRAME`, and valid requests hidden in garbage are still answered.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use std::convert::Infallible;
+
+use embedded_hal::delay::DelayNs;
+use embedded_hal::digital::{ErrorType as PinErrorType, OutputPin};
+use embedded_io::{ErrorType, Read, Write};
+use proptest::prelude::*;
+use trackletmapper_core::grid::CellCoord;
+use trackletmapper_core::wire::*;
+use trackletmapper_firmware::{DefaultCoprocessor, Firmware, FirmwareError};
+
+/// A UART fed from a byte vector in irregular chunks; collects what is written.
+struct MockUart {
+    input: Vec<u8>,
+    at: usize,
+    chunk: usize,
+    output: Vec<u8>,
+}
+
+impl ErrorType for MockUart {
+    type Error = Infallible;
+}
+
+impl Read for MockUart {
+    fn read(&mut self, buf: &mut [u8]) -> Result<usize, Infallible> {
+        let n = (self.input.len() - self.at).min(buf.len()).min(self.chunk);
+        buf[..n].copy_from_slice(&self.input[self.at..self.at + n]);
+        self.at += n;
+        self.chunk = self.chunk % 7 + 1;
+        Ok(n)
+    }
+}
+
+impl Write for MockUart {
+    fn write(&mut self, buf: &[u8]) -> Result<usize, Infallible> {
+        self.output.extend_from_slice(buf);
+        Ok(buf.len())
+    }
+
+    fn flush(&mut self) -> Result<(), Infallible> {
+        Ok(())
+    }
+}
+
+struct Pin;
+impl PinErrorType for Pin {
+    type Error = Infallible;
+}
+impl OutputPin for Pin {
+    fn set_low(&mut self) -> Result<(), Infallible> {
+        Ok(())
+    }
+    fn set_high(&mut self) -> Result<(), Infallible> {
+        Ok(())
+    }
+}
+
+struct NoDelay;
+impl DelayNs for NoDelay {
+    fn delay_ns(&mut self, _ns: u32) {}
+}
+
+/// Runs the loop over `input`; returns the decoded answers and the raw output.
+fn run(core: &mut DefaultCoprocessor, input: Vec<u8>) -> (Vec<ResponseFrame>, Vec<u8>) {
+    let uart = MockUart {
+        input,
+        at: 0,
+        chunk: 3,
+        output: Vec::new(),
+    };
+    let mut uart_ref = uart;
+    {
+        let mut fw = Firmware::new(&mut uart_ref, Pin, NoDelay, core);
+        loop {
+            match fw.step() {
+                Ok(()) => {}
+                Err(FirmwareError::Closed) => break,
+                Err(FirmwareError::Uart(e)) => match e {},
+            }
+        }
+    }
+    let out = uart_ref.output;
+    let mut frames = Vec::new();
+    let mut dec = FrameDecoder::<MAX_ENCODED>::new();
+    for &b in &out {
+        if let Ok(Some(f)) = dec.feed_message::<ResponseFrame>(b) {
+            frames.push(f);
+        }
+    }
+    (frames, out)
+}
+
+fn frame_bytes(seq: u16, request: Request) -> Vec<u8> {
+    let mut buf = [0u8; MAX_FRAME];
+    let n = encode_frame(&RequestFrame { seq, request }, &mut buf).unwrap();
+    buf[..n].to_vec()
+}
+
+fn hello() -> Request {
+    Request::Hello {
+        version: PROTOCOL_VERSION,
+        capabilities: 0,
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(256))]
+
+    #[test]
+    fn loop_survives_arbitrary_bytes(bytes in proptest::collection::vec(any::<u8>(), 0..3000)) {
+        let mut core = Box::new(DefaultCoprocessor::new(CellCoord::new(-64, -64)));
+        let delimiters = bytes.iter().filter(|&&b| b == 0).count();
+        let (frames, out) = run(&mut core, bytes);
+        // At most one answer per delimiter, all intact and bounded.
+        let answers = out.iter().filter(|&&b| b == 0).count();
+        prop_assert!(answers <= delimiters);
+        prop_assert_eq!(frames.len(), answers);
+        let mut len = 0;
+        for &b in &out {
+            len += 1;
+            if b == 0 {
+                prop_assert!(len <= MAX_FRAME);
+                len = 0;
+            }
+        }
+        let s = core.stats();
+        prop_assert!(usize::from(s.queue_depth) <= MAX_ENCODED);
+    }
+
+    #[test]
+    fn valid_requests_in_garbage_are_answered_once(
+        garbage in proptest::collection::vec(any::<u8>(), 0..200),
+        cells in proptest::collection::vec((-70i32..70, -70i32..70, any::<[u8; 4]>()), 1..=MAX_BATCH_CELLS),
+    ) {
+        let mut core = Box::new(DefaultCoprocessor::new(CellCoord::new(-64, -64)));
+        let batch = ObservationBatch {
+            cells: cells
+                .iter()
+                .map(|&(x, y, probs)| CellObservation { cell: CellCoord::new(x, y), probs })
+                .collect(),
+        };
+        let mut input = garbage.clone();
+        input.push(0);
+        input.extend(frame_bytes(1, hello()));
+        input.extend(&garbage);
+        input.push(0);
+        input.extend(frame_bytes(2, Request::Observe(batch.clone())));
+        // A retry of the same frame must not be applied again.
+        input.extend(frame_bytes(2, Request::Observe(batch)));
+        let (frames, _) = run(&mut core, input);
+        let acks: Vec<_> = frames.iter().filter(|f| f.ack.is_some()).collect();
+        prop_assert_eq!(acks.len(), 3);
+        prop_assert_eq!(acks[1], acks[2]);
+        let inside = cells.iter().filter(|&&(x, y, _)| (-64..64).contains(&x) && (-64..64).contains(&y)).count();
+        prop_assert_eq!(core.stats().cells_fused as usize, inside);
+        prop_assert_eq!(core.stats().duplicates, 1);
+    }
+}
+
+#[test]
+fn requests_before_hello_are_refused_and_bad_frames_are_nacked() {
+    let mut core = Box::new(DefaultCoprocessor::new(CellCoord::new(0, 0)));
+    let mut input = frame_bytes(5, Request::Stats);
+    let mut bad = frame_bytes(6, hello());
+    bad[2] ^= 0x10;
+    input.extend(bad);
+    input.extend(frame_bytes(7, hello()));
+    input.extend(frame_bytes(
+        8,
+        Request::Tile(TileRequest {
+            x0: 0,
+            y0: 0,
+            w: 3,
+            h: 3,
+        }),
+    ));
+    let (frames, _) = run(&mut core, input);
+    assert_eq!(frames.len(), 4);
+    assert_eq!(frames[0].response, Response::Error(WireError::NoSession));
+    assert_eq!(frames[1].ack, None);
+    assert!(matches!(frames[2].response, Response::Hello { .. }));
+    assert_eq!(frames[3].response, Response::Error(WireError::BadRegion));
+    assert_eq!(core.stats().frames_rejected, 1);
+}
