@@ -124,13 +124,27 @@ const fn build_lut() -> [u8; 256] {
 /// [`resolve_train_id`] for every byte value.
 pub static RESOLVE_LUT: [u8; 256] = build_lut();
 
+/// Branch-free [`resolve_train_id`] (the compiler vectorises it over a slice; a table
+/// lookup per byte does not vectorise and was 4× slower).
+#[inline(always)]
+fn resolve_branchless(f: u8) -> u8 {
+    let walk = ((f & (SourceFlags::EGO.0 | SourceFlags::PEDESTRIAN.0)) != 0) as u8;
+    let drive = (f >> 2) & 1;
+    let obstacle = (f >> 3) & 1;
+    // (walk, drive) -> 2·walk + drive: (1,0) pedestrian 2, (0,1) road 1, (1,1) crossing 3.
+    let base = 2 * walk + drive;
+    // base 0 -> 255 (unknown); obstacle -> 0.
+    let id = base | ((base == 0) as u8).wrapping_neg();
+    id & obstacle.wrapping_sub(1)
+}
+
 /// Resolves a flag image into train ids (`out.len() == flags.len()`).
 pub fn resolve_train_ids(flags: &[u8], out: &mut [u8]) -> Result<(), FootprintError> {
     if flags.len() != out.len() {
         return Err(FootprintError::Raster(RasterError::BufferTooSmall));
     }
     for (o, f) in out.iter_mut().zip(flags) {
-        *o = RESOLVE_LUT[*f as usize];
+        *o = resolve_branchless(*f);
     }
     Ok(())
 }
@@ -138,7 +152,7 @@ pub fn resolve_train_ids(flags: &[u8], out: &mut [u8]) -> Result<(), FootprintEr
 /// Resolves a flag image into train ids in place.
 pub fn resolve_in_place(buf: &mut [u8]) {
     for b in buf {
-        *b = RESOLVE_LUT[*b as usize];
+        *b = resolve_branchless(*b);
     }
 }
 
@@ -627,7 +641,7 @@ pub fn paint_projected(
             let data = &mut *image.data;
             let depth = d.data;
             let (rel, abs) = (1.0 + occ.relative, occ.absolute_m);
-            let mut labelled = 0usize;
+            let mut covered_labelled = 0usize;
             let covered = raster::fill_polygon_spans(&proj.vertices, w, h, |row, x0, x1| {
                 let start = row * w;
                 let (Some(dst), Some(zs)) = (
@@ -636,20 +650,27 @@ pub fn paint_projected(
                 ) else {
                     return;
                 };
-                let mut inv = a * x0 as f32 + b * row as f32 + c;
-                for (px, &zm) in dst.iter_mut().zip(zs) {
+                let inv0 = a * x0 as f32 + b * row as f32 + c;
+                let mut labelled = 0u32;
+                // Branch-free so that it vectorises.
+                // (i32 → f32 converts in SIMD on x86; usize → f32 does not.)
+                // Both slices are the same span, so n == len and no index below can fail
+                // (the compiler drops the bounds checks and vectorises).
+                let n = dst.len().min(zs.len());
+                let (dst, zs) = (&mut dst[..n], &zs[..n]);
+                for i in 0..n {
+                    let (px, zm) = (&mut dst[i], zs[i]);
+                    let inv = inv0 + a * (i as i32) as f32;
                     // Unknown depth (NaN, ≤ 0): nothing is known to hide the footprint.
-                    let visible = !(zm > 0.0) || inv * (zm * rel + abs) >= 1.0;
-                    if visible {
-                        *px |= flags.0;
-                        labelled += 1;
-                    }
-                    inv += a;
+                    let visible = !(zm > 0.0) | (inv * (zm * rel + abs) >= 1.0);
+                    *px |= flags.0 & (visible as u8).wrapping_neg();
+                    labelled += visible as u32;
                 }
+                covered_labelled += labelled as usize;
             })?;
             Ok(QuadOutcome::Drawn {
-                pixels: labelled,
-                occluded: covered.saturating_sub(labelled),
+                pixels: covered_labelled,
+                occluded: covered.saturating_sub(covered_labelled),
             })
         }
     }
@@ -680,6 +701,7 @@ mod tests {
                 assert_eq!(resolve_train_id(bits), 0);
             }
             assert_eq!(RESOLVE_LUT[bits as usize], resolve_train_id(bits));
+            assert_eq!(resolve_branchless(bits), resolve_train_id(bits));
         }
         // Unknown high bits are ignored.
         assert_eq!(resolve_train_id(0xF0), 255);
