@@ -249,50 +249,67 @@ fn reflect(i: isize, n: usize) -> usize {
 }
 
 /// Horizontal pass of one row: `out[x] = round_Q8(Σ w·row[reflect(x+i)])` (Q8 result).
-fn blur_row(row: &[u8], out: &mut [u16], kernel: &GaussianKernel) {
+/// `acc` (≥ `row.len()` elements) is scratch. The interior runs as whole-row slice
+/// operations (one per tap pair), which the compiler vectorises; the ≤ r border cells
+/// on each side go through the reflect function.
+fn blur_row(row: &[u8], out: &mut [u16], acc: &mut [u32], kernel: &GaussianKernel) {
     let n = row.len();
     let r = kernel.radius;
     let w = kernel.weights();
     let tap = |x: usize| -> u32 {
-        let mut acc = 0u32;
+        let mut sum = 0u32;
         for (i, &wi) in w.iter().enumerate() {
             let a = row
                 .get(reflect(x as isize + i as isize, n))
                 .copied()
                 .unwrap_or(0);
             if i == 0 {
-                acc += wi * u32::from(a);
+                sum += wi * u32::from(a);
             } else {
                 let b = row
                     .get(reflect(x as isize - i as isize, n))
                     .copied()
                     .unwrap_or(0);
-                acc += wi * (u32::from(a) + u32::from(b));
+                sum += wi * (u32::from(a) + u32::from(b));
             }
         }
-        acc
+        sum
+    };
+    let (Some(acc), Some(out)) = (acc.get_mut(..n), out.get_mut(..n)) else {
+        return;
     };
     if n > 2 * r {
-        // Borders through the reflect function, interior through sliding windows.
-        for x in (0..r).chain(n - r..n) {
-            if let Some(o) = out.get_mut(x) {
-                *o = ((tap(x) + 128) >> 8) as u16;
+        let w0 = w.first().copied().unwrap_or(0);
+        let inner = n - 2 * r;
+        if let (Some(a), Some(c)) = (acc.get_mut(r..r + inner), row.get(r..r + inner)) {
+            for (a, &c) in a.iter_mut().zip(c.iter()) {
+                *a = w0 * u32::from(c);
             }
         }
-        let w0 = w.first().copied().unwrap_or(0);
-        for (o, win) in out.iter_mut().skip(r).zip(row.windows(2 * r + 1)) {
-            let mut acc = w0 * u32::from(win.get(r).copied().unwrap_or(0));
-            for (i, &wi) in w.iter().enumerate().skip(1) {
-                let a = win.get(r + i).copied().unwrap_or(0);
-                let b = win.get(r - i).copied().unwrap_or(0);
-                acc += wi * (u32::from(a) + u32::from(b));
+        for (i, &wi) in w.iter().enumerate().skip(1) {
+            let (Some(a), Some(p), Some(m)) = (
+                acc.get_mut(r..r + inner),
+                row.get(r + i..r + i + inner),
+                row.get(r - i..r - i + inner),
+            ) else {
+                continue;
+            };
+            for ((a, &p), &m) in a.iter_mut().zip(p.iter()).zip(m.iter()) {
+                *a += wi * (u32::from(p) + u32::from(m));
             }
-            *o = ((acc + 128) >> 8) as u16;
+        }
+        for x in (0..r).chain(n - r..n) {
+            if let Some(a) = acc.get_mut(x) {
+                *a = tap(x);
+            }
         }
     } else {
-        for (x, o) in out.iter_mut().enumerate().take(n) {
-            *o = ((tap(x) + 128) >> 8) as u16;
+        for (x, a) in acc.iter_mut().enumerate() {
+            *a = tap(x);
         }
+    }
+    for (o, &a) in out.iter_mut().zip(acc.iter()) {
+        *o = ((a + 128) >> 8) as u16;
     }
 }
 
@@ -332,20 +349,25 @@ pub fn filter_in_place(
                 .unwrap_or(&[]);
             let slot = (loaded % rows) * width;
             if let Some(dst) = ring.get_mut(slot..slot + width) {
-                blur_row(src, dst, kernel);
+                blur_row(src, dst, acc, kernel);
             }
             loaded += 1;
         }
-        // Vertical pass for output row y.
-        acc.fill(1 << 23); // rounding of the final >> 24
-        for i in -(r as isize)..=(r as isize) {
-            let wi = w.get(i.unsigned_abs()).copied().unwrap_or(0);
+        // Vertical pass for output row y, tap pairs ±i together (symmetric kernel).
+        let ring_row = |i: isize| -> &[u16] {
             let s = reflect(y as isize + i, height);
             let slot = (s % rows) * width;
-            if let Some(src) = ring.get(slot..slot + width) {
-                for (a, &v) in acc.iter_mut().zip(src.iter()) {
-                    *a += wi * u32::from(v);
-                }
+            ring.get(slot..slot + width).unwrap_or(&[])
+        };
+        let w0 = w.first().copied().unwrap_or(0);
+        for (a, &v) in acc.iter_mut().zip(ring_row(0).iter()) {
+            *a = (1 << 23) + w0 * u32::from(v); // 1 << 23: rounding of the final >> 24
+        }
+        for i in 1..=r {
+            let wi = w.get(i).copied().unwrap_or(0);
+            let (p, m) = (ring_row(i as isize), ring_row(-(i as isize)));
+            for ((a, &vp), &vm) in acc.iter_mut().zip(p.iter()).zip(m.iter()) {
+                *a += wi * (u32::from(vp) + u32::from(vm));
             }
         }
         if let Some(out) = cells.get_mut(y * width..(y + 1) * width) {

@@ -24,9 +24,12 @@
 //! recovered by walking back from the goal to any neighbour `p` with
 //! `g[p] + step(p → cur) == g[cur]` — such a neighbour is on an optimal path because every
 //! finite `g` is the cost of a real path, and the cell that last improved `cur` satisfies
-//! it — saving a per-cell parent array. Stale heap entries (a cell whose `g` improved after
-//! the push) are skipped on pop and compacted away when the heap fills; if the heap is
-//! still full the search fails with [`PlanError::OpenListFull`] rather than returning a
+//! it — saving a per-cell parent array. The top bit of a cell's g marks it expanded
+//! (closed), so path costs must stay below 2³¹ − 1 ([`PlanError::CostOverflow`]; a
+//! max-cost diagonal step is 4·10⁵, so that is > 5000 such steps). Stale heap entries (a
+//! cell whose `g` improved after the push) are skipped on pop by that bit and compacted
+//! away when the heap fills; if the heap is still full the search fails with
+//! [`PlanError::OpenListFull`] rather than returning a
 //! wrong answer. For the default coprocessor map (128 × 128) with
 //! `OPEN = `[`DEFAULT_OPEN_CAPACITY`]` = 2048` this is 64 KiB + 16 KiB (random 128 × 128
 //! costmaps need at most ~1000 live entries, see `core/tests/map_plan.rs`). The path goes into a caller's `&mut [CellCoord]` (start first);
@@ -66,6 +69,11 @@ pub const DEFAULT_BASE: u32 = 30;
 pub const DEFAULT_OPEN_CAPACITY: usize = 2048;
 /// Largest accepted `base` (keeps a single step within `u32`).
 pub const MAX_BASE: u32 = 1_000_000;
+
+/// g-cost of a cell not reached yet (real costs stay below it).
+const UNSEEN: u32 = 0x7FFF_FFFF;
+/// Flag bit of an expanded (closed) cell in the g array.
+const CLOSED: u32 = 0x8000_0000;
 
 /// Planner configuration.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -136,7 +144,7 @@ pub enum PlanError {
     },
     /// The open list (heap) capacity was exhausted.
     OpenListFull,
-    /// A path cost exceeded `u32`.
+    /// A path cost reached 2³¹ − 1 (the top bit of a g-cost marks expanded cells).
     CostOverflow,
 }
 
@@ -156,7 +164,7 @@ impl core::fmt::Display for PlanError {
                 write!(f, "planner scratch too small: {needed} cells needed")
             }
             PlanError::OpenListFull => f.write_str("planner open list is full"),
-            PlanError::CostOverflow => f.write_str("path cost exceeds u32"),
+            PlanError::CostOverflow => f.write_str("path cost exceeds 2^31 - 2"),
         }
     }
 }
@@ -255,53 +263,57 @@ struct Heap<'a> {
 
 impl Heap<'_> {
     fn push(&mut self, e: OpenEntry) -> bool {
-        let Some(slot) = self.data.get_mut(self.len) else {
+        if self.len >= self.data.len() {
             return false;
-        };
-        *slot = e;
+        }
+        // Sift the hole up from the end, then drop the entry into it.
         let mut i = self.len;
         self.len += 1;
         while i > 0 {
             let p = (i - 1) / 2;
-            let (Some(&pe), Some(&ie)) = (self.data.get(p), self.data.get(i)) else {
-                break;
-            };
-            if ie.before(&pe) {
-                self.data.swap(p, i);
-                i = p;
-            } else {
+            let Some(&pe) = self.data.get(p) else { break };
+            if !e.before(&pe) {
                 break;
             }
+            if let Some(d) = self.data.get_mut(i) {
+                *d = pe;
+            }
+            i = p;
+        }
+        if let Some(d) = self.data.get_mut(i) {
+            *d = e;
         }
         true
     }
 
-    fn sift_down(&mut self, mut i: usize) {
+    /// Places `e` at hole `i` and sifts it down.
+    fn sift_down_from(&mut self, mut i: usize, e: OpenEntry) {
+        let len = self.len;
         loop {
             let l = 2 * i + 1;
-            if l >= self.len {
+            if l >= len {
                 break;
             }
-            let r = l + 1;
-            let (Some(&le), Some(&ie)) = (self.data.get(l), self.data.get(i)) else {
-                break;
-            };
-            let mut m = l;
-            let mut me = le;
-            if r < self.len {
-                if let Some(&re) = self.data.get(r) {
+            let Some(&le) = self.data.get(l) else { break };
+            let (mut m, mut me) = (l, le);
+            if l + 1 < len {
+                if let Some(&re) = self.data.get(l + 1) {
                     if re.before(&le) {
-                        m = r;
+                        m = l + 1;
                         me = re;
                     }
                 }
             }
-            if me.before(&ie) {
-                self.data.swap(i, m);
-                i = m;
-            } else {
+            if !me.before(&e) {
                 break;
             }
+            if let Some(d) = self.data.get_mut(i) {
+                *d = me;
+            }
+            i = m;
+        }
+        if let Some(d) = self.data.get_mut(i) {
+            *d = e;
         }
     }
 
@@ -311,8 +323,10 @@ impl Heap<'_> {
         }
         let top = self.data.first().copied()?;
         self.len -= 1;
-        self.data.swap(0, self.len);
-        self.sift_down(0);
+        if self.len > 0 {
+            let last = self.data.get(self.len).copied()?;
+            self.sift_down_from(0, last);
+        }
         Some(top)
     }
 
@@ -330,7 +344,9 @@ impl Heap<'_> {
         }
         self.len = w;
         for i in (0..self.len / 2).rev() {
-            self.sift_down(i);
+            if let Some(&e) = self.data.get(i) {
+                self.sift_down_from(i, e);
+            }
         }
     }
 }
@@ -412,7 +428,7 @@ pub fn plan(
         .g
         .get_mut(..n)
         .ok_or(PlanError::ScratchTooSmall { needed: n })?;
-    g.fill(u32::MAX);
+    g.fill(UNSEEN);
     let mut heap = Heap {
         data: &mut *scratch.open,
         len: 0,
@@ -435,39 +451,104 @@ pub fn plan(
     let mut expanded = 0u32;
     let mut max_open = 1u32;
     let mut found = false;
+    // Step costs into a cell of each cost, straight and diagonal (one multiply saved per
+    // relaxation; 2 KiB on the stack).
+    let mut steps = [(0u32, 0u32); 256];
+    for (c, st) in steps.iter_mut().enumerate() {
+        *st = (
+            config.step_cost(c as u8, false),
+            config.step_cost(c as u8, true),
+        );
+    }
     while let Some(e) = heap.pop() {
         let idx = e.idx();
-        let gcur = g.get(idx).copied().unwrap_or(u32::MAX);
-        if e.f() != gcur.saturating_add(hfn(idx % w, idx / w)?) {
-            continue; // stale: improved after this push
+        let Some(gslot) = g.get_mut(idx) else {
+            continue;
+        };
+        let gcur = *gslot;
+        if gcur & CLOSED != 0 {
+            continue; // stale: this cell was expanded with a smaller g already
         }
+        *gslot = gcur | CLOSED;
         if idx == g_idx {
             found = true;
             break;
         }
         expanded = expanded.saturating_add(1);
         let (x, y) = (idx % w, idx / w);
-        for mv in MOVES {
-            let Some((nx, ny, c)) = neighbour(cells, w, h, x, y, mv) else {
-                continue;
-            };
-            let ni = ny * w + nx;
-            let ng = gcur
-                .checked_add(config.step_cost(c, mv.2))
-                .filter(|&v| v != u32::MAX)
-                .ok_or(PlanError::CostOverflow)?;
+        let has_w = x > 0;
+        let has_e = x + 1 < w;
+        let has_n = y > 0;
+        let has_s = y + 1 < h;
+        let cost_at = |i: usize| cells.get(i).copied().unwrap_or(u8::MAX);
+        let ce = if has_e { cost_at(idx + 1) } else { u8::MAX };
+        let cw = if has_w { cost_at(idx - 1) } else { u8::MAX };
+        let cs = if has_s { cost_at(idx + w) } else { u8::MAX };
+        let cn = if has_n { cost_at(idx - w) } else { u8::MAX };
+        let (pe, pw, ps, pn) = (passable(ce), passable(cw), passable(cs), passable(cn));
+        // (neighbour index, x, y, cost, diagonal)
+        let mut cand = [(0usize, 0usize, 0usize, u8::MAX, false); 8];
+        let mut nc = 0usize;
+        let mut add = |i: usize, nx: usize, ny: usize, c: u8, d: bool| {
+            if passable(c) {
+                if let Some(slot) = cand.get_mut(nc) {
+                    *slot = (i, nx, ny, c, d);
+                    nc += 1;
+                }
+            }
+        };
+        if pe {
+            add(idx + 1, x + 1, y, ce, false);
+        }
+        if pw {
+            add(idx - 1, x - 1, y, cw, false);
+        }
+        if ps {
+            add(idx + w, x, y + 1, cs, false);
+        }
+        if pn {
+            add(idx - w, x, y - 1, cn, false);
+        }
+        if pe && ps {
+            add(idx + w + 1, x + 1, y + 1, cost_at(idx + w + 1), true);
+        }
+        if pe && pn {
+            add(idx - w + 1, x + 1, y - 1, cost_at(idx - w + 1), true);
+        }
+        if pw && ps {
+            add(idx + w - 1, x - 1, y + 1, cost_at(idx + w - 1), true);
+        }
+        if pw && pn {
+            add(idx - w - 1, x - 1, y - 1, cost_at(idx - w - 1), true);
+        }
+        for &(ni, nx, ny, c, diagonal) in cand.iter().take(nc) {
             let Some(gn) = g.get_mut(ni) else { continue };
+            if *gn & CLOSED != 0 {
+                continue;
+            }
+            let st = steps
+                .get(usize::from(c))
+                .copied()
+                .unwrap_or((u32::MAX, u32::MAX));
+            let ng = gcur.saturating_add(if diagonal { st.1 } else { st.0 });
+            if ng >= UNSEEN {
+                return Err(PlanError::CostOverflow);
+            }
             if ng < *gn {
                 *gn = ng;
                 let hn = hfn(nx, ny)?;
                 let f = ng.checked_add(hn).ok_or(PlanError::CostOverflow)?;
                 let entry = OpenEntry::new(f, ni as u32);
                 if !heap.push(entry) {
+                    // Compact: keep only the live entry of each open cell.
                     let gv: &[u32] = g;
                     heap.retain(|e| {
                         let i = e.idx();
                         let hi = hfn(i % w, i / w).unwrap_or(u32::MAX);
-                        gv.get(i).map(|&gi| gi.saturating_add(hi)) == Some(e.f())
+                        match gv.get(i) {
+                            Some(&gi) if gi & CLOSED == 0 => gi.checked_add(hi) == Some(e.f()),
+                            _ => false,
+                        }
                     });
                     if !heap.push(entry) {
                         return Err(PlanError::OpenListFull);
@@ -480,7 +561,11 @@ pub fn plan(
     if !found {
         return Err(PlanError::NoPath);
     }
-    let total = g.get(g_idx).copied().unwrap_or(u32::MAX);
+    let gval = |i: usize| -> Option<u32> {
+        let v = g.get(i).copied()? & !CLOSED;
+        (v != UNSEEN).then_some(v)
+    };
+    let total = gval(g_idx).ok_or(PlanError::NoPath)?;
 
     // Walk back from the goal along g-equalities, writing goal → start.
     let mut len = 0usize;
@@ -496,17 +581,18 @@ pub fn plan(
         if len > n {
             return Err(PlanError::NoPath); // unreachable: g strictly decreases
         }
-        let gcur = g.get(y * w + x).copied().unwrap_or(u32::MAX);
+        let gcur = gval(y * w + x).ok_or(PlanError::NoPath)?;
         let c = cells.get(y * w + x).copied().unwrap_or(u8::MAX);
         let mut prev = None;
         for mv in MOVES {
             let Some((px, py, _)) = neighbour(cells, w, h, x, y, mv) else {
                 continue;
             };
-            let gp = g.get(py * w + px).copied().unwrap_or(u32::MAX);
-            if gp != u32::MAX && gp.checked_add(config.step_cost(c, mv.2)) == Some(gcur) {
-                prev = Some((px, py));
-                break;
+            if let Some(gp) = gval(py * w + px) {
+                if gp.checked_add(config.step_cost(c, mv.2)) == Some(gcur) {
+                    prev = Some((px, py));
+                    break;
+                }
             }
         }
         match prev {

@@ -1,0 +1,390 @@
+//! Map benchmarks (issue "Core II"): fusion, A*, smoothing, each against a reference
+//! measured the same way. Run: `cargo bench -p trackletmapper-core --bench map`.
+//!
+//! (a) fusing a batch of 20,000 cell observations into a 128 × 128 × 4 grid (class
+//!     updates/s) vs a straightforward f64 implementation of the paper's rule;
+//! (b) A* on 512 × 512 random costmaps vs `pathfinding::astar` on the same maps and costs
+//!     (identical cost asserted before timing);
+//! (c) smoothing a 512 × 512 costmap vs `scipy.ndimage.gaussian_filter`, timed by
+//!     `scripts/reference/bench_gaussian_scipy.py` in the same run (ratio printed).
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::hint::black_box;
+use std::time::Instant;
+
+use criterion::{criterion_group, criterion_main, BatchSize, Criterion, Throughput};
+use trackletmapper_core::costmap::{filter_in_place, smooth_in_place, CostView, GaussianKernel};
+use trackletmapper_core::grid::{CellCoord, GridConfig, LogOddsGrid, Observation};
+use trackletmapper_core::plan::{plan, OpenEntry, PlanConfig, ScratchMut};
+use trackletmapper_core::quant;
+
+struct Rng(u64);
+impl Rng {
+    fn next(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+    fn below(&mut self, n: u64) -> u64 {
+        self.next() % n
+    }
+    fn unit(&mut self) -> f64 {
+        (self.next() >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+const K: usize = 4;
+const BATCH: usize = 20_000;
+
+/// The paper's rule as one would write it directly: f64 log-odds, `ln(p/(1-p)) - h0`
+/// per class per observation, clamped, dense storage.
+struct F64Grid {
+    origin: CellCoord,
+    w: usize,
+    h: usize,
+    h0: f64,
+    lo: f64,
+    hi: f64,
+    cells: Vec<[f64; K]>,
+    counts: Vec<u32>,
+}
+
+impl F64Grid {
+    fn new(origin: CellCoord, w: usize, h: usize) -> Self {
+        let h0 = (1.0f64 / 3.0).ln();
+        F64Grid {
+            origin,
+            w,
+            h,
+            h0,
+            lo: h0 - 6.0,
+            hi: h0 + 6.0,
+            cells: vec![[h0; K]; w * h],
+            counts: vec![0; w * h],
+        }
+    }
+    fn fuse(&mut self, cell: CellCoord, p: &[f64; K]) {
+        let dx = cell.x - self.origin.x;
+        let dy = cell.y - self.origin.y;
+        if dx < 0 || dy < 0 || dx as usize >= self.w || dy as usize >= self.h {
+            return;
+        }
+        let i = (cell.y.rem_euclid(self.h as i32) as usize) * self.w
+            + cell.x.rem_euclid(self.w as i32) as usize;
+        let hv = &mut self.cells[i];
+        for k in 0..K {
+            let l = (p[k] / (1.0 - p[k])).ln();
+            hv[k] = (hv[k] + (l - self.h0)).clamp(self.lo, self.hi);
+        }
+        self.counts[i] += 1;
+    }
+}
+
+fn bench_fusion(c: &mut Criterion) {
+    let mut rng = Rng(1);
+    let origin = CellCoord::new(-64, -64);
+    let mut obs = Vec::with_capacity(BATCH);
+    let mut probs = Vec::with_capacity(BATCH);
+    for _ in 0..BATCH {
+        let cell = CellCoord::new(
+            origin.x + rng.below(128) as i32,
+            origin.y + rng.below(128) as i32,
+        );
+        let top = rng.below(K as u64) as usize;
+        let conf = 0.4 + 0.55 * rng.unit();
+        let p: [f64; K] = std::array::from_fn(|k| if k == top { conf } else { (1.0 - conf) / 3.0 });
+        probs.push((cell, p));
+        obs.push(Observation {
+            cell,
+            codes: quant::quantize_distribution::<K>(&p.map(|v| v as f32)),
+        });
+    }
+    let mut group = c.benchmark_group("fusion_20k_observations");
+    group.throughput(Throughput::Elements((BATCH * K) as u64)); // class updates
+    group.sample_size(30);
+    let mut grid: Box<LogOddsGrid<128, 128, K>> =
+        Box::new(LogOddsGrid::new(origin, GridConfig::DEFAULT));
+    group.bench_function("core_i8_fixed_point", |b| {
+        b.iter(|| {
+            let stats = grid.fuse_batch(black_box(&obs));
+            black_box(stats)
+        })
+    });
+    let mut reference = F64Grid::new(origin, 128, 128);
+    group.bench_function("reference_f64_paper_rule", |b| {
+        b.iter(|| {
+            for (cell, p) in black_box(&probs) {
+                reference.fuse(*cell, p);
+            }
+            black_box(reference.counts[0])
+        })
+    });
+    group.finish();
+}
+
+/// A 512 × 512 "city": class-like Voronoi regions (sidewalk, crossing, road, unknown),
+/// obstacle blobs and specks, smoothed like the real costmap.
+fn city_costmap(seed: u64, w: usize, h: usize) -> Vec<u8> {
+    let mut rng = Rng(seed);
+    let n = 600;
+    let seeds: Vec<(i64, i64, u8)> = (0..n)
+        .map(|_| {
+            let cost = [5u8, 5, 10, 10, 150, 150, 150, 200, 200, 254][rng.below(10) as usize];
+            (rng.below(w as u64) as i64, rng.below(h as u64) as i64, cost)
+        })
+        .collect();
+    let mut cells = vec![0u8; w * h];
+    for y in 0..h as i64 {
+        for x in 0..w as i64 {
+            let mut best = (i64::MAX, 0u8);
+            for s in &seeds {
+                let d = (s.0 - x).pow(2) + (s.1 - y).pow(2);
+                if d < best.0 {
+                    best = (d, s.2);
+                }
+            }
+            cells[(y as usize) * w + x as usize] = best.1;
+        }
+    }
+    for c in cells.iter_mut() {
+        if rng.unit() < 0.03 {
+            *c = 254;
+        }
+    }
+    let kernel = GaussianKernel::new(1.5, 4.0).unwrap();
+    let mut ring = vec![0u16; 17 * w];
+    let mut acc = vec![0u32; w];
+    smooth_in_place(&mut cells, w, h, &kernel, &mut ring, &mut acc).unwrap();
+    cells
+}
+
+fn passable(c: u8) -> bool {
+    c < 253
+}
+
+fn successors(
+    cells: &[u8],
+    w: usize,
+    h: usize,
+    base: u64,
+    (x, y): (usize, usize),
+) -> Vec<((usize, usize), u64)> {
+    let mut out = Vec::with_capacity(8);
+    for (dx, dy) in [
+        (1i64, 0i64),
+        (-1, 0),
+        (0, 1),
+        (0, -1),
+        (1, 1),
+        (1, -1),
+        (-1, 1),
+        (-1, -1),
+    ] {
+        let (nx, ny) = (x as i64 + dx, y as i64 + dy);
+        if nx < 0 || ny < 0 || nx >= w as i64 || ny >= h as i64 {
+            continue;
+        }
+        let (nx, ny) = (nx as usize, ny as usize);
+        let c = cells[ny * w + nx];
+        if !passable(c) {
+            continue;
+        }
+        let diagonal = dx != 0 && dy != 0;
+        if diagonal && (!passable(cells[y * w + nx]) || !passable(cells[ny * w + x])) {
+            continue;
+        }
+        out.push((
+            (nx, ny),
+            if diagonal { 1414 } else { 1000 } * (base + u64::from(c)),
+        ));
+    }
+    out
+}
+
+fn octile(base: u64, (x, y): (usize, usize), (gx, gy): (usize, usize)) -> u64 {
+    let (dx, dy) = (x.abs_diff(gx) as u64, y.abs_diff(gy) as u64);
+    let (mx, mn) = (dx.max(dy), dx.min(dy));
+    base * (1000 * (mx - mn) + 1414 * mn)
+}
+
+fn bench_astar(c: &mut Criterion) {
+    let (w, h) = (512usize, 512usize);
+    let cfg = PlanConfig::DEFAULT;
+    let base = u64::from(cfg.base());
+    let mut g = vec![0u32; w * h];
+    let mut open = vec![OpenEntry::EMPTY; w * h];
+    let mut path = vec![CellCoord::default(); w * h];
+    let queries = [
+        ((3usize, 3usize), (508usize, 505usize)),
+        ((2, 500), (500, 10)),
+        ((10, 256), (501, 250)),
+    ];
+    let mut maps = Vec::new();
+    let mut seed = 100u64;
+    while maps.len() < queries.len() {
+        let mut cells = city_costmap(seed, w, h);
+        seed += 1;
+        let (s, t) = queries[maps.len()];
+        cells[s.1 * w + s.0] = 5;
+        cells[t.1 * w + t.0] = 5;
+        let view = CostView::new(CellCoord::new(0, 0), w, h, &cells).unwrap();
+        let reachable = plan(
+            &view,
+            CellCoord::new(s.0 as i32, s.1 as i32),
+            CellCoord::new(t.0 as i32, t.1 as i32),
+            &cfg,
+            &mut ScratchMut::new(&mut g, &mut open),
+            &mut path,
+        )
+        .is_ok();
+        if reachable {
+            maps.push((cells, s, t));
+        }
+    }
+    // Identical cost first.
+    for (cells, s, t) in &maps {
+        let view = CostView::new(CellCoord::new(0, 0), w, h, cells).unwrap();
+        let ours = plan(
+            &view,
+            CellCoord::new(s.0 as i32, s.1 as i32),
+            CellCoord::new(t.0 as i32, t.1 as i32),
+            &cfg,
+            &mut ScratchMut::new(&mut g, &mut open),
+            &mut path,
+        )
+        .unwrap();
+        let reference = pathfinding::prelude::astar(
+            s,
+            |&n| successors(cells, w, h, base, n),
+            |&n| octile(base, n, *t),
+            |n| n == t,
+        )
+        .unwrap();
+        assert_eq!(u64::from(ours.cost), reference.1);
+        println!(
+            "A* 512x512: cost {} (= pathfinding::astar), {} cells, {} expanded, max open {}",
+            ours.cost, ours.len, ours.expanded, ours.max_open
+        );
+    }
+    let mut group = c.benchmark_group("astar_512x512");
+    group.sample_size(10);
+    group.bench_function("core_astar", |b| {
+        b.iter(|| {
+            let mut total = 0u64;
+            for (cells, s, t) in &maps {
+                let view = CostView::new(CellCoord::new(0, 0), w, h, cells).unwrap();
+                let out = plan(
+                    &view,
+                    CellCoord::new(s.0 as i32, s.1 as i32),
+                    CellCoord::new(t.0 as i32, t.1 as i32),
+                    &cfg,
+                    &mut ScratchMut::new(&mut g, &mut open),
+                    &mut path,
+                )
+                .unwrap();
+                total += u64::from(out.cost);
+            }
+            black_box(total)
+        })
+    });
+    group.bench_function("pathfinding_astar", |b| {
+        b.iter(|| {
+            let mut total = 0u64;
+            for (cells, s, t) in &maps {
+                let r = pathfinding::prelude::astar(
+                    s,
+                    |&n| successors(cells, w, h, base, n),
+                    |&n| octile(base, n, *t),
+                    |n| n == t,
+                )
+                .unwrap();
+                total += r.1;
+            }
+            black_box(total)
+        })
+    });
+    group.finish();
+}
+
+fn python() -> Option<std::path::PathBuf> {
+    if let Ok(p) = std::env::var("TRACKLETMAPPER_PYTHON") {
+        return Some(p.into());
+    }
+    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../.venv/bin/python");
+    p.exists().then_some(p)
+}
+
+fn bench_smoothing(c: &mut Criterion) {
+    let (w, h) = (512usize, 512usize);
+    let mut rng = Rng(5);
+    let field: Vec<u8> = (0..w * h).map(|_| rng.below(256) as u8).collect();
+    let kernel = GaussianKernel::new(2.0, 4.0).unwrap();
+    let mut ring = vec![0u16; 17 * w];
+    let mut acc = vec![0u32; w];
+    let mut group = c.benchmark_group("smoothing_512x512_sigma2_truncate4");
+    group.sample_size(30);
+    group.bench_function("core_q16_blur", |b| {
+        b.iter_batched_ref(
+            || field.clone(),
+            |cells| filter_in_place(cells, w, h, &kernel, &mut ring, &mut acc, false).unwrap(),
+            BatchSize::SmallInput,
+        )
+    });
+    group.finish();
+
+    // scipy, timed by its own script the same way as ours below (median of N calls).
+    let runs = 50;
+    let mut times = Vec::with_capacity(runs);
+    for _ in 0..runs {
+        let mut cells = field.clone();
+        let t0 = Instant::now();
+        filter_in_place(&mut cells, w, h, &kernel, &mut ring, &mut acc, false).unwrap();
+        times.push(t0.elapsed().as_secs_f64());
+        black_box(&cells);
+    }
+    times.sort_by(f64::total_cmp);
+    let ours = times[runs / 2];
+    let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../scripts/reference/bench_gaussian_scipy.py");
+    match python() {
+        Some(py) => {
+            let out = std::process::Command::new(py)
+                .arg(script)
+                .args(["512", "512", "2.0", "4.0", &runs.to_string()])
+                .output();
+            match out {
+                Ok(o) if o.status.success() => {
+                    let text = String::from_utf8_lossy(&o.stdout);
+                    for line in text.lines() {
+                        // "scipy <dtype> median_s <t>"
+                        let parts: Vec<&str> = line.split_whitespace().collect();
+                        if parts.len() == 4 && parts[0] == "scipy" {
+                            let t: f64 = parts[3].parse().unwrap_or(f64::NAN);
+                            println!(
+                                "smoothing 512x512: core {:.3} ms, scipy ({}) {:.3} ms, ratio scipy/core = {:.2}x",
+                                ours * 1e3,
+                                parts[1],
+                                t * 1e3,
+                                t / ours
+                            );
+                        }
+                    }
+                }
+                Ok(o) => println!(
+                    "scipy script failed: {}",
+                    String::from_utf8_lossy(&o.stderr)
+                ),
+                Err(e) => println!("could not run python: {e}"),
+            }
+        }
+        None => println!(
+            "no python venv found (set TRACKLETMAPPER_PYTHON); core median {:.3} ms",
+            ours * 1e3
+        ),
+    }
+}
+
+criterion_group!(benches, bench_fusion, bench_astar, bench_smoothing);
+criterion_main!(benches);
