@@ -9,4 +9,5 @@
 //! footprints, log-odds fusion, costmap, A*) lives in [`trackletmapper_core`]; this crate
 //! re-centres georeferenced data in f64 before handing f32 to it.
 
+pub mod coproc;
 pub mod fsutil;

@@ -4,6 +4,7 @@
 use clap::{Parser, Subcommand};
 
 mod classes;
+mod coproc;
 
 /// Ground-surface labelling from traffic-participant trajectories (TrackletMapper).
 ///
@@ -20,12 +21,15 @@ pub struct Cli {
 enum Command {
     /// Print the surface classes: train ids, colours, loss weights.
     Classes,
+    /// Stream observations to a map coprocessor (board or QEMU), request plans, check them.
+    Coproc(coproc::CoprocArgs),
 }
 
 impl Cli {
     pub fn run(self) -> anyhow::Result<()> {
         match self.command {
             Command::Classes => classes::run(),
+            Command::Coproc(args) => coproc::run(args),
         }
     }
 }

@@ -1,0 +1,113 @@
+//! `trackletmapper coproc`: stream the built-in scenario to a map coprocessor and check it.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use anyhow::{bail, Context};
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use trackletmapper::coproc::scenario::ScenarioConfig;
+use trackletmapper::coproc::{run_session, CoprocClient, LinkConfig, SessionOptions};
+
+/// Stream observations to a map coprocessor, request plans, check every answer.
+///
+/// Start a board first: the host-native one (`cargo run -p trackletmapper-firmware
+/// --features std --bin trackletmapper-board -- --port 7878`) or the Cortex-M4 firmware
+/// under QEMU (`qemu-system-arm -cpu cortex-m4 -machine mps2-an386 -nographic -monitor
+/// none -serial tcp:127.0.0.1:7878,server=on,wait=on,nodelay=on -kernel FW`). The built-in
+/// scripted street scene (road, sidewalks, zebra crossing, obstacles) is observed along a
+/// robot path and streamed frame by frame; every plan and the final map are recomputed on
+/// the host with the core and must be identical.
+#[derive(Debug, Args)]
+pub struct CoprocArgs {
+    /// Address of the coprocessor's UART bridge.
+    #[arg(long, value_name = "HOST:PORT")]
+    connect: SocketAddr,
+    /// Cells of robot travel between frames (more = fewer frames).
+    #[arg(long, default_value_t = 2)]
+    stride: usize,
+    /// Observation radius in cells (0.2 m cells).
+    #[arg(long, default_value_t = 10)]
+    radius: i32,
+    /// Scenario seed (observation noise).
+    #[arg(long, default_value_t = 7)]
+    seed: u64,
+    /// Plan every N frames (0: only after the last frame).
+    #[arg(long, default_value_t = 40)]
+    plan_every: usize,
+    /// Answer timeout before a retransmission, in milliseconds.
+    #[arg(long, default_value_t = 60)]
+    timeout_ms: u64,
+    /// Timeout for plan requests, in milliseconds.
+    #[arg(long, default_value_t = 3000)]
+    plan_timeout_ms: u64,
+    /// Write the session report as JSON here (atomically).
+    #[arg(long, value_name = "FILE")]
+    json: Option<PathBuf>,
+}
+
+pub fn run(args: CoprocArgs) -> anyhow::Result<()> {
+    let config = LinkConfig {
+        timeout: Duration::from_millis(args.timeout_ms),
+        plan_timeout: Duration::from_millis(args.plan_timeout_ms),
+        ..LinkConfig::default()
+    };
+    let mut client = CoprocClient::connect(args.connect, config)
+        .with_context(|| format!("connecting to {}", args.connect))?;
+    let options = SessionOptions {
+        scenario: ScenarioConfig {
+            stride: args.stride,
+            radius: args.radius,
+            seed: args.seed,
+            ..ScenarioConfig::default()
+        },
+        plan_every: args.plan_every,
+        ..SessionOptions::default()
+    };
+    let bar = ProgressBar::new(0);
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} streaming frames {pos}/{len} [{elapsed_precise}]")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let report = {
+        let bar_p = bar.clone();
+        let mut progress = move |done: usize, total: usize| {
+            bar_p.set_length(total as u64);
+            bar_p.set_position(done as u64);
+        };
+        let bar_l = bar.clone();
+        let mut log = move |line: String| {
+            if bar_l.is_hidden() {
+                println!("{line}");
+            } else {
+                bar_l.println(line);
+            }
+        };
+        run_session(&mut client, &options, &mut progress, &mut log)?
+    };
+    bar.finish_and_clear();
+    let l = report.link;
+    println!(
+        "streamed {} frames, {} observations in {} batches in {:.2} s",
+        report.frames,
+        report.observations,
+        report.batches,
+        report.elapsed_ms as f64 / 1000.0
+    );
+    println!(
+        "link: {} requests, {} frames sent ({} retransmissions: {} timeouts, {} NAKs, {} corrupted answers), {} stale answers, {} bytes sent, {} received",
+        l.requests, l.frames_sent, l.retransmissions, l.timeouts, l.naks, l.rx_rejected, l.stale,
+        l.bytes_sent, l.bytes_received
+    );
+    if let Some(path) = &args.json {
+        let json = serde_json::to_vec_pretty(&report).context("serialising the report")?;
+        trackletmapper::fsutil::write_bytes_atomic(path, &json)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    if !report.all_equal() {
+        bail!("the coprocessor's map or plans differ from the host's (see above)");
+    }
+    println!("all plans and the map are identical to the host's computation");
+    Ok(())
+}

@@ -1,0 +1,385 @@
+//! # coproc — the map-coprocessor client
+//!
+//! Streams semantic ground observations to a map coprocessor (the host-native board of
+//! `trackletmapper-firmware` or the Cortex-M4 firmware under QEMU) over the core's wire
+//! protocol, asks it for plans, and checks every answer against the host's own
+//! computation with the core ([`mirror::Mirror`]): same map (region digest), same path,
+//! same cost.
+//!
+//! * [`client`]: the link (TCP), stop-and-wait retries, exactly-once requests, counters.
+//! * [`scenario`]: the built-in scripted street scene (until recordings exist).
+//! * [`mirror`]: the host-side reference computation.
+//! * [`run_session`]: the whole exchange, as `trackletmapper coproc` runs it.
+
+pub mod client;
+pub mod mirror;
+pub mod scenario;
+
+use std::time::Instant;
+
+use trackletmapper_core::grid::CellCoord;
+use trackletmapper_core::wire::profile::{MAP_H, MAP_W};
+use trackletmapper_core::wire::{
+    apply_move, CellObservation, ObservationBatch, PlanStatus, Region, Request, Response, Stats,
+    TileRequest, MAX_BATCH_CELLS, MAX_PATH_CHUNK, MAX_TILE_CELLS, PROTOCOL_VERSION,
+};
+
+use client::response_name;
+pub use client::{CoprocClient, CoprocError, LinkConfig, LinkStats};
+use mirror::Mirror;
+use scenario::ScenarioConfig;
+
+/// What a session does.
+#[derive(Clone, Copy, Debug)]
+pub struct SessionOptions {
+    pub scenario: ScenarioConfig,
+    /// Plan every this many frames (and after the last one); 0 = only at the end.
+    pub plan_every: usize,
+    /// Read back this many tiles of observed cells and compare them cell by cell.
+    pub tiles: usize,
+    /// Window re-centring margin (cells from the centre).
+    pub margin: i32,
+}
+
+impl Default for SessionOptions {
+    fn default() -> Self {
+        SessionOptions {
+            scenario: ScenarioConfig::default(),
+            plan_every: 40,
+            tiles: 8,
+            margin: 24,
+        }
+    }
+}
+
+/// One plan request, as answered and as recomputed on the host.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct PlanCheck {
+    pub start: (i32, i32),
+    pub goal: (i32, i32),
+    pub status: String,
+    pub cost: u32,
+    pub len: usize,
+    pub host_status: String,
+    pub host_cost: u32,
+    pub host_len: usize,
+    /// Path, cost and status identical.
+    pub equal: bool,
+    /// Plan request round trip (request sent → summary received), microseconds.
+    pub rtt_us: u64,
+    /// Whole plan including the path chunks, microseconds.
+    pub total_us: u64,
+}
+
+/// Everything a session observed.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct SessionReport {
+    pub frames: usize,
+    pub observations: usize,
+    pub batches: usize,
+    pub plans: Vec<PlanCheck>,
+    pub digest_coproc: u32,
+    pub digest_host: u32,
+    pub digest_cells: u32,
+    pub digest_observed: u32,
+    pub map_equal: bool,
+    pub tiles_checked: usize,
+    pub tiles_equal: bool,
+    pub link: LinkStats,
+    #[serde(skip)]
+    pub coproc_stats: Stats,
+    pub coproc_frames_ok: u32,
+    pub coproc_frames_rejected: u32,
+    pub coproc_duplicates: u32,
+    /// (peak stack bytes, stack size) if the firmware measures it.
+    pub stack: Option<(u32, u32)>,
+    pub elapsed_ms: u64,
+}
+
+impl SessionReport {
+    /// True if every check passed (map and every plan equal to the host's).
+    pub fn all_equal(&self) -> bool {
+        self.map_equal && self.tiles_equal && self.plans.iter().all(|p| p.equal)
+    }
+}
+
+fn unexpected(request: &'static str, r: &Response) -> CoprocError {
+    CoprocError::Unexpected {
+        request,
+        got: response_name(r),
+    }
+}
+
+/// A goal for a plan from `robot`: across the road, ahead, clamped into the window.
+fn goal_for(robot: CellCoord, origin: CellCoord) -> CellCoord {
+    let g = if robot.y < 64 {
+        CellCoord::new(robot.x + 24, 80)
+    } else {
+        CellCoord::new(robot.x - 30, 48)
+    };
+    CellCoord::new(
+        g.x.clamp(origin.x + 1, origin.x + MAP_W as i32 - 2),
+        g.y.clamp(origin.y + 1, origin.y + MAP_H as i32 - 2),
+    )
+}
+
+/// Requests a plan, fetches its path and checks it against the mirror.
+pub fn plan_and_check(
+    client: &mut CoprocClient,
+    mirror: &mut Mirror,
+    start: CellCoord,
+    goal: CellCoord,
+) -> Result<PlanCheck, CoprocError> {
+    let t0 = Instant::now();
+    let summary = match client.call(Request::Plan {
+        start: Some(start),
+        goal,
+    })? {
+        Response::Plan(s) => s,
+        r => return Err(unexpected("plan", &r)),
+    };
+    let rtt = client.last_rtt;
+    let mut path = Vec::with_capacity(usize::from(summary.len));
+    if summary.status == PlanStatus::Found {
+        path.push(summary.start);
+        let moves = usize::from(summary.len).saturating_sub(1);
+        let mut offset = 0usize;
+        while offset < moves {
+            let chunk = match client.call(Request::PathChunk {
+                plan_id: summary.plan_id,
+                offset: offset as u16,
+            })? {
+                Response::PathChunk(c) => c,
+                r => return Err(unexpected("path-chunk", &r)),
+            };
+            if chunk.moves.is_empty() || usize::from(chunk.offset) != offset {
+                return Err(CoprocError::Unexpected {
+                    request: "path-chunk",
+                    got: "empty or misplaced chunk",
+                });
+            }
+            for &m in &chunk.moves {
+                let last = *path.last().unwrap_or(&summary.start);
+                match apply_move(last, m) {
+                    Some(c) => path.push(c),
+                    None => {
+                        return Err(CoprocError::Unexpected {
+                            request: "path-chunk",
+                            got: "invalid move code",
+                        })
+                    }
+                }
+            }
+            offset += chunk.moves.len().min(MAX_PATH_CHUNK);
+        }
+    }
+    let total = t0.elapsed();
+    let host = mirror.plan(start, goal);
+    let equal = host.status == summary.status && host.cost == summary.cost && host.path == path;
+    Ok(PlanCheck {
+        start: (start.x, start.y),
+        goal: (goal.x, goal.y),
+        status: format!("{:?}", summary.status),
+        cost: summary.cost,
+        len: path.len(),
+        host_status: format!("{:?}", host.status),
+        host_cost: host.cost,
+        host_len: host.path.len(),
+        equal,
+        rtt_us: rtt.as_micros() as u64,
+        total_us: total.as_micros() as u64,
+    })
+}
+
+/// Runs the built-in scenario against a connected coprocessor. `progress(done, total)`
+/// is called after every frame; `log` receives one line per notable reply.
+pub fn run_session(
+    client: &mut CoprocClient,
+    options: &SessionOptions,
+    progress: &mut dyn FnMut(usize, usize),
+    log: &mut dyn FnMut(String),
+) -> Result<SessionReport, CoprocError> {
+    let t0 = Instant::now();
+    match client.call(Request::Hello {
+        version: PROTOCOL_VERSION,
+        capabilities: 0,
+    })? {
+        Response::Hello {
+            version,
+            capabilities,
+            width,
+            height,
+            classes,
+            max_path,
+            ..
+        } => log(format!(
+            "hello: protocol v{version}, capabilities {capabilities:#06b}, map {width}x{height}x{classes}, paths up to {max_path} cells"
+        )),
+        r => return Err(unexpected("hello", &r)),
+    }
+    let frames = scenario::frames(&options.scenario);
+    let first = frames.first().map(|f| f.robot).unwrap_or_default();
+    let mut origin = CellCoord::new(first.x - MAP_W as i32 / 2, first.y - MAP_H as i32 / 2);
+    client.call(Request::Reset)?;
+    client.call(Request::SetOrigin { origin })?;
+    let mut mirror = Mirror::new(origin);
+    let mut report = SessionReport {
+        frames: frames.len(),
+        observations: 0,
+        batches: 0,
+        plans: Vec::new(),
+        digest_coproc: 0,
+        digest_host: 0,
+        digest_cells: 0,
+        digest_observed: 0,
+        map_equal: false,
+        tiles_checked: 0,
+        tiles_equal: true,
+        link: LinkStats::default(),
+        coproc_stats: Stats::default(),
+        coproc_frames_ok: 0,
+        coproc_frames_rejected: 0,
+        coproc_duplicates: 0,
+        stack: None,
+        elapsed_ms: 0,
+    };
+    let mut observed_cells: Vec<CellCoord> = Vec::new();
+    for (i, frame) in frames.iter().enumerate() {
+        if let Some(o) = scenario::follow(
+            origin,
+            frame.robot,
+            MAP_W as i32,
+            MAP_H as i32,
+            options.margin,
+        ) {
+            origin = o;
+            client.call(Request::SetOrigin { origin })?;
+            mirror.set_origin(origin);
+        }
+        client.call(Request::Pose {
+            cell: frame.robot,
+            yaw_mrad: frame.yaw_mrad,
+        })?;
+        for batch in frame.observations.chunks(MAX_BATCH_CELLS) {
+            let cells: heapless::Vec<CellObservation, MAX_BATCH_CELLS> =
+                batch.iter().copied().collect();
+            let r = client.call(Request::Observe(ObservationBatch { cells }))?;
+            let (fused, outside) = mirror.observe(batch);
+            match r {
+                Response::Observed {
+                    fused: f,
+                    outside: o,
+                } if u32::from(f) == fused && u32::from(o) == outside => {}
+                Response::Observed { .. } => {
+                    return Err(CoprocError::Unexpected {
+                        request: "observe",
+                        got: "fused/outside counts that differ from the host's",
+                    })
+                }
+                r => return Err(unexpected("observe", &r)),
+            }
+            report.batches += 1;
+            report.observations += batch.len();
+        }
+        if let Some(o) = frame.observations.last() {
+            observed_cells.push(o.cell);
+        }
+        let last = i + 1 == frames.len();
+        if last || (options.plan_every > 0 && (i + 1) % options.plan_every == 0) {
+            let goal = goal_for(frame.robot, origin);
+            let check = plan_and_check(client, &mut mirror, frame.robot, goal)?;
+            log(format!(
+                "plan {:?} -> {:?}: {} cost {} len {} | host {} cost {} len {} | {} | rtt {:.2} ms, with path {:.2} ms",
+                check.start,
+                check.goal,
+                check.status,
+                check.cost,
+                check.len,
+                check.host_status,
+                check.host_cost,
+                check.host_len,
+                if check.equal { "EQUAL" } else { "DIFFERENT" },
+                check.rtt_us as f64 / 1000.0,
+                check.total_us as f64 / 1000.0
+            ));
+            report.plans.push(check);
+        }
+        progress(i + 1, frames.len());
+    }
+    // Whole-window digest.
+    let region: Region = mirror.window();
+    match client.call(Request::Digest(region))? {
+        Response::Digest {
+            crc,
+            cells,
+            observed,
+        } => {
+            let host = mirror.digest(&region);
+            report.digest_coproc = crc;
+            report.digest_host = host.crc;
+            report.digest_cells = cells;
+            report.digest_observed = observed;
+            report.map_equal = crc == host.crc && cells == host.cells && observed == host.observed;
+            log(format!(
+                "map digest: coprocessor {crc:08x} ({cells} cells, {observed} observed), host {:08x} -> {}",
+                host.crc,
+                if report.map_equal { "EQUAL" } else { "DIFFERENT" }
+            ));
+        }
+        r => return Err(unexpected("digest", &r)),
+    }
+    // Tile readback of a few observed cells still in the window.
+    let step = (observed_cells.len() / options.tiles.max(1)).max(1);
+    for c in observed_cells.iter().step_by(step).take(options.tiles) {
+        let t = TileRequest {
+            x0: c.x,
+            y0: c.y,
+            w: 2,
+            h: (MAX_TILE_CELLS / 2) as u8,
+        };
+        let tile = match client.call(Request::Tile(t))? {
+            Response::Tile(tile) => tile,
+            r => return Err(unexpected("tile", &r)),
+        };
+        let mut k = 0;
+        for dy in 0..i32::from(t.h) {
+            for dx in 0..i32::from(t.w) {
+                let cell = CellCoord::new(t.x0 + dx, t.y0 + dy);
+                let host = mirror.grid().cell(cell).ok();
+                let got = tile.cells.get(k).copied().flatten();
+                let same = match (host, got) {
+                    (Some(h), Some(g)) => h.evidence == g.evidence && h.count == g.count,
+                    (None, None) => true,
+                    _ => false,
+                };
+                report.tiles_equal &= same;
+                k += 1;
+            }
+        }
+        report.tiles_checked += 1;
+    }
+    if let Response::Stats(s) = client.call(Request::Stats)? {
+        report.coproc_stats = s;
+        report.coproc_frames_ok = s.frames_ok;
+        report.coproc_frames_rejected = s.frames_rejected;
+        report.coproc_duplicates = s.duplicates;
+        log(format!(
+            "coprocessor stats: {} frames ok, {} rejected (crc {}, framing {}, oversize {}, undecodable {}), {} duplicates, {} cells fused, {} outside, {} plans",
+            s.frames_ok, s.frames_rejected, s.rejected_crc, s.rejected_cobs, s.rejected_oversize,
+            s.rejected_undecodable, s.duplicates, s.cells_fused, s.cells_outside, s.plans
+        ));
+    }
+    if let Response::Diagnostics {
+        stack_used,
+        stack_size,
+    } = client.request(Request::Diagnostics)?
+    {
+        report.stack = Some((stack_used, stack_size));
+        log(format!(
+            "coprocessor stack: peak {stack_used} of {stack_size} bytes"
+        ));
+    }
+    report.link = client.stats();
+    report.elapsed_ms = t0.elapsed().as_millis() as u64;
+    Ok(report)
+}
