@@ -232,6 +232,36 @@ impl GroundPose {
     }
 }
 
+/// Ground poses for a track known only by positions (e.g. the foot points of a tracked
+/// person): the heading at each point is the direction from its previous to its next
+/// neighbour (one-sided at the ends); where they coincide the last heading is kept (0 at
+/// the start). Writes `min(positions.len(), out.len())` poses and returns that count.
+pub fn poses_from_positions(positions: &[Point3<f32>], out: &mut [GroundPose]) -> usize {
+    let n = positions.len().min(out.len());
+    let mut yaw = 0.0f32;
+    for (i, slot) in out.iter_mut().enumerate().take(n) {
+        let prev = positions.get(i.saturating_sub(1));
+        let next = positions.get((i + 1).min(n.saturating_sub(1)));
+        let Some(here) = positions.get(i) else {
+            break;
+        };
+        if let (Some(a), Some(b)) = (prev, next) {
+            let (dx, dy) = (b.x - a.x, b.y - a.y);
+            if dx * dx + dy * dy > 1e-12 {
+                let y = libm::atan2f(dy, dx);
+                if y.is_finite() {
+                    yaw = y;
+                }
+            }
+        }
+        *slot = GroundPose {
+            position: *here,
+            yaw,
+        };
+    }
+    n
+}
+
 /// The ground quad between two adjacent poses, dilated by `half_width`:
 /// `[a_right, b_right, b_left, a_left]` (a closed loop, counter-clockwise seen from above
 /// for a forward step).
@@ -740,6 +770,22 @@ mod tests {
         );
         let g = GroundPose::from_isometry(&iso);
         assert!((g.yaw - 0.3).abs() < 1e-6 && g.position.y == 2.0);
+        // Headings from positions: an L-shaped path.
+        let pts = [
+            Point3::new(0.0, 0.0, 0.0),
+            Point3::new(1.0, 0.0, 0.0),
+            Point3::new(1.0, 0.0, 0.0),
+            Point3::new(1.0, 1.0, 0.0),
+        ];
+        let mut out = [GroundPose::new(0.0, 0.0, 0.0, 9.0); 3];
+        assert_eq!(poses_from_positions(&pts, &mut out), 3);
+        assert!(out[0].yaw.abs() < 1e-6 && out[1].yaw.abs() < 1e-6);
+        assert!(out[2].yaw.abs() < 1e-6); // prev (1,0) == next (1,0) within the 3 written
+        let mut out4 = [GroundPose::new(0.0, 0.0, 0.0, 9.0); 4];
+        poses_from_positions(&pts, &mut out4);
+        assert!((out4[2].yaw - core::f32::consts::FRAC_PI_2).abs() < 1e-6);
+        assert!((out4[3].yaw - core::f32::consts::FRAC_PI_2).abs() < 1e-6);
+        assert_eq!(poses_from_positions(&[], &mut out4), 0);
     }
 
     #[test]
