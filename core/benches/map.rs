@@ -82,6 +82,21 @@ impl F64Grid {
     }
 }
 
+/// Load-robust ratio: runs `a` and `b` alternately `rounds` times, returns the fastest
+/// time of each (seconds). The machine is shared, so minima are the stable statistic.
+fn alternate(rounds: usize, mut a: impl FnMut(), mut b: impl FnMut()) -> (f64, f64) {
+    let (mut ta, mut tb) = (f64::INFINITY, f64::INFINITY);
+    for _ in 0..rounds {
+        let t0 = Instant::now();
+        a();
+        ta = ta.min(t0.elapsed().as_secs_f64());
+        let t0 = Instant::now();
+        b();
+        tb = tb.min(t0.elapsed().as_secs_f64());
+    }
+    (ta, tb)
+}
+
 fn bench_fusion(c: &mut Criterion) {
     let mut rng = Rng(1);
     let origin = CellCoord::new(-64, -64);
@@ -122,6 +137,26 @@ fn bench_fusion(c: &mut Criterion) {
         })
     });
     group.finish();
+    let (ta, tb) = alternate(
+        200,
+        || {
+            black_box(grid.fuse_batch(black_box(&obs)));
+        },
+        || {
+            for (cell, p) in black_box(&probs) {
+                reference.fuse(*cell, p);
+            }
+        },
+    );
+    let updates = (BATCH * K) as f64;
+    println!(
+        "fusion 20k obs: core {:.1} us ({:.0} M class-updates/s), f64 reference {:.1} us ({:.0} M/s), ratio {:.2}x",
+        ta * 1e6,
+        updates / ta / 1e6,
+        tb * 1e6,
+        updates / tb / 1e6,
+        tb / ta
+    );
 }
 
 /// A 512 × 512 "city": class-like Voronoi regions (sidewalk, crossing, road, unknown),
@@ -306,6 +341,40 @@ fn bench_astar(c: &mut Criterion) {
         })
     });
     group.finish();
+    let (ta, tb) = alternate(
+        5,
+        || {
+            for (cells, s, t) in &maps {
+                let view = CostView::new(CellCoord::new(0, 0), w, h, cells).unwrap();
+                let out = plan(
+                    &view,
+                    CellCoord::new(s.0 as i32, s.1 as i32),
+                    CellCoord::new(t.0 as i32, t.1 as i32),
+                    &cfg,
+                    &mut ScratchMut::new(&mut g, &mut open),
+                    &mut path,
+                );
+                black_box(out.unwrap().cost);
+            }
+        },
+        || {
+            for (cells, s, t) in &maps {
+                let r = pathfinding::prelude::astar(
+                    s,
+                    |&n| successors(cells, w, h, base, n),
+                    |&n| octile(base, n, *t),
+                    |n| n == t,
+                );
+                black_box(r.unwrap().1);
+            }
+        },
+    );
+    println!(
+        "A* 3 x 512x512 (fastest of 5 alternating runs): core {:.1} ms, pathfinding::astar {:.1} ms, ratio {:.2}x",
+        ta * 1e3,
+        tb * 1e3,
+        tb / ta
+    );
 }
 
 fn python() -> Option<std::path::PathBuf> {

@@ -19,7 +19,7 @@
 //!
 //! # Memory (caller-provided, sized at compile time)
 //!
-//! [`PlanScratch<CELLS, OPEN>`] holds one `u32` g-cost per cell and a binary heap of at
+//! [`PlanScratch<CELLS, OPEN>`] holds one `u32` g-cost per cell and a 4-ary min-heap of at
 //! most `OPEN` entries (8 bytes: `f << 32 | cell`). No parent pointers are stored: the path is
 //! recovered by walking back from the goal to any neighbour `p` with
 //! `g[p] + step(p → cur) == g[cur]` — such a neighbour is on an optimal path because every
@@ -255,7 +255,10 @@ pub struct PlanOutcome {
     pub max_open: u32,
 }
 
-/// Binary min-heap over a caller slice.
+/// Children per heap node (a 4-ary heap is shallower than a binary one; fewer cache misses).
+const ARITY: usize = 4;
+
+/// 4-ary min-heap over a caller slice.
 struct Heap<'a> {
     data: &'a mut [OpenEntry],
     len: usize,
@@ -270,7 +273,7 @@ impl Heap<'_> {
         let mut i = self.len;
         self.len += 1;
         while i > 0 {
-            let p = (i - 1) / 2;
+            let p = (i - 1) / ARITY;
             let Some(&pe) = self.data.get(p) else { break };
             if !e.before(&pe) {
                 break;
@@ -290,18 +293,19 @@ impl Heap<'_> {
     fn sift_down_from(&mut self, mut i: usize, e: OpenEntry) {
         let len = self.len;
         loop {
-            let l = 2 * i + 1;
-            if l >= len {
+            let first = ARITY * i + 1;
+            if first >= len {
                 break;
             }
-            let Some(&le) = self.data.get(l) else { break };
-            let (mut m, mut me) = (l, le);
-            if l + 1 < len {
-                if let Some(&re) = self.data.get(l + 1) {
-                    if re.before(&le) {
-                        m = l + 1;
-                        me = re;
-                    }
+            let end = (first + ARITY).min(len);
+            let Some(children) = self.data.get(first..end) else {
+                break;
+            };
+            let (mut m, mut me) = (first, OpenEntry(u64::MAX));
+            for (j, c) in children.iter().enumerate() {
+                if c.0 < me.0 {
+                    m = first + j;
+                    me = *c;
                 }
             }
             if !me.before(&e) {
@@ -343,7 +347,7 @@ impl Heap<'_> {
             }
         }
         self.len = w;
-        for i in (0..self.len / 2).rev() {
+        for i in (0..self.len.div_ceil(ARITY)).rev() {
             if let Some(&e) = self.data.get(i) {
                 self.sift_down_from(i, e);
             }
@@ -398,6 +402,85 @@ fn neighbour(
     Some((nx, ny, c))
 }
 
+/// The mutable state of one search.
+struct Search<'g, 'h> {
+    g: &'g mut [u32],
+    heap: Heap<'h>,
+    config: PlanConfig,
+    gx: usize,
+    gy: usize,
+    w: usize,
+    max_open: u32,
+}
+
+impl Search<'_, '_> {
+    #[inline]
+    fn h(&self, x: usize, y: usize) -> Result<u32, PlanError> {
+        let dx = x.abs_diff(self.gx) as u32;
+        let dy = y.abs_diff(self.gy) as u32;
+        u32::try_from(self.config.heuristic(dx, dy)).map_err(|_| PlanError::CostOverflow)
+    }
+
+    /// Relaxes the step from a cell with cost-so-far `gcur` into cell `ni` = (nx, ny).
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn relax(
+        &mut self,
+        gcur: u32,
+        ni: usize,
+        nx: usize,
+        ny: usize,
+        c: u8,
+        diagonal: bool,
+    ) -> Result<(), PlanError> {
+        if !passable(c) {
+            return Ok(());
+        }
+        let Some(&gn) = self.g.get(ni) else {
+            return Ok(());
+        };
+        if gn & CLOSED != 0 {
+            return Ok(());
+        }
+        let ng = gcur.saturating_add(self.config.step_cost(c, diagonal));
+        if ng >= UNSEEN {
+            return Err(PlanError::CostOverflow);
+        }
+        if ng >= gn {
+            return Ok(());
+        }
+        if let Some(slot) = self.g.get_mut(ni) {
+            *slot = ng;
+        }
+        let f = ng
+            .checked_add(self.h(nx, ny)?)
+            .ok_or(PlanError::CostOverflow)?;
+        let entry = OpenEntry::new(f, ni as u32);
+        if !self.heap.push(entry) {
+            // Compact: keep only the live entry of each open cell.
+            let (g, w) = (&*self.g, self.w);
+            let this = (self.gx, self.gy, self.config);
+            self.heap.retain(|e| {
+                let i = e.idx();
+                let (dx, dy) = (
+                    (i % w).abs_diff(this.0) as u32,
+                    (i / w).abs_diff(this.1) as u32,
+                );
+                let hi = u32::try_from(this.2.heuristic(dx, dy)).unwrap_or(u32::MAX);
+                match g.get(i) {
+                    Some(&gi) if gi & CLOSED == 0 => gi.checked_add(hi) == Some(e.f()),
+                    _ => false,
+                }
+            });
+            if !self.heap.push(entry) {
+                return Err(PlanError::OpenListFull);
+            }
+        }
+        self.max_open = self.max_open.max(self.heap.len as u32);
+        Ok(())
+    }
+}
+
 /// Plans an optimal path from `start` to `goal` (global cells) on `map`.
 pub fn plan(
     map: &CostView<'_>,
@@ -429,40 +512,32 @@ pub fn plan(
         .get_mut(..n)
         .ok_or(PlanError::ScratchTooSmall { needed: n })?;
     g.fill(UNSEEN);
-    let mut heap = Heap {
-        data: &mut *scratch.open,
-        len: 0,
+    let mut search = Search {
+        g,
+        heap: Heap {
+            data: &mut *scratch.open,
+            len: 0,
+        },
+        config: *config,
+        gx,
+        gy,
+        w,
+        max_open: 1,
     };
-    let hfn = |x: usize, y: usize| -> Result<u32, PlanError> {
-        let dx = x.abs_diff(gx) as u32;
-        let dy = y.abs_diff(gy) as u32;
-        u32::try_from(config.heuristic(dx, dy)).map_err(|_| PlanError::CostOverflow)
-    };
-
     let s_idx = sy * w + sx;
     let g_idx = gy * w + gx;
-    if let Some(gs) = g.get_mut(s_idx) {
+    if let Some(gs) = search.g.get_mut(s_idx) {
         *gs = 0;
     }
-    let h0 = hfn(sx, sy)?;
-    if !heap.push(OpenEntry::new(h0, s_idx as u32)) {
+    let h0 = search.h(sx, sy)?;
+    if !search.heap.push(OpenEntry::new(h0, s_idx as u32)) {
         return Err(PlanError::OpenListFull);
     }
     let mut expanded = 0u32;
-    let mut max_open = 1u32;
     let mut found = false;
-    // Step costs into a cell of each cost, straight and diagonal (one multiply saved per
-    // relaxation; 2 KiB on the stack).
-    let mut steps = [(0u32, 0u32); 256];
-    for (c, st) in steps.iter_mut().enumerate() {
-        *st = (
-            config.step_cost(c as u8, false),
-            config.step_cost(c as u8, true),
-        );
-    }
-    while let Some(e) = heap.pop() {
+    while let Some(e) = search.heap.pop() {
         let idx = e.idx();
-        let Some(gslot) = g.get_mut(idx) else {
+        let Some(gslot) = search.g.get_mut(idx) else {
             continue;
         };
         let gcur = *gslot;
@@ -486,78 +561,37 @@ pub fn plan(
         let cs = if has_s { cost_at(idx + w) } else { u8::MAX };
         let cn = if has_n { cost_at(idx - w) } else { u8::MAX };
         let (pe, pw, ps, pn) = (passable(ce), passable(cw), passable(cs), passable(cn));
-        // (neighbour index, x, y, cost, diagonal)
-        let mut cand = [(0usize, 0usize, 0usize, u8::MAX, false); 8];
-        let mut nc = 0usize;
-        let mut add = |i: usize, nx: usize, ny: usize, c: u8, d: bool| {
-            if passable(c) {
-                if let Some(slot) = cand.get_mut(nc) {
-                    *slot = (i, nx, ny, c, d);
-                    nc += 1;
-                }
-            }
-        };
         if pe {
-            add(idx + 1, x + 1, y, ce, false);
+            search.relax(gcur, idx + 1, x + 1, y, ce, false)?;
         }
         if pw {
-            add(idx - 1, x - 1, y, cw, false);
+            search.relax(gcur, idx - 1, x - 1, y, cw, false)?;
         }
         if ps {
-            add(idx + w, x, y + 1, cs, false);
+            search.relax(gcur, idx + w, x, y + 1, cs, false)?;
         }
         if pn {
-            add(idx - w, x, y - 1, cn, false);
+            search.relax(gcur, idx - w, x, y - 1, cn, false)?;
         }
         if pe && ps {
-            add(idx + w + 1, x + 1, y + 1, cost_at(idx + w + 1), true);
+            let i = idx + w + 1;
+            search.relax(gcur, i, x + 1, y + 1, cost_at(i), true)?;
         }
         if pe && pn {
-            add(idx - w + 1, x + 1, y - 1, cost_at(idx - w + 1), true);
+            let i = idx - w + 1;
+            search.relax(gcur, i, x + 1, y - 1, cost_at(i), true)?;
         }
         if pw && ps {
-            add(idx + w - 1, x - 1, y + 1, cost_at(idx + w - 1), true);
+            let i = idx + w - 1;
+            search.relax(gcur, i, x - 1, y + 1, cost_at(i), true)?;
         }
         if pw && pn {
-            add(idx - w - 1, x - 1, y - 1, cost_at(idx - w - 1), true);
-        }
-        for &(ni, nx, ny, c, diagonal) in cand.iter().take(nc) {
-            let Some(gn) = g.get_mut(ni) else { continue };
-            if *gn & CLOSED != 0 {
-                continue;
-            }
-            let st = steps
-                .get(usize::from(c))
-                .copied()
-                .unwrap_or((u32::MAX, u32::MAX));
-            let ng = gcur.saturating_add(if diagonal { st.1 } else { st.0 });
-            if ng >= UNSEEN {
-                return Err(PlanError::CostOverflow);
-            }
-            if ng < *gn {
-                *gn = ng;
-                let hn = hfn(nx, ny)?;
-                let f = ng.checked_add(hn).ok_or(PlanError::CostOverflow)?;
-                let entry = OpenEntry::new(f, ni as u32);
-                if !heap.push(entry) {
-                    // Compact: keep only the live entry of each open cell.
-                    let gv: &[u32] = g;
-                    heap.retain(|e| {
-                        let i = e.idx();
-                        let hi = hfn(i % w, i / w).unwrap_or(u32::MAX);
-                        match gv.get(i) {
-                            Some(&gi) if gi & CLOSED == 0 => gi.checked_add(hi) == Some(e.f()),
-                            _ => false,
-                        }
-                    });
-                    if !heap.push(entry) {
-                        return Err(PlanError::OpenListFull);
-                    }
-                }
-                max_open = max_open.max(heap.len as u32);
-            }
+            let i = idx - w - 1;
+            search.relax(gcur, i, x - 1, y - 1, cost_at(i), true)?;
         }
     }
+    let max_open = search.max_open;
+    let g = search.g;
     if !found {
         return Err(PlanError::NoPath);
     }
