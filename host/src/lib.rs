@@ -11,3 +11,5 @@
 
 pub mod coproc;
 pub mod fsutil;
+pub mod recording;
+pub mod synth;

@@ -4,6 +4,8 @@
 use clap::{Parser, Subcommand};
 
 mod classes;
+mod demo;
+mod synth;
 mod coproc;
 
 /// Ground-surface labelling from traffic-participant trajectories (TrackletMapper).
@@ -21,6 +23,10 @@ pub struct Cli {
 enum Command {
     /// Print the surface classes: train ids, colours, loss weights.
     Classes,
+    /// Synthesise recordings (camera, LiDAR, poses, detections, ground truth) of a world file.
+    Synth(synth::SynthArgs),
+    /// Run the pipeline on the built-in synthetic city and write a Markdown report.
+    Demo(demo::DemoArgs),
     /// Stream observations to a map coprocessor (board or QEMU), request plans, check them.
     Coproc(coproc::CoprocArgs),
 }
@@ -29,6 +35,8 @@ impl Cli {
     pub fn run(self) -> anyhow::Result<()> {
         match self.command {
             Command::Classes => classes::run(),
+            Command::Synth(args) => synth::run(args),
+            Command::Demo(args) => demo::run(args),
             Command::Coproc(args) => coproc::run(args),
         }
     }

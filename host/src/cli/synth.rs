@@ -1,0 +1,70 @@
+//! `trackletmapper synth --world WORLD.toml --out DIR [--seed N]`: synthesise every run of
+//! a world file into `DIR/<run>/` (recording + ground truth + pictures).
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::Context;
+use indicatif::{ProgressBar, ProgressStyle};
+use trackletmapper::synth::{self, RunSummary, World};
+
+#[derive(Debug, clap::Args)]
+pub struct SynthArgs {
+    /// World file (TOML). Omit to use the built-in default world (worlds/default.toml).
+    #[arg(long)]
+    pub world: Option<PathBuf>,
+    /// Output directory; each run goes to DIR/<run name>/.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Override the world's city seed (the runs keep their own seeds on top of it).
+    #[arg(long)]
+    pub seed: Option<u64>,
+}
+
+pub fn load_world(path: Option<&Path>, seed: Option<u64>) -> anyhow::Result<World> {
+    let mut world = match path {
+        Some(p) => World::read(p)?,
+        None => World::parse(Path::new("worlds/default.toml (built in)"), synth::world::DEFAULT_WORLD)?,
+    };
+    if let Some(s) = seed {
+        world.seed = s;
+    }
+    Ok(world)
+}
+
+/// Synthesises with a progress bar; returns the run summaries and the wall time.
+pub fn synthesize(world: &World, out: &Path) -> anyhow::Result<(Vec<RunSummary>, f64)> {
+    let total = synth::total_work(world);
+    let bar = ProgressBar::new(total);
+    bar.set_style(
+        ProgressStyle::with_template("{msg:>10} [{bar:40}] {pos}/{len} frames+scans  {elapsed_precise} eta {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    bar.set_message(format!("synth {}", world.name));
+    let start = Instant::now();
+    let runs = synth::synthesize(world, out, &|| bar.inc(1)).with_context(|| format!("synthesising world {:?} into {}", world.name, out.display()))?;
+    bar.finish_and_clear();
+    Ok((runs, start.elapsed().as_secs_f64()))
+}
+
+pub fn run(args: SynthArgs) -> anyhow::Result<()> {
+    let world = load_world(args.world.as_deref(), args.seed)?;
+    let (runs, secs) = synthesize(&world, &args.out)?;
+    for r in &runs {
+        println!(
+            "{:>8} ({}): {} camera frames, {} LiDAR scans ({:.1} M points), {} detections, {} GT boxes, {:.0} m driven -> {}",
+            r.name,
+            r.split,
+            r.camera_frames,
+            r.lidar_scans,
+            r.lidar_points as f64 / 1e6,
+            r.detections,
+            r.gt_boxes,
+            r.distance_m,
+            args.out.join(&r.name).display()
+        );
+    }
+    println!("synthesised in {secs:.1} s; pictures in <run>/pictures/");
+    Ok(())
+}
