@@ -4,12 +4,21 @@
 //! own (ego) and each tracked pedestrian or vehicle — is a sequence of ground poses.
 //! Adjacent poses `(p_i, p_{i+1})`, dilated laterally by a half-width `b/2`, span a ground
 //! quad ([`ground_quad`]). Each quad is clipped in 3-D to a guard frustum around the image
-//! (near plane included) *before* projection, projected vertex by vertex with the full
-//! distortion model, and scan-converted ([`crate::raster`], pixel centre inside, top-left
+//! (near plane included) *before* projection, projected with the full distortion model,
+//! and scan-converted ([`crate::raster`], pixel centre inside, top-left
 //! rule) into a caller-provided `width × height` image of [`SourceFlags`] bits. Several
 //! sources OR into the same pixel; [`resolve_train_id`] turns the bits into a train id with
 //! the priority obstacle > crossing (pedestrian ∩ vehicle, ego counting as pedestrian) >
 //! road > pedestrian > unknown (255).
+//!
+//! ## Curved edges (beyond the paper)
+//! With lens distortion a straight ground edge projects to a curve; projecting only the
+//! corners (what `cv2.projectPoints` + `cv2.fillPoly` do) cuts chords across it, several
+//! pixels off for a wide-angle lens. Edges are therefore subdivided in 3-D, recursively
+//! at the midpoint, while the projected midpoint lies more than
+//! [`DEFAULT_CURVE_TOLERANCE_PX`] beside its chord (at most 2^[`MAX_SUBDIVISION_DEPTH`]
+//! pieces per edge, bounded by [`PROJECTED_CAPACITY`]). [`Annotator::with_curve_tolerance`]
+//! `(f32::INFINITY)` restores the paper's straight chords.
 //!
 //! ## Occlusion (beyond the paper)
 //! The paper paints trajectories through walls. With an optional LiDAR depth image
@@ -37,13 +46,25 @@ use core::ops::{BitAnd, BitOr, BitOrAssign};
 use heapless::Vec as HVec;
 use nalgebra::{Isometry3, Point2, Point3, Vector3};
 
-use crate::camera::{clip_polygon_planes, CameraError, ClipPlane, PinholeCamera};
+use crate::camera::{clip_polygon_planes, transform_point, CameraError, ClipPlane, PinholeCamera};
 use crate::classes::{SurfaceClass, UNKNOWN_ID};
 use crate::raster::{self, RasterError};
 
-/// Vertex capacity of a clipped, projected quad (a convex quad clipped by the 5 frustum
-/// planes has at most 9 vertices; a bow-tie a few more).
+/// Vertex capacity of a quad clipped by the 5 frustum planes (a convex quad ends with at
+/// most 9 vertices; a bow-tie a few more).
 pub const QUAD_CLIP_CAPACITY: usize = 24;
+
+/// Vertex capacity of a projected polygon, curved edges included
+/// ([`crate::raster::MAX_POLYGON_VERTICES`]).
+pub const PROJECTED_CAPACITY: usize = raster::MAX_POLYGON_VERTICES;
+
+/// Default [`Annotator::with_curve_tolerance`]: with lens distortion a straight ground
+/// edge projects to a curve; edges are subdivided until the projected midpoint of every
+/// piece lies within this many pixels of its chord.
+pub const DEFAULT_CURVE_TOLERANCE_PX: f32 = 0.25;
+
+/// At most `2^MAX_SUBDIVISION_DEPTH` pieces per edge.
+pub const MAX_SUBDIVISION_DEPTH: u32 = 4;
 
 /// Which kinds of evidence cover a pixel (bit flags in a `u8`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
@@ -439,8 +460,8 @@ impl Default for Occlusion {
 /// A clipped quad in the image: pixel polygon and inverse depth at each vertex.
 #[derive(Clone, Debug, Default)]
 pub struct ProjectedPolygon {
-    pub vertices: HVec<Point2<f32>, QUAD_CLIP_CAPACITY>,
-    pub inv_depth: HVec<f32, QUAD_CLIP_CAPACITY>,
+    pub vertices: HVec<Point2<f32>, PROJECTED_CAPACITY>,
+    pub inv_depth: HVec<f32, PROJECTED_CAPACITY>,
 }
 
 impl ProjectedPolygon {
@@ -511,6 +532,7 @@ pub struct Annotator {
     camera: PinholeCamera,
     camera_from_world: Isometry3<f32>,
     frustum: [ClipPlane; 5],
+    curve_tolerance_px: f32,
 }
 
 impl Annotator {
@@ -536,7 +558,67 @@ impl Annotator {
             camera: *camera,
             camera_from_world: *camera_from_world,
             frustum: camera.guard_frustum()?,
+            curve_tolerance_px: DEFAULT_CURVE_TOLERANCE_PX,
         })
+    }
+
+    /// How closely projected edges follow the true (distorted) curve of a straight ground
+    /// edge, in pixels (default [`DEFAULT_CURVE_TOLERANCE_PX`]). `f32::INFINITY` projects
+    /// the vertices only and joins them straight, as `cv2.projectPoints` + `cv2.fillPoly`
+    /// do (the paper's way). Without distortion edges stay straight either way.
+    pub fn with_curve_tolerance(mut self, px: f32) -> Annotator {
+        self.curve_tolerance_px = if px.is_nan() {
+            f32::INFINITY
+        } else {
+            px.max(0.01)
+        };
+        self
+    }
+
+    /// Emits the projected points strictly between `a` and `b` (camera frame) where the
+    /// curve leaves the chord by more than the tolerance; stops early rather than overflow
+    /// (`reserve` slots are kept free for the polygon's remaining vertices).
+    #[allow(clippy::too_many_arguments)]
+    fn subdivide(
+        &self,
+        a: &Point3<f32>,
+        pa: Point2<f32>,
+        b: &Point3<f32>,
+        pb: Point2<f32>,
+        depth: u32,
+        reserve: usize,
+        out: &mut ProjectedPolygon,
+    ) {
+        if depth == 0 || out.vertices.len() + reserve + 1 > PROJECTED_CAPACITY {
+            return;
+        }
+        let m = Point3::from((a.coords + b.coords) * 0.5);
+        let Ok(ip) = self.camera.project_in_camera(&m) else {
+            return;
+        };
+        let pm = ip.pixel();
+        // Distance of the projected midpoint from the chord's line (perspective moves it
+        // along the line even without distortion; only the sideways part is curvature).
+        let ab = pb - pa;
+        let am = pm - pa;
+        let len2 = ab.norm_squared();
+        let dev2 = if len2 > 1e-12 {
+            let c = ab.x * am.y - ab.y * am.x;
+            c * c / len2
+        } else {
+            am.norm_squared()
+        };
+        if !(dev2 > self.curve_tolerance_px * self.curve_tolerance_px) {
+            return;
+        }
+        self.subdivide(a, pa, &m, pm, depth - 1, reserve, out);
+        if out.vertices.len() + reserve + 1 > PROJECTED_CAPACITY {
+            return;
+        }
+        if out.vertices.push(pm).is_err() || out.inv_depth.push(1.0 / ip.depth).is_err() {
+            return;
+        }
+        self.subdivide(&m, pm, b, pb, depth - 1, reserve, out);
     }
 
     pub fn camera(&self) -> &PinholeCamera {
@@ -559,7 +641,7 @@ impl Annotator {
         let mut in_cam: HVec<Point3<f32>, 8> = HVec::new();
         for p in poly_in_world {
             in_cam
-                .push(self.camera_from_world * p)
+                .push(transform_point(&self.camera_from_world, p))
                 .map_err(|_| CameraError::CapacityExceeded)?;
         }
         let mut clipped: HVec<Point3<f32>, QUAD_CLIP_CAPACITY> = HVec::new();
@@ -571,18 +653,31 @@ impl Annotator {
         // Points exactly on the near plane are inside the clip but not projectable
         // (z > near is strict): nudge them in by a hair.
         let near_in = self.camera.near * (1.0 + 1e-5) + 1e-7;
+        let mut base: HVec<(Point3<f32>, Point2<f32>, f32), QUAD_CLIP_CAPACITY> = HVec::new();
         for p in &clipped {
             let mut q = *p;
             if q.z < near_in {
                 q.z = near_in;
             }
             let ip = self.camera.project_in_camera(&q)?;
+            base.push((q, ip.pixel(), 1.0 / ip.depth))
+                .map_err(|_| CameraError::CapacityExceeded)?;
+        }
+        let curved = !self.camera.distortion.is_none() && self.curve_tolerance_px.is_finite();
+        let n = base.len();
+        for (i, &(q, px, inv)) in base.iter().enumerate() {
             out.vertices
-                .push(ip.pixel())
+                .push(px)
                 .map_err(|_| CameraError::CapacityExceeded)?;
             out.inv_depth
-                .push(1.0 / ip.depth)
+                .push(inv)
                 .map_err(|_| CameraError::CapacityExceeded)?;
+            if curved {
+                if let Some(&(q2, px2, _)) = base.get((i + 1) % n) {
+                    let reserve = n - i - 1;
+                    self.subdivide(&q, px, &q2, px2, MAX_SUBDIVISION_DEPTH, reserve, out);
+                }
+            }
         }
         Ok(true)
     }
@@ -810,6 +905,65 @@ mod tests {
         assert!(img.data()[..640 * 239].iter().all(|&b| b == 0));
         // The very bottom row (ground ~1.6 m ahead at 1.5 m height) is covered.
         assert_eq!(img.get(320, 479), Some(SourceFlags::EGO));
+    }
+
+    #[test]
+    fn distorted_edges_follow_the_curve() {
+        use crate::camera::Distortion;
+        // A strong (KITTI-like) barrel lens; a 10 m wide quad across the view from 4 to 6 m.
+        let (_, camera_from_world) = forward_camera();
+        let cam = PinholeCamera::new(600.0, 600.0, 319.5, 239.5, 640, 480)
+            .unwrap()
+            .with_distortion(Distortion::from_opencv([-0.37, 0.2, 0.0, 0.0, -0.07]))
+            .unwrap();
+        let quad = ground_quad(
+            &GroundPose::new(4.0, 0.0, 0.0, 0.0),
+            &GroundPose::new(6.0, 0.0, 0.0, 0.0),
+            5.0,
+        )
+        .unwrap();
+        // quad[1] -> quad[2]: the far lateral edge, x = 6 from y = -5 to y = +5.
+        let worst = |tol: f32| -> (f32, usize) {
+            let ann = Annotator::new(&cam, &camera_from_world)
+                .unwrap()
+                .with_curve_tolerance(tol);
+            let mut proj = ProjectedPolygon::default();
+            assert!(ann.project_polygon(&quad, &mut proj).unwrap());
+            let v = &proj.vertices;
+            let mut worst = 0.0f32;
+            for k in 0..=200 {
+                let t = k as f32 / 200.0;
+                let p = quad[1] + (quad[2] - quad[1]) * t;
+                let Ok(ip) = cam.project_world(&camera_from_world, &p) else {
+                    continue;
+                };
+                if !cam.contains(ip.u, ip.v) {
+                    continue;
+                }
+                let q = ip.pixel();
+                let d = (0..v.len())
+                    .map(|i| {
+                        let (a, b) = (v[i], v[(i + 1) % v.len()]);
+                        let ab = b - a;
+                        let s = ((q - a).dot(&ab) / ab.norm_squared().max(1e-12)).clamp(0.0, 1.0);
+                        (q - (a + ab * s)).norm()
+                    })
+                    .fold(f32::INFINITY, f32::min);
+                worst = worst.max(d);
+            }
+            (worst, v.len())
+        };
+        let (straight, n_straight) = worst(f32::INFINITY);
+        let (curved, n_curved) = worst(DEFAULT_CURVE_TOLERANCE_PX);
+        assert!(
+            straight > 2.0,
+            "straight chords should miss the curve: {straight}"
+        );
+        assert!(
+            curved <= DEFAULT_CURVE_TOLERANCE_PX + 0.05,
+            "{curved} px ({n_curved} vertices)"
+        );
+        assert!(n_curved > n_straight);
     }
 
     #[test]

@@ -29,11 +29,12 @@
 use nalgebra::Point2;
 
 /// Most vertices an input polygon may have.
-pub const MAX_POLYGON_VERTICES: usize = 32;
+pub const MAX_POLYGON_VERTICES: usize = 64;
 
 /// Vertex capacity after guard-band clipping (each of the 4 clip lines adds at most one
-/// vertex per two crossings; a convex `n`-gon ends with at most `n + 4`).
-const CLIP_CAPACITY: usize = 4 * MAX_POLYGON_VERTICES;
+/// vertex per two crossings; a convex `n`-gon ends with at most `n + 4`). Overflow, which
+/// needs a wildly zig-zagging polygon, is reported as [`RasterError::TooManyVertices`].
+const CLIP_CAPACITY: usize = 2 * MAX_POLYGON_VERTICES + 8;
 
 /// Width of the guard band (pixels) outside the image to which polygons are clipped.
 pub const GUARD_PX: f32 = 2.0;

@@ -55,7 +55,10 @@ fn footprint_labels_match_opencv_pipeline() {
         Translation3::from(Vector3::new(f(&t[0]), f(&t[1]), f(&t[2]))),
         UnitQuaternion::new_unchecked(Quaternion::new(f(&q[0]), f(&q[1]), f(&q[2]), f(&q[3]))),
     );
-    let ann = Annotator::new(&cam, &camera_from_world).unwrap();
+    // Vertices joined by straight edges, as cv2.projectPoints + cv2.fillPoly do.
+    let ann = Annotator::new(&cam, &camera_from_world)
+        .unwrap()
+        .with_curve_tolerance(f32::INFINITY);
     let mut buf = vec![0u8; w * h];
     let mut img = FlagImage::new(w, h, &mut buf).unwrap();
     for quad in fx["quads"].as_array().unwrap() {
