@@ -11,5 +11,6 @@
 
 pub mod coproc;
 pub mod fsutil;
+pub mod kitti;
 pub mod recording;
 pub mod synth;

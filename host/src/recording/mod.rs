@@ -30,7 +30,7 @@ use std::path::{Path, PathBuf};
 
 pub use calib::{toml_location as calib_toml_location, Calibration, CameraIntrinsics, LidarInfo, FORMAT_VERSION};
 pub use gt::{AgentState, BevMap, DEPTH_SCALE_MM};
-pub use io::{write_png_rgb as write_png, LidarPoint};
+pub use io::{read_lidar_bin, write_png_rgb as write_png, LidarPoint};
 pub use mot::{Detection, MotClass};
 pub use pose::{PoseTrack, StampedPose};
 
@@ -291,6 +291,11 @@ pub(crate) fn parse_field<T: std::str::FromStr>(
             format!("{text:?}"),
         )
     })
+}
+
+/// Parses a finite f64 field (for the other readers of this crate).
+pub fn parse_f64_pub(path: &Path, line: usize, column: usize, name: &str, text: &str) -> Result<f64> {
+    parse_f64(path, line, column, name, text)
 }
 
 /// Parses a finite f64 field.
