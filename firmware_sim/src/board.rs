@@ -360,6 +360,9 @@ pub fn serve_connection(
         scratch: Vec::with_capacity(256),
     };
     let mut fw = Firmware::new(uart, SimLed::default(), SimDelay, core);
+    if connection == 0 {
+        fw.blink(); // power-on
+    }
     match fw.run() {
         FirmwareError::Closed => Ok(()),
         FirmwareError::Uart(e) => Err(io::Error::new(e.0, e)),
@@ -424,4 +427,100 @@ pub fn spawn(config: BoardConfig, connections: u32) -> io::Result<BoardHandle> {
         .stack_size(8 << 20)
         .spawn(move || serve(listener, config, Some(connections)))?;
     Ok(BoardHandle { addr, join })
+}
+
+/// A fault-injecting TCP proxy in front of another board (e.g. QEMU's UART bridge): one
+/// connection, bytes copied both ways through the same seeded [`Faults`] model as the
+/// simulated UART (no throttling: the board behind it sets the pace).
+pub struct FaultProxy {
+    pub addr: SocketAddr,
+    counts: Arc<Mutex<FaultCounts>>,
+    join: thread::JoinHandle<()>,
+}
+
+impl FaultProxy {
+    /// Starts the proxy on a free 127.0.0.1 port; it connects to `upstream` when a client
+    /// connects and runs until either side closes.
+    pub fn spawn(
+        upstream: SocketAddr,
+        to_board: Faults,
+        to_host: Faults,
+        seed: u64,
+    ) -> io::Result<FaultProxy> {
+        let listener = TcpListener::bind("127.0.0.1:0")?;
+        let addr = listener.local_addr()?;
+        let counts = Arc::new(Mutex::new(FaultCounts::default()));
+        let c = Arc::clone(&counts);
+        let join = thread::spawn(move || {
+            let Ok((client, _)) = listener.accept() else {
+                return;
+            };
+            // The board may still be starting (QEMU opens its port late): retry for 10 s.
+            let t0 = Instant::now();
+            let board = loop {
+                match TcpStream::connect(upstream) {
+                    Ok(b) => break b,
+                    Err(_) if t0.elapsed() < Duration::from_secs(10) => {
+                        thread::sleep(Duration::from_millis(50));
+                    }
+                    Err(_) => return,
+                }
+            };
+            let _ = client.set_nodelay(true);
+            let _ = board.set_nodelay(true);
+            let pipe = |mut from: TcpStream, mut to: TcpStream, mut inj: FaultInjector| {
+                thread::spawn(move || {
+                    let mut buf = [0u8; 512];
+                    let mut out = Vec::with_capacity(1024);
+                    loop {
+                        let n = match from.read(&mut buf) {
+                            Ok(0) | Err(_) => break,
+                            Ok(n) => n,
+                        };
+                        out.clear();
+                        inj.apply(buf.get(..n).unwrap_or(&[]), &mut out);
+                        if to.write_all(&out).is_err() {
+                            break;
+                        }
+                    }
+                    let _ = to.shutdown(std::net::Shutdown::Both);
+                })
+            };
+            let (Ok(c2), Ok(b2)) = (client.try_clone(), board.try_clone()) else {
+                return;
+            };
+            let up = pipe(
+                client,
+                board,
+                FaultInjector {
+                    faults: to_board,
+                    rng: SplitMix64::new(seed),
+                    counts: Arc::clone(&c),
+                },
+            );
+            let down = pipe(
+                b2,
+                c2,
+                FaultInjector {
+                    faults: to_host,
+                    rng: SplitMix64::new(seed ^ 0x5555_5555_5555_5555),
+                    counts: Arc::clone(&c),
+                },
+            );
+            let _ = up.join();
+            let _ = down.join();
+        });
+        Ok(FaultProxy { addr, counts, join })
+    }
+
+    /// Faults injected so far.
+    pub fn counts(&self) -> FaultCounts {
+        self.counts.lock().map(|c| *c).unwrap_or_default()
+    }
+
+    /// Waits for both directions to close.
+    pub fn join(self) -> FaultCounts {
+        let _ = self.join.join();
+        self.counts.lock().map(|c| *c).unwrap_or_default()
+    }
 }

@@ -96,13 +96,14 @@ where
         self.core
     }
 
-    /// Power-on blink: three short flashes.
+    /// Power-on blink: three short flashes (30 ms in all, shorter than a host's answer
+    /// timeout).
     pub fn blink(&mut self) {
         for _ in 0..3 {
             let _ = self.led.set_high();
-            self.delay.delay_ms(20);
+            self.delay.delay_ms(5);
             let _ = self.led.set_low();
-            self.delay.delay_ms(20);
+            self.delay.delay_ms(5);
         }
     }
 
@@ -131,7 +132,6 @@ where
     /// Runs until the UART closes (host-native) and returns why it stopped. On a UART
     /// error it backs off 1 ms and carries on, so a glitch never stops the firmware.
     pub fn run(&mut self) -> FirmwareError<U::Error> {
-        self.blink();
         loop {
             match self.step() {
                 Ok(()) => {}

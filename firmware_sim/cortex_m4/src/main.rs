@@ -34,6 +34,7 @@ fn main() -> ! {
     CORE.set_stack_probe(board::stack_usage);
     let uart = board::Uart0::take();
     let mut fw = Firmware::new(uart, board::Led::new(), board::CycleDelay, CORE);
+    fw.blink(); // power-on
     loop {
         // `run` only returns when the UART reports end of stream, which real hardware
         // never does; start over if it ever did.

@@ -199,6 +199,16 @@ pub fn run_session(
     progress: &mut dyn FnMut(usize, usize),
     log: &mut dyn FnMut(String),
 ) -> Result<SessionReport, CoprocError> {
+    run_session_with_mirror(client, options, progress, log).map(|(report, _)| report)
+}
+
+/// [`run_session`], also returning the host's mirror (its map) for direct comparison.
+pub fn run_session_with_mirror(
+    client: &mut CoprocClient,
+    options: &SessionOptions,
+    progress: &mut dyn FnMut(usize, usize),
+    log: &mut dyn FnMut(String),
+) -> Result<(SessionReport, Mirror), CoprocError> {
     let t0 = Instant::now();
     match client.call(Request::Hello {
         version: PROTOCOL_VERSION,
@@ -381,5 +391,5 @@ pub fn run_session(
     }
     report.link = client.stats();
     report.elapsed_ms = t0.elapsed().as_millis() as u64;
-    Ok(report)
+    Ok((report, mirror))
 }
