@@ -403,7 +403,8 @@ fn bench_smoothing(c: &mut Criterion) {
     });
     group.finish();
 
-    // scipy, timed by its own script the same way as ours below (median of N calls).
+    // scipy, timed by its own script the same way as ours below (fastest and median of
+    // N calls on a fresh copy; the fastest is the load-robust figure on a shared machine).
     let runs = 50;
     let mut times = Vec::with_capacity(runs);
     for _ in 0..runs {
@@ -414,44 +415,46 @@ fn bench_smoothing(c: &mut Criterion) {
         black_box(&cells);
     }
     times.sort_by(f64::total_cmp);
-    let ours = times[runs / 2];
+    let (ours_min, ours_med) = (times[0], times[runs / 2]);
     let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../scripts/reference/bench_gaussian_scipy.py");
-    match python() {
-        Some(py) => {
-            let out = std::process::Command::new(py)
-                .arg(script)
-                .args(["512", "512", "2.0", "4.0", &runs.to_string()])
-                .output();
-            match out {
-                Ok(o) if o.status.success() => {
-                    let text = String::from_utf8_lossy(&o.stdout);
-                    for line in text.lines() {
-                        // "scipy <dtype> median_s <t>"
-                        let parts: Vec<&str> = line.split_whitespace().collect();
-                        if parts.len() == 4 && parts[0] == "scipy" {
-                            let t: f64 = parts[3].parse().unwrap_or(f64::NAN);
-                            println!(
-                                "smoothing 512x512: core {:.3} ms, scipy ({}) {:.3} ms, ratio scipy/core = {:.2}x",
-                                ours * 1e3,
-                                parts[1],
-                                t * 1e3,
-                                t / ours
-                            );
-                        }
-                    }
+    let Some(py) = python() else {
+        println!(
+            "no python venv found (set TRACKLETMAPPER_PYTHON); core fastest {:.3} ms",
+            ours_min * 1e3
+        );
+        return;
+    };
+    let out = std::process::Command::new(py)
+        .arg(script)
+        .args(["512", "512", "2.0", "4.0", &runs.to_string()])
+        .output();
+    match out {
+        Ok(o) if o.status.success() => {
+            for line in String::from_utf8_lossy(&o.stdout).lines() {
+                // "scipy <dtype> min_s <t> median_s <t>"
+                let parts: Vec<&str> = line.split_whitespace().collect();
+                if parts.len() == 6 && parts[0] == "scipy" {
+                    let tmin: f64 = parts[3].parse().unwrap_or(f64::NAN);
+                    let tmed: f64 = parts[5].parse().unwrap_or(f64::NAN);
+                    println!(
+                        "smoothing 512x512: core {:.3} ms (median {:.3}), scipy {} {:.3} ms (median {:.3}), ratio scipy/core = {:.2}x (medians {:.2}x)",
+                        ours_min * 1e3,
+                        ours_med * 1e3,
+                        parts[1],
+                        tmin * 1e3,
+                        tmed * 1e3,
+                        tmin / ours_min,
+                        tmed / ours_med
+                    );
                 }
-                Ok(o) => println!(
-                    "scipy script failed: {}",
-                    String::from_utf8_lossy(&o.stderr)
-                ),
-                Err(e) => println!("could not run python: {e}"),
             }
         }
-        None => println!(
-            "no python venv found (set TRACKLETMAPPER_PYTHON); core median {:.3} ms",
-            ours * 1e3
+        Ok(o) => println!(
+            "scipy script failed: {}",
+            String::from_utf8_lossy(&o.stderr)
         ),
+        Err(e) => println!("could not run python: {e}"),
     }
 }
 

@@ -23,10 +23,11 @@
 //!
 //! Arithmetic is integer after the kernel is built, so host and Cortex-M4 agree bit for
 //! bit: the kernel ([`GaussianKernel::new`], `f64` via `libm`, a pure software library)
-//! is rounded to Q16 weights whose sum is exactly 65536; the horizontal pass keeps Q8
-//! fractions (`u16`), the vertical pass accumulates in `u32` (bounded by 65536 · 65280 <
-//! 2³²) and rounds once. Error budget versus the float filter: < 0.05 from weight and Q8
-//! rounding plus 0.5 from the final rounding.
+//! is rounded to Q16 weights whose sum is exactly 65536; the horizontal pass keeps Q7
+//! fractions (`u16`, ≤ 32640, so a symmetric pair still fits `u16`), the vertical pass
+//! accumulates `u16 × u16` products in `u32` (bounded by 65536 · 32640 + 2²² < 2³²) and
+//! rounds once. The 16-bit multiplies vectorise on every target. Error budget versus the
+//! float filter: < 0.05 from weight and Q7 rounding plus 0.5 from the final rounding.
 //!
 //! Memory: the blur runs in place with a ring of `2r+1` horizontally blurred rows
 //! (`u16`) and one `u32` accumulator row — [`SmoothScratch<W>`] is
@@ -215,7 +216,12 @@ impl GaussianKernel {
             *w = libm::round(*p / sum * f64::from(WEIGHT_ONE)) as u32;
             side = side.saturating_add(*w);
         }
-        // The centre weight is the largest, so this never underflows for a real Gaussian.
+        if side == 0 {
+            // σ so small that every off-centre weight rounds to 0: the identity.
+            return Ok(GaussianKernel::IDENTITY);
+        }
+        // The centre weight is the largest, so this never underflows for a real Gaussian,
+        // and it is < 65536 (fits the u16 weights the filter multiplies with).
         let centre = WEIGHT_ONE.saturating_sub(side.saturating_mul(2));
         if let Some(w0) = weights.get_mut(0) {
             *w0 = centre;
@@ -239,6 +245,17 @@ impl GaussianKernel {
 /// scipy `reflect` boundary: `d c b a | a b c d | d c b a`, period `2n`.
 #[inline]
 fn reflect(i: isize, n: usize) -> usize {
+    let ni = n as isize;
+    // Fast path: at most one reflection (every index a kernel of radius < n touches).
+    if (0..ni).contains(&i) {
+        return i as usize;
+    }
+    if (-ni..0).contains(&i) {
+        return (-i - 1) as usize;
+    }
+    if (ni..2 * ni).contains(&i) {
+        return (2 * ni - 1 - i) as usize;
+    }
     let n2 = (2 * n) as isize;
     let m = i.rem_euclid(n2.max(1)) as usize;
     if m >= n {
@@ -248,14 +265,15 @@ fn reflect(i: isize, n: usize) -> usize {
     }
 }
 
-/// Horizontal pass of one row: `out[x] = round_Q8(Σ w·row[reflect(x+i)])` (Q8 result).
+/// Horizontal pass of one row: `out[x] = round_Q7(Σ w·row[reflect(x+i)])` (Q7 result,
+/// ≤ 32640). `w` are the Q16 weights as `u16` (radius ≥ 1, so every weight < 65536);
 /// `acc` (≥ `row.len()` elements) is scratch. The interior runs as whole-row slice
-/// operations (one per tap pair), which the compiler vectorises; the ≤ r border cells
-/// on each side go through the reflect function.
-fn blur_row(row: &[u8], out: &mut [u16], acc: &mut [u32], kernel: &GaussianKernel) {
+/// operations, one per tap pair, written as 16 × 16 → 32-bit multiplies so that they
+/// vectorise even on baseline x86-64 (SSE2 `pmullw/pmulhuw`); the ≤ r border cells on
+/// each side go through the reflect function.
+fn blur_row(row: &[u8], out: &mut [u16], acc: &mut [u32], w: &[u16]) {
     let n = row.len();
-    let r = kernel.radius;
-    let w = kernel.weights();
+    let r = w.len().saturating_sub(1);
     let tap = |x: usize| -> u32 {
         let mut sum = 0u32;
         for (i, &wi) in w.iter().enumerate() {
@@ -264,13 +282,13 @@ fn blur_row(row: &[u8], out: &mut [u16], acc: &mut [u32], kernel: &GaussianKerne
                 .copied()
                 .unwrap_or(0);
             if i == 0 {
-                sum += wi * u32::from(a);
+                sum += u32::from(wi) * u32::from(a);
             } else {
                 let b = row
                     .get(reflect(x as isize - i as isize, n))
                     .copied()
                     .unwrap_or(0);
-                sum += wi * (u32::from(a) + u32::from(b));
+                sum += u32::from(wi) * u32::from(u16::from(a) + u16::from(b));
             }
         }
         sum
@@ -283,7 +301,7 @@ fn blur_row(row: &[u8], out: &mut [u16], acc: &mut [u32], kernel: &GaussianKerne
         let inner = n - 2 * r;
         if let (Some(a), Some(c)) = (acc.get_mut(r..r + inner), row.get(r..r + inner)) {
             for (a, &c) in a.iter_mut().zip(c.iter()) {
-                *a = w0 * u32::from(c);
+                *a = u32::from(w0) * u32::from(u16::from(c));
             }
         }
         for (i, &wi) in w.iter().enumerate().skip(1) {
@@ -295,7 +313,7 @@ fn blur_row(row: &[u8], out: &mut [u16], acc: &mut [u32], kernel: &GaussianKerne
                 continue;
             };
             for ((a, &p), &m) in a.iter_mut().zip(p.iter()).zip(m.iter()) {
-                *a += wi * (u32::from(p) + u32::from(m));
+                *a += u32::from(wi) * u32::from(u16::from(p) + u16::from(m));
             }
         }
         for x in (0..r).chain(n - r..n) {
@@ -308,8 +326,9 @@ fn blur_row(row: &[u8], out: &mut [u16], acc: &mut [u32], kernel: &GaussianKerne
             *a = tap(x);
         }
     }
+    // Σw·v ≤ 65536·255, so the Q7 value is ≤ 32640 and a pair of them fits u16.
     for (o, &a) in out.iter_mut().zip(acc.iter()) {
-        *o = ((a + 128) >> 8) as u16;
+        *o = ((a + 256) >> 9) as u16;
     }
 }
 
@@ -339,7 +358,23 @@ pub fn filter_in_place(
     }
     let ring = ring.get_mut(..ring_len).unwrap_or(&mut []);
     let acc = acc.get_mut(..width).unwrap_or(&mut []);
-    let w = kernel.weights;
+    if r == 0 {
+        // Identity kernel: the blur is exact, only restore/clamp remains.
+        if restore {
+            for c in cells.iter_mut() {
+                if *c < COST_INSCRIBED {
+                    *c = (*c).min(COST_MAX_PASSABLE);
+                }
+            }
+        }
+        return Ok(());
+    }
+    // Q16 weights as u16 (radius >= 1 guarantees each < 65536).
+    let mut w16 = [0u16; MAX_KERNEL_RADIUS + 1];
+    for (d, &s) in w16.iter_mut().zip(kernel.weights.iter()) {
+        *d = s.min(u32::from(u16::MAX)) as u16;
+    }
+    let w = w16.get(..=r).unwrap_or(&[]);
     let mut loaded = 0usize; // next source row to blur horizontally into the ring
     for y in 0..height {
         let need = (y + r).min(height - 1);
@@ -349,7 +384,7 @@ pub fn filter_in_place(
                 .unwrap_or(&[]);
             let slot = (loaded % rows) * width;
             if let Some(dst) = ring.get_mut(slot..slot + width) {
-                blur_row(src, dst, acc, kernel);
+                blur_row(src, dst, acc, w);
             }
             loaded += 1;
         }
@@ -361,18 +396,19 @@ pub fn filter_in_place(
         };
         let w0 = w.first().copied().unwrap_or(0);
         for (a, &v) in acc.iter_mut().zip(ring_row(0).iter()) {
-            *a = (1 << 23) + w0 * u32::from(v); // 1 << 23: rounding of the final >> 24
+            // 1 << 22: rounding of the final >> 23 (Q7 · Q16 = Q23)
+            *a = (1 << 22) + u32::from(w0) * u32::from(v);
         }
-        for i in 1..=r {
-            let wi = w.get(i).copied().unwrap_or(0);
+        for (i, &wi) in w.iter().enumerate().skip(1) {
             let (p, m) = (ring_row(i as isize), ring_row(-(i as isize)));
             for ((a, &vp), &vm) in acc.iter_mut().zip(p.iter()).zip(m.iter()) {
-                *a += wi * (u32::from(vp) + u32::from(vm));
+                // vp + vm ≤ 2·32640 fits u16; Σ ≤ 65536·32640 + 2²² < 2³².
+                *a += u32::from(wi) * u32::from(vp + vm);
             }
         }
         if let Some(out) = cells.get_mut(y * width..(y + 1) * width) {
             for (o, &a) in out.iter_mut().zip(acc.iter()) {
-                let blurred = (a >> 24).min(255) as u8;
+                let blurred = (a >> 23).min(255) as u8;
                 *o = if !restore {
                     blurred
                 } else if *o >= COST_INSCRIBED {

@@ -2,9 +2,9 @@
 """Times scipy.ndimage.gaussian_filter on a random W x H u8 costmap (mode "reflect").
 
 Called by core/benches/map.rs (bench "smoothing"), which times the core the same way
-(median of N calls on a fresh copy) and prints the ratio.
+(fastest and median of N calls on a fresh copy) and prints the ratio.
 Usage: bench_gaussian_scipy.py W H SIGMA TRUNCATE RUNS
-Prints: "scipy <dtype> median_s <seconds>" for uint8 (u8 in, u8 out, as a costmap) and
+Prints: "scipy <dtype> min_s <seconds> median_s <seconds>" for uint8 (u8 in, u8 out, as a costmap) and
 float64 (float in, float out).
 """
 import sys
@@ -27,7 +27,7 @@ def main():
             ndi.gaussian_filter(x, sigma, mode="reflect", truncate=truncate)
             times.append(time.perf_counter() - t0)
         times.sort()
-        print(f"scipy {name} median_s {times[len(times) // 2]:.6e}")
+        print(f"scipy {name} min_s {times[0]:.6e} median_s {times[len(times) // 2]:.6e}")
 
 
 if __name__ == "__main__":
