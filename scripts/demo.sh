@@ -6,4 +6,4 @@ cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 export ORT_DYLIB_PATH="${ORT_DYLIB_PATH:-$(ls "$PWD"/.ort/onnxruntime/capi/libonnxruntime.so.* | head -n1)}"
 cargo build --release --quiet -p trackletmapper
-exec target/release/trackletmapper "${@:-classes}"
+exec target/release/trackletmapper "${@:-demo}"
