@@ -136,3 +136,32 @@ pub extern "C" fn nostd_check_geometry(x: f32, y: f32, yaw: f32, k1: f32) -> u32
     }
     acc.wrapping_add(u32::from(img.data().iter().fold(0u8, |a, b| a ^ b)))
 }
+
+/// Links the wire protocol: encodes a request frame, streams it through the incremental
+/// decoder (after a garbage prefix) and returns a checksum of what came out.
+#[no_mangle]
+pub extern "C" fn nostd_check_wire(seq: u16, x: i32, y: i32) -> u32 {
+    use trackletmapper_core::grid::CellCoord;
+    use trackletmapper_core::wire::{
+        encode_frame, FrameDecoder, Request, RequestFrame, MAX_ENCODED, MAX_FRAME,
+    };
+    let frame = RequestFrame {
+        seq,
+        request: Request::Plan {
+            start: None,
+            goal: CellCoord::new(x, y),
+        },
+    };
+    let mut buf = [0u8; MAX_FRAME];
+    let Ok(n) = encode_frame(&frame, &mut buf) else {
+        return 0;
+    };
+    let mut dec = FrameDecoder::<MAX_ENCODED>::new();
+    let mut acc = 0u32;
+    for &b in [0x55u8, 0x00].iter().chain(buf.get(..n).unwrap_or(&[])) {
+        if let Ok(Some(RequestFrame { seq, .. })) = dec.feed_message::<RequestFrame>(b) {
+            acc = acc.wrapping_add(u32::from(seq)).wrapping_add(n as u32);
+        }
+    }
+    acc
+}
