@@ -121,6 +121,46 @@ proptest! {
     }
 
     #[test]
+    fn raster_equals_even_odd_point_in_polygon(
+        poly in prop::collection::vec((-8.0f32..56.0, -8.0f32..44.0), 3..9),
+    ) {
+        // Brute force in f64: a pixel centre is inside when a ray to +x crosses an odd
+        // number of edges (half-open in y). Every pixel must agree except centres within
+        // 1e-3 px of an edge, where f32 vs f64 rounding may legitimately differ.
+        let (w, h) = (48usize, 36usize);
+        let pts: Vec<Point2<f32>> = poly.iter().map(|&(x, y)| Point2::new(x, y)).collect();
+        let mut buf = vec![0u8; w * h];
+        fill_polygon_or(&pts, w, h, &mut buf, 1).unwrap();
+        let n = pts.len();
+        for y in 0..h {
+            for x in 0..w {
+                let (px, py) = (x as f64, y as f64);
+                let mut inside = false;
+                let mut near_edge = false;
+                for i in 0..n {
+                    let (a, b) = (pts[i], pts[(i + 1) % n]);
+                    let (ax, ay, bx, by) = (a.x as f64, a.y as f64, b.x as f64, b.y as f64);
+                    let (dx, dy) = (bx - ax, by - ay);
+                    let l2 = dx * dx + dy * dy;
+                    let t = if l2 > 0.0 { (((px - ax) * dx + (py - ay) * dy) / l2).clamp(0.0, 1.0) } else { 0.0 };
+                    if ((px - ax - t * dx).powi(2) + (py - ay - t * dy).powi(2)).sqrt() < 1e-3 {
+                        near_edge = true;
+                    }
+                    if (ay <= py) != (by <= py) {
+                        let xc = ax + (py - ay) * dx / dy;
+                        if xc > px {
+                            inside = !inside;
+                        }
+                    }
+                }
+                if !near_edge {
+                    prop_assert_eq!(buf[y * w + x] == 1, inside, "pixel ({}, {})", x, y);
+                }
+            }
+        }
+    }
+
+    #[test]
     fn rect_fill_in_bounds(r in prop::array::uniform4(wild()), w in 0usize..40, h in 0usize..40) {
         let mut buf = vec![0u8; w * h];
         if let Ok(n) = fill_rect_or(r, w, h, &mut buf, 8) {
