@@ -13,6 +13,11 @@ step "format"
 cargo fmt --all --check
 step "clippy"
 cargo clippy --workspace --all-targets --quiet -- -D warnings
+step "Cortex-M4 coprocessor firmware (own workspace: fmt, clippy, build; the e2e tests run it in QEMU)"
+CM4_TARGET="$(realpath -m "${CARGO_TARGET_DIR:-target}")/cortex_m4"
+(cd firmware_sim/cortex_m4 && cargo fmt --check && \
+  cargo clippy --release --quiet --target-dir "$CM4_TARGET" -- -D warnings && \
+  cargo build --release --quiet --target-dir "$CM4_TARGET")
 step "tests (workspace)"
 cargo test --workspace --quiet
 step "no_std / no-alloc proof"
