@@ -321,15 +321,57 @@ impl Heap<'_> {
         }
     }
 
+    /// Removes the minimum. Bottom-up: the hole at the root walks down along the smallest
+    /// children to a leaf (no comparison with the moved element on the way), then the last
+    /// element is sifted up from there — fewer comparisons and branch misses than the
+    /// classic sift-down, since the last element almost always belongs near the bottom.
     fn pop(&mut self) -> Option<OpenEntry> {
         if self.len == 0 {
             return None;
         }
         let top = self.data.first().copied()?;
         self.len -= 1;
-        if self.len > 0 {
-            let last = self.data.get(self.len).copied()?;
-            self.sift_down_from(0, last);
+        let len = self.len;
+        if len == 0 {
+            return Some(top);
+        }
+        let last = self.data.get(len).copied()?;
+        let mut i = 0usize;
+        loop {
+            let first = ARITY * i + 1;
+            if first >= len {
+                break;
+            }
+            let end = (first + ARITY).min(len);
+            let Some(children) = self.data.get(first..end) else {
+                break;
+            };
+            let (mut m, mut me) = (first, OpenEntry(u64::MAX));
+            for (j, c) in children.iter().enumerate() {
+                if c.0 < me.0 {
+                    m = first + j;
+                    me = *c;
+                }
+            }
+            if let Some(d) = self.data.get_mut(i) {
+                *d = me;
+            }
+            i = m;
+        }
+        // Sift `last` up from the hole at leaf i.
+        while i > 0 {
+            let p = (i - 1) / ARITY;
+            let Some(&pe) = self.data.get(p) else { break };
+            if !last.before(&pe) {
+                break;
+            }
+            if let Some(d) = self.data.get_mut(i) {
+                *d = pe;
+            }
+            i = p;
+        }
+        if let Some(d) = self.data.get_mut(i) {
+            *d = last;
         }
         Some(top)
     }
@@ -436,9 +478,10 @@ impl Search<'_, '_> {
         if !passable(c) {
             return Ok(());
         }
-        let Some(&gn) = self.g.get(ni) else {
+        let Some(slot) = self.g.get_mut(ni) else {
             return Ok(());
         };
+        let gn = *slot;
         if gn & CLOSED != 0 {
             return Ok(());
         }
@@ -449,9 +492,7 @@ impl Search<'_, '_> {
         if ng >= gn {
             return Ok(());
         }
-        if let Some(slot) = self.g.get_mut(ni) {
-            *slot = ng;
-        }
+        *slot = ng;
         let f = ng
             .checked_add(self.h(nx, ny)?)
             .ok_or(PlanError::CostOverflow)?;
@@ -535,6 +576,7 @@ pub fn plan(
     }
     let mut expanded = 0u32;
     let mut found = false;
+    let w32 = w as u32;
     while let Some(e) = search.heap.pop() {
         let idx = e.idx();
         let Some(gslot) = search.g.get_mut(idx) else {
@@ -550,7 +592,8 @@ pub fn plan(
             break;
         }
         expanded = expanded.saturating_add(1);
-        let (x, y) = (idx % w, idx / w);
+        // n <= u32::MAX was checked: 32-bit division is several times cheaper.
+        let (x, y) = ((idx as u32 % w32) as usize, (idx as u32 / w32) as usize);
         let has_w = x > 0;
         let has_e = x + 1 < w;
         let has_n = y > 0;
