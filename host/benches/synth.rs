@@ -36,11 +36,15 @@ fn bench(c: &mut Criterion) {
         let calib = calibration(&wl);
         let model = CameraModel::new(&calib.camera);
         let wfc = wfb * calib.base_from_camera;
-        g.bench_function(format!("camera_frame_{w}x{h}"), |b| b.iter(|| render(&city, &model, &objects, &shadows, &light, &wfc, 120.0, 7)));
+        g.bench_function(format!("camera_frame_{w}x{h}"), |b| {
+            b.iter(|| render(&city, &model, &objects, &shadows, &light, &wfc, 120.0, 7))
+        });
     }
     let calib = calibration(&world);
     let wfl = wfb * calib.base_from_lidar;
-    g.bench_function("lidar_scan_32x900", |b| b.iter(|| lidar::scan(&city, &world.lidar, &objects, &wfl, 7)));
+    g.bench_function("lidar_scan_32x900", |b| {
+        b.iter(|| lidar::scan(&city, &world.lidar, &objects, &wfl, 7))
+    });
     g.finish();
 }
 

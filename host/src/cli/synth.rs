@@ -24,7 +24,10 @@ pub struct SynthArgs {
 pub fn load_world(path: Option<&Path>, seed: Option<u64>) -> anyhow::Result<World> {
     let mut world = match path {
         Some(p) => World::read(p)?,
-        None => World::parse(Path::new("worlds/default.toml (built in)"), synth::world::DEFAULT_WORLD)?,
+        None => World::parse(
+            Path::new("worlds/default.toml (built in)"),
+            synth::world::DEFAULT_WORLD,
+        )?,
     };
     if let Some(s) = seed {
         world.seed = s;
@@ -37,13 +40,16 @@ pub fn synthesize(world: &World, out: &Path) -> anyhow::Result<(Vec<RunSummary>,
     let total = synth::total_work(world);
     let bar = ProgressBar::new(total);
     bar.set_style(
-        ProgressStyle::with_template("{msg:>10} [{bar:40}] {pos}/{len} frames+scans  {elapsed_precise} eta {eta}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar())
-            .progress_chars("=> "),
+        ProgressStyle::with_template(
+            "{msg:>10} [{bar:40}] {pos}/{len} frames+scans  {elapsed_precise} eta {eta}",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar())
+        .progress_chars("=> "),
     );
     bar.set_message(format!("synth {}", world.name));
     let start = Instant::now();
-    let runs = synth::synthesize(world, out, &|| bar.inc(1)).with_context(|| format!("synthesising world {:?} into {}", world.name, out.display()))?;
+    let runs = synth::synthesize(world, out, &|| bar.inc(1))
+        .with_context(|| format!("synthesising world {:?} into {}", world.name, out.display()))?;
     bar.finish_and_clear();
     Ok((runs, start.elapsed().as_secs_f64()))
 }

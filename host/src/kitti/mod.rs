@@ -13,6 +13,8 @@
 //!
 //! Every parse error names the file, the line and the field.
 
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 pub mod raw;
 pub mod tracking;
 
@@ -27,7 +29,10 @@ pub type Result<T> = std::result::Result<T, RecordingError>;
 /// Lines whose values are not numbers (`calib_time: 09-Jan-2012 13:57:47`) keep an empty
 /// value list.
 pub fn read_key_values(path: &Path) -> Result<Vec<(String, Vec<f64>, usize)>> {
-    let text = std::fs::read_to_string(path).map_err(|e| RecordingError::Io { path: path.to_path_buf(), source: e })?;
+    let text = std::fs::read_to_string(path).map_err(|e| RecordingError::Io {
+        path: path.to_path_buf(),
+        source: e,
+    })?;
     let mut out = Vec::new();
     for (n, line) in text.lines().enumerate() {
         let line = line.trim();
@@ -39,19 +44,35 @@ pub fn read_key_values(path: &Path) -> Result<Vec<(String, Vec<f64>, usize)>> {
             None => (line, ""),
         };
         let key = key.trim_end_matches(':').to_string();
-        let parsed: std::result::Result<Vec<f64>, _> = rest.split_whitespace().map(str::parse::<f64>).collect();
+        let parsed: std::result::Result<Vec<f64>, _> =
+            rest.split_whitespace().map(str::parse::<f64>).collect();
         out.push((key, parsed.unwrap_or_default(), n + 1));
     }
     Ok(out)
 }
 
 /// The values of `key`, checked to have `n` entries.
-pub fn values(path: &Path, kv: &[(String, Vec<f64>, usize)], key: &str, n: usize) -> Result<Vec<f64>> {
+pub fn values(
+    path: &Path,
+    kv: &[(String, Vec<f64>, usize)],
+    key: &str,
+    n: usize,
+) -> Result<Vec<f64>> {
     let Some((_, v, line)) = kv.iter().find(|(k, _, _)| k == key) else {
-        return Err(RecordingError::Format { path: path.to_path_buf(), location: format!("field {key}"), expected: format!("a line `{key}: ` with {n} numbers"), found: "no such line".into() });
+        return Err(RecordingError::Format {
+            path: path.to_path_buf(),
+            location: format!("field {key}"),
+            expected: format!("a line `{key}: ` with {n} numbers"),
+            found: "no such line".into(),
+        });
     };
     if v.len() != n || v.iter().any(|x| !x.is_finite()) {
-        return Err(RecordingError::Format { path: path.to_path_buf(), location: format!("line {line} ({key})"), expected: format!("{n} finite numbers"), found: format!("{} numbers", v.len()) });
+        return Err(RecordingError::Format {
+            path: path.to_path_buf(),
+            location: format!("line {line} ({key})"),
+            expected: format!("{n} finite numbers"),
+            found: format!("{} numbers", v.len()),
+        });
     }
     Ok(v.clone())
 }
@@ -59,13 +80,35 @@ pub fn values(path: &Path, kv: &[(String, Vec<f64>, usize)], key: &str, n: usize
 /// Parses a KITTI timestamp `YYYY-MM-DD HH:MM:SS.fffffffff` into seconds since the Unix
 /// epoch (UTC, f64).
 pub fn parse_timestamp(path: &Path, line: usize, text: &str) -> Result<f64> {
-    let bad = || RecordingError::Format { path: path.to_path_buf(), location: format!("line {line}"), expected: "a timestamp YYYY-MM-DD HH:MM:SS.fffffffff".into(), found: format!("{text:?}") };
+    let bad = || RecordingError::Format {
+        path: path.to_path_buf(),
+        location: format!("line {line}"),
+        expected: "a timestamp YYYY-MM-DD HH:MM:SS.fffffffff".into(),
+        found: format!("{text:?}"),
+    };
     let (date, time) = text.trim().split_once(' ').ok_or_else(bad)?;
-    let d: Vec<i64> = date.split('-').map(|s| s.parse::<i64>()).collect::<std::result::Result<_, _>>().map_err(|_| bad())?;
+    let d: Vec<i64> = date
+        .split('-')
+        .map(|s| s.parse::<i64>())
+        .collect::<std::result::Result<_, _>>()
+        .map_err(|_| bad())?;
     let (hms, frac) = time.split_once('.').unwrap_or((time, "0"));
-    let t: Vec<i64> = hms.split(':').map(|s| s.parse::<i64>()).collect::<std::result::Result<_, _>>().map_err(|_| bad())?;
-    let ([y, m, dd], [hh, mm, ss]) = (<[i64; 3]>::try_from(d).map_err(|_| bad())?, <[i64; 3]>::try_from(t).map_err(|_| bad())?);
-    if !(1..=12).contains(&m) || !(1..=31).contains(&dd) || !(0..24).contains(&hh) || !(0..60).contains(&mm) || !(0..61).contains(&ss) || !frac.chars().all(|c| c.is_ascii_digit()) {
+    let t: Vec<i64> = hms
+        .split(':')
+        .map(|s| s.parse::<i64>())
+        .collect::<std::result::Result<_, _>>()
+        .map_err(|_| bad())?;
+    let ([y, m, dd], [hh, mm, ss]) = (
+        <[i64; 3]>::try_from(d).map_err(|_| bad())?,
+        <[i64; 3]>::try_from(t).map_err(|_| bad())?,
+    );
+    if !(1..=12).contains(&m)
+        || !(1..=31).contains(&dd)
+        || !(0..24).contains(&hh)
+        || !(0..60).contains(&mm)
+        || !(0..61).contains(&ss)
+        || !frac.chars().all(|c| c.is_ascii_digit())
+    {
         return Err(bad());
     }
     let frac_s: f64 = format!("0.{frac}").parse().map_err(|_| bad())?;
@@ -81,8 +124,15 @@ pub fn parse_timestamp(path: &Path, line: usize, text: &str) -> Result<f64> {
 
 /// Reads a `timestamps.txt` of KITTI timestamps.
 pub fn read_timestamps(path: &Path) -> Result<Vec<f64>> {
-    let text = std::fs::read_to_string(path).map_err(|e| RecordingError::Io { path: path.to_path_buf(), source: e })?;
-    text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()).map(|(n, l)| parse_timestamp(path, n + 1, l)).collect()
+    let text = std::fs::read_to_string(path).map_err(|e| RecordingError::Io {
+        path: path.to_path_buf(),
+        source: e,
+    })?;
+    text.lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+        .map(|(n, l)| parse_timestamp(path, n + 1, l))
+        .collect()
 }
 
 pub(crate) fn join(a: &Path, b: &str) -> PathBuf {

@@ -38,7 +38,11 @@ fn oxts_line(lat: f64, lon: f64, alt: f64, yaw: f64) -> String {
     let mut v = vec![lat, lon, alt, 0.0, 0.0, yaw];
     v.extend(std::iter::repeat_n(0.0, 19));
     v.extend([4.0, 10.0, 4.0, 4.0, 4.0]);
-    v.iter().map(|x| format!("{x}")).collect::<Vec<_>>().join(" ") + "\n"
+    v.iter()
+        .map(|x| format!("{x}"))
+        .collect::<Vec<_>>()
+        .join(" ")
+        + "\n"
 }
 
 fn write_drive(root: &Path, oxts: &[(f64, f64, f64, f64)]) -> std::path::PathBuf {
@@ -52,13 +56,24 @@ fn write_drive(root: &Path, oxts: &[(f64, f64, f64, f64)]) -> std::path::PathBuf
     fs::write(date.join("calib_imu_to_velo.txt"), IMU_TO_VELO).expect("w");
     let mut ts = String::new();
     for (i, o) in oxts.iter().enumerate() {
-        fs::write(drive.join(format!("oxts/data/{i:010}.txt")), oxts_line(o.0, o.1, o.2, o.3)).expect("w");
-        ts += &format!("2011-09-26 13:02:{:02}.{:09}\n", 25 + i / 10, 964_389_445u64 - 0 + (i % 10) as u64 * 10_000_000);
+        fs::write(
+            drive.join(format!("oxts/data/{i:010}.txt")),
+            oxts_line(o.0, o.1, o.2, o.3),
+        )
+        .expect("w");
+        ts += &format!(
+            "2011-09-26 13:02:{:02}.{:09}\n",
+            25 + i / 10,
+            964_389_445u64 + (i % 10) as u64 * 10_000_000
+        );
     }
     for d in ["oxts", "image_02", "velodyne_points"] {
         fs::write(drive.join(format!("{d}/timestamps.txt")), &ts).expect("w");
     }
-    let pts: Vec<u8> = [10.0f32, 0.0, 0.0, 0.5, 5.0, 2.0, -1.0, 0.1].iter().flat_map(|v| v.to_le_bytes()).collect();
+    let pts: Vec<u8> = [10.0f32, 0.0, 0.0, 0.5, 5.0, 2.0, -1.0, 0.1]
+        .iter()
+        .flat_map(|v| v.to_le_bytes())
+        .collect();
     fs::write(drive.join("velodyne_points/data/0000000000.bin"), pts).expect("w");
     drive
 }
@@ -67,8 +82,10 @@ fn write_drive(root: &Path, oxts: &[(f64, f64, f64, f64)]) -> std::path::PathBuf
 fn timestamps_parse_to_epoch_seconds() {
     let t = parse_timestamp(Path::new("t.txt"), 1, "2011-09-26 13:02:25.964389445").expect("parse");
     // `date -u -d "2011-09-26 13:02:25" +%s` = 1317042145
-    assert!((t - 1_317_042_145.964_389_445).abs() < 1e-5, "{t}");
-    let e = parse_timestamp(Path::new("oxts/timestamps.txt"), 7, "2011-13-26 13:02:25.1").unwrap_err().to_string();
+    assert!((t - 1_317_042_145.964_389_4).abs() < 1e-5, "{t}");
+    let e = parse_timestamp(Path::new("oxts/timestamps.txt"), 7, "2011-13-26 13:02:25.1")
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("oxts/timestamps.txt: line 7"), "{e}");
 }
 
@@ -76,26 +93,65 @@ fn timestamps_parse_to_epoch_seconds() {
 fn oxts_poses_follow_the_devkit() {
     let lat0: f64 = 49.011;
     let packets = [
-        Oxts { lat: lat0, lon: 8.42, alt: 112.0, roll: 0.0, pitch: 0.0, yaw: 0.0 },
-        Oxts { lat: lat0 + 1e-4, lon: 8.42, alt: 112.5, roll: 0.0, pitch: 0.0, yaw: 0.3 },
-        Oxts { lat: lat0, lon: 8.42 + 1e-4, alt: 112.0, roll: 0.0, pitch: 0.0, yaw: 0.0 },
+        Oxts {
+            lat: lat0,
+            lon: 8.42,
+            alt: 112.0,
+            roll: 0.0,
+            pitch: 0.0,
+            yaw: 0.0,
+        },
+        Oxts {
+            lat: lat0 + 1e-4,
+            lon: 8.42,
+            alt: 112.5,
+            roll: 0.0,
+            pitch: 0.0,
+            yaw: 0.3,
+        },
+        Oxts {
+            lat: lat0,
+            lon: 8.42 + 1e-4,
+            alt: 112.0,
+            roll: 0.0,
+            pitch: 0.0,
+            yaw: 0.0,
+        },
     ];
     let poses = oxts_to_poses(&packets);
-    assert!((poses[0].to_homogeneous() - nalgebra::Matrix4::identity()).abs().max() < 1e-9);
+    assert!(
+        (poses[0].to_homogeneous() - nalgebra::Matrix4::identity())
+            .abs()
+            .max()
+            < 1e-9
+    );
     // North by 1e-4 degrees: the scaled Mercator y grows by ~R·Δφ (scale cos φ₀ cancels sec φ).
     let north = poses[1].translation.vector;
-    assert!((north.y - EARTH_RADIUS_M * 1e-4f64.to_radians()).abs() < 2e-3, "{north:?}");
+    assert!(
+        (north.y - EARTH_RADIUS_M * 1e-4f64.to_radians()).abs() < 2e-3,
+        "{north:?}"
+    );
     assert!(north.x.abs() < 1e-6 && (north.z - 0.5).abs() < 1e-9);
     assert!((poses[1].rotation.euler_angles().2 - 0.3).abs() < 1e-12);
     // East by 1e-4 degrees: x = cos φ₀ · R · Δλ.
     let east = poses[2].translation.vector;
-    assert!((east.x - lat0.to_radians().cos() * EARTH_RADIUS_M * 1e-4f64.to_radians()).abs() < 1e-6, "{east:?}");
+    assert!(
+        (east.x - lat0.to_radians().cos() * EARTH_RADIUS_M * 1e-4f64.to_radians()).abs() < 1e-6,
+        "{east:?}"
+    );
 }
 
 #[test]
 fn raw_drive_reads_calibration_poses_and_scans() {
     let dir = tempfile::tempdir().expect("tmp");
-    let drive = write_drive(dir.path(), &[(49.011, 8.42, 112.0, 0.1), (49.01101, 8.42001, 112.0, 0.12), (49.01102, 8.42002, 112.1, 0.14)]);
+    let drive = write_drive(
+        dir.path(),
+        &[
+            (49.011, 8.42, 112.0, 0.1),
+            (49.01101, 8.42001, 112.0, 0.12),
+            (49.01102, 8.42002, 112.1, 0.14),
+        ],
+    );
     let d = RawDrive::open(&drive).expect("open");
     assert_eq!(d.camera_times.len(), 3);
     assert_eq!(d.calibration.camera.width, 1242);
@@ -112,18 +168,33 @@ fn raw_drive_reads_calibration_poses_and_scans() {
     assert!((u - 609.6).abs() < 30.0, "{u}");
     // Base (IMU) frame round trip.
     let calib = d.calibration.to_calibration(0.6);
-    let via_base = calib.base_from_camera.inverse() * calib.base_from_lidar * Point3::new(10.0, 0.0, 0.0);
+    let via_base =
+        calib.base_from_camera.inverse() * calib.base_from_lidar * Point3::new(10.0, 0.0, 0.0);
     assert!((via_base - c).norm() < 1e-9);
     // Malformed OXTS: the file and what was expected are named.
     fs::write(drive.join("oxts/data/0000000001.txt"), "49.0 8.4 nope\n").expect("w");
     let e = RawDrive::open(&drive).unwrap_err().to_string();
-    assert!(e.contains("0000000001.txt") && e.contains("30 OXTS fields"), "{e}");
-    fs::write(drive.join("oxts/data/0000000001.txt"), oxts_line(49.0, 8.4, 1.0, 0.0).replace("8.4", "x")).expect("w");
+    assert!(
+        e.contains("0000000001.txt") && e.contains("30 OXTS fields"),
+        "{e}"
+    );
+    fs::write(
+        drive.join("oxts/data/0000000001.txt"),
+        oxts_line(49.0, 8.4, 1.0, 0.0).replace("8.4", "x"),
+    )
+    .expect("w");
     let e = RawDrive::open(&drive).unwrap_err().to_string();
     assert!(e.contains("column 2 (lon)"), "{e}");
-    fs::write(dir.path().join("2011_09_26/calib_velo_to_cam.txt"), "R: 1 0 0\n").expect("w");
+    fs::write(
+        dir.path().join("2011_09_26/calib_velo_to_cam.txt"),
+        "R: 1 0 0\n",
+    )
+    .expect("w");
     let e = RawDrive::open(&drive).unwrap_err().to_string();
-    assert!(e.contains("calib_velo_to_cam.txt: line 1 (R)") && e.contains("9 finite numbers"), "{e}");
+    assert!(
+        e.contains("calib_velo_to_cam.txt: line 1 (R)") && e.contains("9 finite numbers"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -159,5 +230,8 @@ Tr_imu_velo 9.999976e-01 7.553071e-04 -2.035826e-03 -8.086759e-01 -7.854027e-04 
     fs::write(dir.path().join("label_02/0004.txt"), "0 0 Car 0 0\n").expect("w");
     fs::write(dir.path().join("calib/0004.txt"), calib).expect("w");
     let e = read_sequence(dir.path(), 4).unwrap_err().to_string();
-    assert!(e.contains("label_02/0004.txt: line 1") && e.contains("17 or 18 fields"), "{e}");
+    assert!(
+        e.contains("label_02/0004.txt: line 1") && e.contains("17 or 18 fields"),
+        "{e}"
+    );
 }

@@ -40,7 +40,10 @@ pub struct Tracklet {
 }
 
 pub fn read_labels(path: &Path) -> Result<Vec<TrackLabel>> {
-    let text = std::fs::read_to_string(path).map_err(|e| RecordingError::Io { path: path.to_path_buf(), source: e })?;
+    let text = std::fs::read_to_string(path).map_err(|e| RecordingError::Io {
+        path: path.to_path_buf(),
+        source: e,
+    })?;
     let mut out = Vec::new();
     for (n, line) in text.lines().enumerate() {
         let lineno = n + 1;
@@ -54,11 +57,21 @@ pub fn read_labels(path: &Path) -> Result<Vec<TrackLabel>> {
         let g = |k: usize| f.get(k).copied().unwrap_or("");
         let num = |k: usize, name: &str| parse_f64_pub(path, lineno, k + 1, name, g(k));
         let int = |k: usize, name: &str| -> Result<i64> {
-            g(k).parse::<i64>().map_err(|_| RecordingError::Format { path: path.to_path_buf(), location: format!("line {lineno}, column {} ({name})", k + 1), expected: "an integer".into(), found: format!("{:?}", g(k)) })
+            g(k).parse::<i64>().map_err(|_| RecordingError::Format {
+                path: path.to_path_buf(),
+                location: format!("line {lineno}, column {} ({name})", k + 1),
+                expected: "an integer".into(),
+                found: format!("{:?}", g(k)),
+            })
         };
         let frame = int(0, "frame")?;
         if frame < 0 {
-            return Err(RecordingError::Format { path: path.to_path_buf(), location: format!("line {lineno}, column 1 (frame)"), expected: "a frame number >= 0".into(), found: format!("{frame}") });
+            return Err(RecordingError::Format {
+                path: path.to_path_buf(),
+                location: format!("line {lineno}, column 1 (frame)"),
+                expected: "a frame number >= 0".into(),
+                found: format!("{frame}"),
+            });
         }
         out.push(TrackLabel {
             frame: frame as u32,
@@ -67,11 +80,20 @@ pub fn read_labels(path: &Path) -> Result<Vec<TrackLabel>> {
             truncated: num(3, "truncated")?,
             occluded: int(4, "occluded")?,
             alpha: num(5, "alpha")?,
-            bbox: [num(6, "left")?, num(7, "top")?, num(8, "right")?, num(9, "bottom")?],
+            bbox: [
+                num(6, "left")?,
+                num(7, "top")?,
+                num(8, "right")?,
+                num(9, "bottom")?,
+            ],
             dimensions: [num(10, "height")?, num(11, "width")?, num(12, "length")?],
             location: [num(13, "x")?, num(14, "y")?, num(15, "z")?],
             rotation_y: num(16, "rotation_y")?,
-            score: if f.len() == 18 { Some(num(17, "score")?) } else { None },
+            score: if f.len() == 18 {
+                Some(num(17, "score")?)
+            } else {
+                None
+            },
         });
     }
     Ok(out)
@@ -81,8 +103,19 @@ pub fn read_labels(path: &Path) -> Result<Vec<TrackLabel>> {
 /// ordered by id, each in frame order.
 pub fn tracklets(labels: &[TrackLabel]) -> Vec<Tracklet> {
     let mut by_id: BTreeMap<i64, Tracklet> = BTreeMap::new();
-    for l in labels.iter().filter(|l| l.track_id >= 0 && l.kind != "DontCare") {
-        by_id.entry(l.track_id).or_insert_with(|| Tracklet { track_id: l.track_id, kind: l.kind.clone(), labels: Vec::new() }).labels.push(l.clone());
+    for l in labels
+        .iter()
+        .filter(|l| l.track_id >= 0 && l.kind != "DontCare")
+    {
+        by_id
+            .entry(l.track_id)
+            .or_insert_with(|| Tracklet {
+                track_id: l.track_id,
+                kind: l.kind.clone(),
+                labels: Vec::new(),
+            })
+            .labels
+            .push(l.clone());
     }
     let mut out: Vec<Tracklet> = by_id.into_values().collect();
     for t in &mut out {
@@ -117,11 +150,24 @@ pub fn read_calibration(path: &Path) -> Result<TrackingCalibration> {
         let m = nalgebra::Matrix3::new(g(0), g(1), g(2), g(4), g(5), g(6), g(8), g(9), g(10));
         let rot = nalgebra::Rotation3::from_matrix(&m);
         if (rot.matrix() - m).abs().max() > 1e-3 {
-            return Err(RecordingError::Format { path: path.to_path_buf(), location: format!("field {key}"), expected: "a rigid 3×4 transform".into(), found: "a non-orthonormal rotation".into() });
+            return Err(RecordingError::Format {
+                path: path.to_path_buf(),
+                location: format!("field {key}"),
+                expected: "a rigid 3×4 transform".into(),
+                found: "a non-orthonormal rotation".into(),
+            });
         }
-        Ok(Isometry3::from_parts(nalgebra::Translation3::new(g(3), g(7), g(11)), nalgebra::UnitQuaternion::from_rotation_matrix(&rot)))
+        Ok(Isometry3::from_parts(
+            nalgebra::Translation3::new(g(3), g(7), g(11)),
+            nalgebra::UnitQuaternion::from_rotation_matrix(&rot),
+        ))
     };
-    Ok(TrackingCalibration { p, r_rect, cam0_from_velo: rigid12("Tr_velo_cam")?, velo_from_imu: rigid12("Tr_imu_velo")? })
+    Ok(TrackingCalibration {
+        p,
+        r_rect,
+        cam0_from_velo: rigid12("Tr_velo_cam")?,
+        velo_from_imu: rigid12("Tr_imu_velo")?,
+    })
 }
 
 /// A sequence of the tracking benchmark: `root/label_02/SSSS.txt` + `root/calib/SSSS.txt`.

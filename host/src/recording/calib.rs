@@ -133,7 +133,12 @@ fn to_extrinsic(iso: &Isometry3<f64>) -> Extrinsic {
 
 fn from_extrinsic(path: &Path, field: &str, e: &Extrinsic) -> Result<Isometry3<f64>> {
     let bad = |what: &str, found: String| {
-        RecordingError::format(path, format!("field {field}.{what}"), "finite numbers", found)
+        RecordingError::format(
+            path,
+            format!("field {field}.{what}"),
+            "finite numbers",
+            found,
+        )
     };
     if e.translation.iter().any(|v| !v.is_finite()) {
         return Err(bad("translation", format!("{:?}", e.translation)));
@@ -206,7 +211,12 @@ impl Calibration {
         }
         for (name, v) in [("camera.cx", c.cx), ("camera.cy", c.cy)] {
             if !v.is_finite() {
-                return Err(RecordingError::format(path, format!("field {name}"), "a finite number", format!("{v}")));
+                return Err(RecordingError::format(
+                    path,
+                    format!("field {name}"),
+                    "a finite number",
+                    format!("{v}"),
+                ));
             }
         }
         if c.distortion.iter().any(|v| !v.is_finite()) {
@@ -245,11 +255,29 @@ impl Calibration {
     }
 
     /// The core's f32 camera model for these intrinsics (the one every stage projects with).
-    pub fn pinhole(&self) -> std::result::Result<trackletmapper_core::camera::PinholeCamera, trackletmapper_core::camera::CameraError> {
+    pub fn pinhole(
+        &self,
+    ) -> std::result::Result<
+        trackletmapper_core::camera::PinholeCamera,
+        trackletmapper_core::camera::CameraError,
+    > {
         let c = &self.camera;
         let d = c.distortion;
-        trackletmapper_core::camera::PinholeCamera::new(c.fx as f32, c.fy as f32, c.cx as f32, c.cy as f32, c.width, c.height)?
-            .with_distortion(trackletmapper_core::camera::Distortion::from_opencv([d[0] as f32, d[1] as f32, d[2] as f32, d[3] as f32, d[4] as f32]))
+        trackletmapper_core::camera::PinholeCamera::new(
+            c.fx as f32,
+            c.fy as f32,
+            c.cx as f32,
+            c.cy as f32,
+            c.width,
+            c.height,
+        )?
+        .with_distortion(trackletmapper_core::camera::Distortion::from_opencv([
+            d[0] as f32,
+            d[1] as f32,
+            d[2] as f32,
+            d[3] as f32,
+            d[4] as f32,
+        ]))
     }
 
     /// `camera_from_lidar`, the transform that projects LiDAR points into the image.

@@ -113,11 +113,17 @@ impl BevMap {
     pub fn at(&self, x: f64, y: f64) -> Option<u8> {
         let c = ((x - self.origin_x) / self.cell_size).floor();
         let r_from_south = ((y - self.origin_y) / self.cell_size).floor();
-        if !(c >= 0.0 && r_from_south >= 0.0 && c < self.width as f64 && r_from_south < self.height as f64) {
+        if !(c >= 0.0
+            && r_from_south >= 0.0
+            && c < self.width as f64
+            && r_from_south < self.height as f64)
+        {
             return None;
         }
         let row = self.height as usize - 1 - r_from_south as usize;
-        self.cells.get(row * self.width as usize + c as usize).copied()
+        self.cells
+            .get(row * self.width as usize + c as usize)
+            .copied()
     }
 
     /// World coordinates of the centre of cell (col, row).
@@ -142,27 +148,54 @@ impl BevMap {
                 .unwrap_or_default(),
         };
         let text = toml::to_string(&file).unwrap_or_default();
-        let img = image::GrayImage::from_raw(self.width, self.height, self.cells.clone()).ok_or_else(|| {
-            RecordingError::format(png_path, "cells", format!("{} cells", self.width as usize * self.height as usize), format!("{}", self.cells.len()))
-        })?;
+        let img = image::GrayImage::from_raw(self.width, self.height, self.cells.clone())
+            .ok_or_else(|| {
+                RecordingError::format(
+                    png_path,
+                    "cells",
+                    format!("{} cells", self.width as usize * self.height as usize),
+                    format!("{}", self.cells.len()),
+                )
+            })?;
         super::io::write_png_gray8(png_path, &img)?;
         crate::fsutil::write_bytes_atomic(toml_path, text.as_bytes())?;
         Ok(())
     }
 
     pub fn read(toml_path: &Path, png_path: &Path) -> Result<BevMap> {
-        let text = std::fs::read_to_string(toml_path).map_err(|e| RecordingError::io(toml_path, e))?;
+        let text =
+            std::fs::read_to_string(toml_path).map_err(|e| RecordingError::io(toml_path, e))?;
         let f: BevFile = toml::from_str(&text).map_err(|e| {
-            RecordingError::format(toml_path, toml_location(&text, &e), "frame, origin_x, origin_y, cell_size, width, height, image", e.message().to_string())
+            RecordingError::format(
+                toml_path,
+                toml_location(&text, &e),
+                "frame, origin_x, origin_y, cell_size, width, height, image",
+                e.message().to_string(),
+            )
         })?;
         if !(f.cell_size.is_finite() && f.cell_size > 0.0) {
-            return Err(RecordingError::format(toml_path, "field cell_size", "a positive number", format!("{}", f.cell_size)));
+            return Err(RecordingError::format(
+                toml_path,
+                "field cell_size",
+                "a positive number",
+                format!("{}", f.cell_size),
+            ));
         }
         if !(f.origin_x.is_finite() && f.origin_y.is_finite()) {
-            return Err(RecordingError::format(toml_path, "field origin_x/origin_y", "finite numbers", format!("{}, {}", f.origin_x, f.origin_y)));
+            return Err(RecordingError::format(
+                toml_path,
+                "field origin_x/origin_y",
+                "finite numbers",
+                format!("{}, {}", f.origin_x, f.origin_y),
+            ));
         }
         if f.frame != "world" {
-            return Err(RecordingError::format(toml_path, "field frame", "\"world\"", format!("{:?}", f.frame)));
+            return Err(RecordingError::format(
+                toml_path,
+                "field frame",
+                "\"world\"",
+                format!("{:?}", f.frame),
+            ));
         }
         let img = super::io::read_gray8(png_path, f.width, f.height)?;
         Ok(BevMap {

@@ -132,7 +132,12 @@ fn io_err(e: image::ImageError) -> std::io::Error {
 pub fn write_png_rgb(path: &Path, img: &RgbImage) -> Result<()> {
     write_atomic(path, |w| {
         encoder(w)
-            .write_image(img.as_raw(), img.width(), img.height(), image::ExtendedColorType::Rgb8)
+            .write_image(
+                img.as_raw(),
+                img.width(),
+                img.height(),
+                image::ExtendedColorType::Rgb8,
+            )
             .map_err(io_err)
     })?;
     Ok(())
@@ -141,7 +146,12 @@ pub fn write_png_rgb(path: &Path, img: &RgbImage) -> Result<()> {
 pub fn write_png_gray8(path: &Path, img: &GrayImage) -> Result<()> {
     write_atomic(path, |w| {
         encoder(w)
-            .write_image(img.as_raw(), img.width(), img.height(), image::ExtendedColorType::L8)
+            .write_image(
+                img.as_raw(),
+                img.width(),
+                img.height(),
+                image::ExtendedColorType::L8,
+            )
             .map_err(io_err)
     })?;
     Ok(())
@@ -153,16 +163,22 @@ pub fn write_depth_png(path: &Path, width: u32, height: u32, depth_m: &[f32]) ->
         .iter()
         .map(|&d| {
             let v = (d * super::DEPTH_SCALE_MM).round();
-            if v.is_finite() && v >= 1.0 && v <= 65535.0 {
+            if v.is_finite() && (1.0..=65535.0).contains(&v) {
                 v as u16
             } else {
                 0
             }
         })
         .collect();
-    let img: ImageBuffer<Luma<u16>, Vec<u16>> = ImageBuffer::from_raw(width, height, mm).ok_or_else(|| {
-        RecordingError::format(path, "depth buffer", format!("{} values", width as usize * height as usize), format!("{}", depth_m.len()))
-    })?;
+    let img: ImageBuffer<Luma<u16>, Vec<u16>> = ImageBuffer::from_raw(width, height, mm)
+        .ok_or_else(|| {
+            RecordingError::format(
+                path,
+                "depth buffer",
+                format!("{} values", width as usize * height as usize),
+                format!("{}", depth_m.len()),
+            )
+        })?;
     write_atomic(path, |w| img.write_with_encoder(encoder(w)).map_err(io_err))?;
     Ok(())
 }
@@ -174,7 +190,7 @@ pub fn read_lidar_bin(path: &Path) -> Result<Vec<LidarPoint>> {
 }
 
 pub fn parse_lidar_bin(path: &Path, bytes: &[u8]) -> Result<Vec<LidarPoint>> {
-    if bytes.len() % 16 != 0 {
+    if !bytes.len().is_multiple_of(16) {
         return Err(RecordingError::format(
             path,
             format!("byte {}", bytes.len() - bytes.len() % 16),

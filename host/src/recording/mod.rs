@@ -20,6 +20,9 @@
 //! Every reader returns [`RecordingError`], which names the file, the line or field, and what
 //! was expected, so that a broken recording can be fixed by hand.
 
+// Comparisons are written `!(a > b)` on purpose: they also reject NaN.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 mod calib;
 mod gt;
 mod io;
@@ -28,7 +31,9 @@ mod pose;
 
 use std::path::{Path, PathBuf};
 
-pub use calib::{toml_location as calib_toml_location, Calibration, CameraIntrinsics, LidarInfo, FORMAT_VERSION};
+pub use calib::{
+    toml_location as calib_toml_location, Calibration, CameraIntrinsics, LidarInfo, FORMAT_VERSION,
+};
 pub use gt::{AgentState, BevMap, DEPTH_SCALE_MM};
 pub use io::{read_lidar_bin, write_png_rgb as write_png, LidarPoint};
 pub use mot::{Detection, MotClass};
@@ -202,7 +207,10 @@ impl Recording {
 
     /// The ground-truth BEV surface map (world frame, train ids).
     pub fn gt_bev(&self) -> Result<BevMap> {
-        BevMap::read(&self.path(layout::GT_BEV_TOML), &self.path(layout::GT_BEV_PNG))
+        BevMap::read(
+            &self.path(layout::GT_BEV_TOML),
+            &self.path(layout::GT_BEV_PNG),
+        )
     }
 }
 
@@ -271,7 +279,10 @@ impl RecordingWriter {
     }
 
     pub fn gt_bev(&self, bev: &BevMap) -> Result<()> {
-        bev.write(&self.path(layout::GT_BEV_TOML), &self.path(layout::GT_BEV_PNG))
+        bev.write(
+            &self.path(layout::GT_BEV_TOML),
+            &self.path(layout::GT_BEV_PNG),
+        )
     }
 }
 
@@ -294,12 +305,24 @@ pub(crate) fn parse_field<T: std::str::FromStr>(
 }
 
 /// Parses a finite f64 field (for the other readers of this crate).
-pub fn parse_f64_pub(path: &Path, line: usize, column: usize, name: &str, text: &str) -> Result<f64> {
+pub fn parse_f64_pub(
+    path: &Path,
+    line: usize,
+    column: usize,
+    name: &str,
+    text: &str,
+) -> Result<f64> {
     parse_f64(path, line, column, name, text)
 }
 
 /// Parses a finite f64 field.
-pub(crate) fn parse_f64(path: &Path, line: usize, column: usize, name: &str, text: &str) -> Result<f64> {
+pub(crate) fn parse_f64(
+    path: &Path,
+    line: usize,
+    column: usize,
+    name: &str,
+    text: &str,
+) -> Result<f64> {
     let v: f64 = parse_field(path, line, column, name, text)?;
     if v.is_finite() {
         Ok(v)

@@ -91,7 +91,12 @@ pub fn parse_mot(path: &Path, text: &str) -> Result<Vec<Detection>> {
         let get = |k: usize| f.get(k).copied().unwrap_or("");
         let frame: u32 = parse_field(path, lineno, 1, "frame", get(0))?;
         if frame == 0 {
-            return Err(RecordingError::format(path, format!("line {lineno}, column 1 (frame)"), "a 1-based frame number", "0"));
+            return Err(RecordingError::format(
+                path,
+                format!("line {lineno}, column 1 (frame)"),
+                "a 1-based frame number",
+                "0",
+            ));
         }
         let id: i64 = parse_field(path, lineno, 2, "id", get(1))?;
         let left = parse_f64(path, lineno, 3, "bb_left", get(2))?;
@@ -100,13 +105,32 @@ pub fn parse_mot(path: &Path, text: &str) -> Result<Vec<Detection>> {
         let height = parse_f64(path, lineno, 6, "bb_height", get(5))?;
         for (col, name, v) in [(5, "bb_width", width), (6, "bb_height", height)] {
             if v < 0.0 {
-                return Err(RecordingError::format(path, format!("line {lineno}, column {col} ({name})"), "a non-negative size", format!("{v}")));
+                return Err(RecordingError::format(
+                    path,
+                    format!("line {lineno}, column {col} ({name})"),
+                    "a non-negative size",
+                    format!("{v}"),
+                ));
             }
         }
         let confidence = parse_f64(path, lineno, 7, "conf", get(6))?;
         let class: i32 = parse_field(path, lineno, 8, "class", get(7))?;
-        let visibility = if f.len() >= 9 { parse_f64(path, lineno, 9, "visibility", get(8))? } else { 1.0 };
-        out.push(Detection { frame, id, left, top, width, height, confidence, class, visibility });
+        let visibility = if f.len() >= 9 {
+            parse_f64(path, lineno, 9, "visibility", get(8))?
+        } else {
+            1.0
+        };
+        out.push(Detection {
+            frame,
+            id,
+            left,
+            top,
+            width,
+            height,
+            confidence,
+            class,
+            visibility,
+        });
     }
     Ok(out)
 }

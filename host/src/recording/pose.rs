@@ -129,7 +129,13 @@ impl PoseTrack {
             }
             let mut v = [0.0f64; 8];
             for (k, (slot, text)) in v.iter_mut().zip(&fields).enumerate() {
-                *slot = parse_f64(path, lineno, k + 1, NAMES.get(k).copied().unwrap_or("?"), text)?;
+                *slot = parse_f64(
+                    path,
+                    lineno,
+                    k + 1,
+                    NAMES.get(k).copied().unwrap_or("?"),
+                    text,
+                )?;
             }
             let [t, x, y, z, qx, qy, qz, qw] = v;
             let norm = (qx * qx + qy * qy + qz * qz + qw * qw).sqrt();

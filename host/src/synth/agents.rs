@@ -55,18 +55,37 @@ impl Path {
                 cum.push(cum.last().copied().unwrap_or(0.0) + l);
             }
         }
-        Path { pts, cum, speed, t0, lateral, smooth_s }
+        Path {
+            pts,
+            cum,
+            speed,
+            t0,
+            lateral,
+            smooth_s,
+        }
     }
 
     fn raw(&self, t: f64) -> (f64, f64, f64) {
         let s = ((t - self.t0) * self.speed).clamp(0.0, self.cum.last().copied().unwrap_or(0.0));
-        let k = self.cum.partition_point(|&c| c <= s).clamp(1, self.pts.len().saturating_sub(1).max(1));
-        let (Some(&a), Some(&b), Some(&ca), Some(&cb)) = (self.pts.get(k - 1), self.pts.get(k), self.cum.get(k - 1), self.cum.get(k)) else {
+        let k = self
+            .cum
+            .partition_point(|&c| c <= s)
+            .clamp(1, self.pts.len().saturating_sub(1).max(1));
+        let (Some(&a), Some(&b), Some(&ca), Some(&cb)) = (
+            self.pts.get(k - 1),
+            self.pts.get(k),
+            self.cum.get(k - 1),
+            self.cum.get(k),
+        ) else {
             let p = self.pts.first().copied().unwrap_or((0.0, 0.0));
             return (p.0, p.1, 0.0);
         };
         let f = if cb > ca { (s - ca) / (cb - ca) } else { 0.0 };
-        (a.0 + (b.0 - a.0) * f, a.1 + (b.1 - a.1) * f, self.lateral.get(k - 1).copied().unwrap_or(0.0))
+        (
+            a.0 + (b.0 - a.0) * f,
+            a.1 + (b.1 - a.1) * f,
+            self.lateral.get(k - 1).copied().unwrap_or(0.0),
+        )
     }
 
     /// Smoothed position and heading at time `t`.
@@ -123,16 +142,65 @@ impl Agent {
             AgentKind::Pedestrian => {
                 let h = self.height as f32;
                 let r = (self.width * 0.4) as f32;
-                out.push(Object::new(Shape::Cylinder { cx: x, cy: y, r, z0: z, z1: z + h * 0.86 }, Material::Clothes { top: self.colour_a, bottom: self.colour_b, split_z: z + h * 0.5 }, self.id));
-                out.push(Object::new(Shape::Sphere { cx: x, cy: y, cz: z + h * 0.93, r: h * 0.07 }, Material::Skin { colour: [0.72, 0.56, 0.45] }, self.id));
+                out.push(Object::new(
+                    Shape::Cylinder {
+                        cx: x,
+                        cy: y,
+                        r,
+                        z0: z,
+                        z1: z + h * 0.86,
+                    },
+                    Material::Clothes {
+                        top: self.colour_a,
+                        bottom: self.colour_b,
+                        split_z: z + h * 0.5,
+                    },
+                    self.id,
+                ));
+                out.push(Object::new(
+                    Shape::Sphere {
+                        cx: x,
+                        cy: y,
+                        cz: z + h * 0.93,
+                        r: h * 0.07,
+                    },
+                    Material::Skin {
+                        colour: [0.72, 0.56, 0.45],
+                    },
+                    self.id,
+                ));
             }
             AgentKind::Vehicle | AgentKind::Parked => {
                 let (c, s) = ((yaw as f32).cos(), (yaw as f32).sin());
                 let (hl, hw) = ((self.length * 0.5) as f32, (self.width * 0.5) as f32);
-                out.push(Object::new(Shape::Box { cx: x, cy: y, hx: hl, hy: hw, z0: z + 0.2, z1: z + 0.95, cos: c, sin: s }, Material::CarPaint { colour: self.colour_a }, self.id));
+                out.push(Object::new(
+                    Shape::Box {
+                        cx: x,
+                        cy: y,
+                        hx: hl,
+                        hy: hw,
+                        z0: z + 0.2,
+                        z1: z + 0.95,
+                        cos: c,
+                        sin: s,
+                    },
+                    Material::CarPaint {
+                        colour: self.colour_a,
+                    },
+                    self.id,
+                ));
                 let back = -0.15 * hl;
                 out.push(Object::new(
-                    Shape::Box { cx: x + back * c, cy: y + back * s, hx: hl * 0.55, hy: hw * 0.9, z0: z + 0.95, z1: z + self.height as f32, cos: c, sin: s },
+                    Shape::Box {
+                        cx: x + back * c,
+                        cy: y + back * s,
+                        hx: hl * 0.55,
+                        hy: hw * 0.9,
+                        z0: z + 0.95,
+                        z1: z + self.height as f32,
+                        cos: c,
+                        sin: s,
+                    },
                     Material::Glass,
                     self.id,
                 ));
@@ -149,7 +217,11 @@ struct Graph {
 
 impl Graph {
     fn node(&mut self, p: (f64, f64)) -> usize {
-        if let Some(k) = self.nodes.iter().position(|q| (q.0 - p.0).abs() < 1e-6 && (q.1 - p.1).abs() < 1e-6) {
+        if let Some(k) = self
+            .nodes
+            .iter()
+            .position(|q| (q.0 - p.0).abs() < 1e-6 && (q.1 - p.1).abs() < 1e-6)
+        {
             return k;
         }
         self.nodes.push(p);
@@ -172,16 +244,26 @@ impl Graph {
 /// Mid-line rectangle of an interior block's sidewalk ring.
 fn loop_rect(city: &City, i: i32, j: i32) -> Option<(f64, f64, f64, f64)> {
     let b = city.block_at(i, j)?;
-    Some((0.5 * (b.outer.x0 + b.inner.x0), 0.5 * (b.outer.y0 + b.inner.y0), 0.5 * (b.outer.x1 + b.inner.x1), 0.5 * (b.outer.y1 + b.inner.y1)))
+    Some((
+        0.5 * (b.outer.x0 + b.inner.x0),
+        0.5 * (b.outer.y0 + b.inner.y0),
+        0.5 * (b.outer.x1 + b.inner.x1),
+        0.5 * (b.outer.y1 + b.inner.y1),
+    ))
 }
 
 fn build_graph(city: &City, rng: &mut Rng) -> Graph {
-    let mut g = Graph { nodes: Vec::new(), adj: Vec::new() };
+    let mut g = Graph {
+        nodes: Vec::new(),
+        adj: Vec::new(),
+    };
     let (nx, ny) = (city.cfg.blocks_x as i32, city.cfg.blocks_y as i32);
     // Points on each loop side: (block i, j, side 0..4 (W,E,S,N), param).
     let mut side_pts: Vec<((i32, i32, u8), f64)> = Vec::new();
     let mut links: Vec<((i32, i32, u8), (i32, i32, u8), f64, EdgeKind)> = Vec::new();
-    let seg_of = |roads: &[super::city::Road], c: f64| -> i32 { roads.partition_point(|r| r.centre < c) as i32 - 1 };
+    let seg_of = |roads: &[super::city::Road], c: f64| -> i32 {
+        roads.partition_point(|r| r.centre < c) as i32 - 1
+    };
     for cr in &city.crossings {
         let (cx, cy) = cr.rect.centre();
         match cr.road_axis {
@@ -201,14 +283,24 @@ fn build_graph(city: &City, rng: &mut Rng) -> Graph {
     for ri in 1..nx {
         for j in 0..ny {
             if let Some((_, y0, _, y1)) = loop_rect(city, ri - 1, j) {
-                links.push(((ri - 1, j, 1), (ri, j, 0), rng.range(y0 + 8.0, (y1 - 8.0).max(y0 + 8.0)), EdgeKind::Jaywalk));
+                links.push((
+                    (ri - 1, j, 1),
+                    (ri, j, 0),
+                    rng.range(y0 + 8.0, (y1 - 8.0).max(y0 + 8.0)),
+                    EdgeKind::Jaywalk,
+                ));
             }
         }
     }
     for rj in 1..ny {
         for i in 0..nx {
             if let Some((x0, _, x1, _)) = loop_rect(city, i, rj - 1) {
-                links.push(((i, rj - 1, 3), (i, rj, 2), rng.range(x0 + 8.0, (x1 - 8.0).max(x0 + 8.0)), EdgeKind::Jaywalk));
+                links.push((
+                    (i, rj - 1, 3),
+                    (i, rj, 2),
+                    rng.range(x0 + 8.0, (x1 - 8.0).max(x0 + 8.0)),
+                    EdgeKind::Jaywalk,
+                ));
             }
         }
     }
@@ -231,22 +323,36 @@ fn build_graph(city: &City, rng: &mut Rng) -> Graph {
     }
     for j in 0..ny {
         for i in 0..nx {
-            let Some((x0, y0, x1, y1)) = loop_rect(city, i, j) else { continue };
+            let Some((x0, y0, x1, y1)) = loop_rect(city, i, j) else {
+                continue;
+            };
             for side in 0u8..4 {
                 let (lo, hi) = if side < 2 { (y0, y1) } else { (x0, x1) };
                 let mut ps: Vec<f64> = vec![lo, hi];
-                ps.extend(side_pts.iter().filter(|(k, _)| *k == (i, j, side)).map(|(_, p)| p.clamp(lo, hi)));
+                ps.extend(
+                    side_pts
+                        .iter()
+                        .filter(|(k, _)| *k == (i, j, side))
+                        .map(|(_, p)| p.clamp(lo, hi)),
+                );
                 ps.sort_by(|a, b| a.total_cmp(b));
                 ps.dedup_by(|a, b| (*a - *b).abs() < 1e-6);
                 for w in ps.windows(2) {
-                    if let ([a, b], Some(pa), Some(pb)) = (w, side_point(city, (i, j, side), w[0]), side_point(city, (i, j, side), w[1])) {
+                    if let ([a, b], Some(pa), Some(pb)) = (
+                        w,
+                        side_point(city, (i, j, side), w[0]),
+                        side_point(city, (i, j, side), w[1]),
+                    ) {
                         let _ = (a, b);
                         let (na, nb) = (g.node(pa), g.node(pb));
                         g.edge(na, nb, EdgeKind::Sidewalk);
                     }
                 }
             }
-            if city.block_at(i, j).is_some_and(|b| b.kind == BlockKind::Plaza) {
+            if city
+                .block_at(i, j)
+                .is_some_and(|b| b.kind == BlockKind::Plaza)
+            {
                 let c = g.node((0.5 * (x0 + x1), 0.5 * (y0 + y1)));
                 for corner in [(x0, y0), (x1, y0), (x0, y1), (x1, y1)] {
                     let n = g.node(corner);
@@ -260,7 +366,13 @@ fn build_graph(city: &City, rng: &mut Rng) -> Graph {
 
 /// A random walk on the graph of at least `length` metres; returns points and per-segment
 /// edge kinds.
-fn walk(g: &Graph, rng: &mut Rng, start: usize, length: f64, weight: impl Fn(EdgeKind) -> f64) -> (Vec<(f64, f64)>, Vec<EdgeKind>) {
+fn walk(
+    g: &Graph,
+    rng: &mut Rng,
+    start: usize,
+    length: f64,
+    weight: impl Fn(EdgeKind) -> f64,
+) -> (Vec<(f64, f64)>, Vec<EdgeKind>) {
     let mut pts = vec![g.nodes.get(start).copied().unwrap_or((0.0, 0.0))];
     let mut kinds = Vec::new();
     let (mut cur, mut prev) = (start, usize::MAX);
@@ -269,7 +381,12 @@ fn walk(g: &Graph, rng: &mut Rng, start: usize, length: f64, weight: impl Fn(Edg
     while total < length && guard < 10_000 {
         guard += 1;
         let Some(edges) = g.adj.get(cur) else { break };
-        let options: Vec<(usize, EdgeKind, f64)> = edges.iter().filter(|(n, _)| *n != prev || edges.len() == 1).map(|&(n, k)| (n, k, weight(k))).filter(|o| o.2 > 0.0).collect();
+        let options: Vec<(usize, EdgeKind, f64)> = edges
+            .iter()
+            .filter(|(n, _)| *n != prev || edges.len() == 1)
+            .map(|&(n, k)| (n, k, weight(k)))
+            .filter(|o| o.2 > 0.0)
+            .collect();
         let sum: f64 = options.iter().map(|o| o.2).sum();
         if options.is_empty() || sum <= 0.0 {
             // Dead end for this walker: turn back.
@@ -279,7 +396,9 @@ fn walk(g: &Graph, rng: &mut Rng, start: usize, length: f64, weight: impl Fn(Edg
             kinds.push(k);
         } else {
             let mut r = rng.f64() * sum;
-            let mut pick = options.first().map_or((cur, EdgeKind::Sidewalk), |o| (o.0, o.1));
+            let mut pick = options
+                .first()
+                .map_or((cur, EdgeKind::Sidewalk), |o| (o.0, o.1));
             for o in &options {
                 if r < o.2 {
                     pick = (o.0, o.1);
@@ -300,8 +419,28 @@ fn walk(g: &Graph, rng: &mut Rng, start: usize, length: f64, weight: impl Fn(Edg
     (pts, kinds)
 }
 
-const SHIRTS: [[f32; 3]; 10] = [[0.7, 0.1, 0.1], [0.1, 0.2, 0.6], [0.9, 0.9, 0.85], [0.15, 0.15, 0.15], [0.2, 0.5, 0.25], [0.85, 0.6, 0.1], [0.5, 0.3, 0.6], [0.4, 0.4, 0.45], [0.6, 0.45, 0.3], [0.1, 0.5, 0.6]];
-const PAINT: [[f32; 3]; 8] = [[0.8, 0.8, 0.82], [0.1, 0.1, 0.12], [0.55, 0.1, 0.1], [0.15, 0.25, 0.5], [0.5, 0.52, 0.55], [0.85, 0.85, 0.8], [0.2, 0.35, 0.25], [0.7, 0.55, 0.2]];
+const SHIRTS: [[f32; 3]; 10] = [
+    [0.7, 0.1, 0.1],
+    [0.1, 0.2, 0.6],
+    [0.9, 0.9, 0.85],
+    [0.15, 0.15, 0.15],
+    [0.2, 0.5, 0.25],
+    [0.85, 0.6, 0.1],
+    [0.5, 0.3, 0.6],
+    [0.4, 0.4, 0.45],
+    [0.6, 0.45, 0.3],
+    [0.1, 0.5, 0.6],
+];
+const PAINT: [[f32; 3]; 8] = [
+    [0.8, 0.8, 0.82],
+    [0.1, 0.1, 0.12],
+    [0.55, 0.1, 0.1],
+    [0.15, 0.25, 0.5],
+    [0.5, 0.52, 0.55],
+    [0.85, 0.85, 0.8],
+    [0.2, 0.35, 0.25],
+    [0.7, 0.55, 0.2],
+];
 
 /// Everything that moves (and the parked cars), plus the robot's path.
 pub struct Traffic {
@@ -320,24 +459,33 @@ pub fn generate(city: &City, world: &super::world::World, run_seed: u64, duratio
         let jay = rng.chance(tc.jaywalk_share);
         let speed = rng.range(tc.pedestrian_speed_mps[0], tc.pedestrian_speed_mps[1]);
         let start = rng.below(n_nodes);
-        let (pts, kinds) = walk(&g, &mut rng, start, speed * (duration + 40.0) + 10.0, |k| match k {
-            EdgeKind::Sidewalk => 1.0,
-            EdgeKind::Crossing => 0.8,
-            EdgeKind::Plaza => 0.7,
-            EdgeKind::Jaywalk => {
-                if jay {
-                    2.0
-                } else {
-                    0.0
+        let (pts, kinds) = walk(
+            &g,
+            &mut rng,
+            start,
+            speed * (duration + 40.0) + 10.0,
+            |k| match k {
+                EdgeKind::Sidewalk => 1.0,
+                EdgeKind::Crossing => 0.8,
+                EdgeKind::Plaza => 0.7,
+                EdgeKind::Jaywalk => {
+                    if jay {
+                        2.0
+                    } else {
+                        0.0
+                    }
                 }
-            }
-        });
+            },
+        );
         let off = rng.range(-0.8, 0.8);
-        let lateral = kinds.iter().map(|k| match k {
-            EdgeKind::Sidewalk => off,
-            EdgeKind::Crossing => off * 0.8,
-            _ => off * 0.5,
-        }).collect();
+        let lateral = kinds
+            .iter()
+            .map(|k| match k {
+                EdgeKind::Sidewalk => off,
+                EdgeKind::Crossing => off * 0.8,
+                _ => off * 0.5,
+            })
+            .collect();
         let height = rng.range(1.55, 1.92);
         agents.push(Agent {
             id,
@@ -369,24 +517,44 @@ pub fn generate(city: &City, world: &super::world::World, run_seed: u64, duratio
                 .into_iter()
                 .filter(|&(dx, dy)| {
                     let (ni, nj) = (i + dx, j + dy);
-                    ni >= 0 && nj >= 0 && (ni as usize) < nvx && (nj as usize) < nvy && (dx, dy) != (-dir.0, -dir.1)
+                    ni >= 0
+                        && nj >= 0
+                        && (ni as usize) < nvx
+                        && (nj as usize) < nvy
+                        && (dx, dy) != (-dir.0, -dir.1)
                 })
                 .collect();
             if opts.is_empty() {
                 opts.push((-dir.0, -dir.1));
             }
             // Prefer going straight.
-            let d = if opts.contains(&dir) && rng.chance(0.55) { dir } else { *rng.pick(&opts).unwrap_or(&(1, 0)) };
+            let d = if opts.contains(&dir) && rng.chance(0.55) {
+                dir
+            } else {
+                *rng.pick(&opts).unwrap_or(&(1, 0))
+            };
             let (ni, nj) = (i + d.0, j + d.1);
-            let (Some(va), Some(ha), Some(vb), Some(hb)) = (city.roads.get(i as usize), city.roads.get(nvx + j as usize), city.roads.get(ni as usize), city.roads.get(nvx + nj as usize)) else { break };
+            let (Some(va), Some(ha), Some(vb), Some(hb)) = (
+                city.roads.get(i as usize),
+                city.roads.get(nvx + j as usize),
+                city.roads.get(ni as usize),
+                city.roads.get(nvx + nj as usize),
+            ) else {
+                break;
+            };
             let road = if d.0 != 0 { ha } else { va };
-            let lane = ((lane_pick * road.lanes_per_dir as f64) as u32).min(road.lanes_per_dir.saturating_sub(1));
+            let lane = ((lane_pick * road.lanes_per_dir as f64) as u32)
+                .min(road.lanes_per_dir.saturating_sub(1));
             let off = (lane as f64 + 0.5) * road.lane_w;
             let (dx, dy) = (d.0 as f64, d.1 as f64);
             let (rx, ry) = (dy, -dx);
             let (ax, ay) = (va.centre, ha.centre);
             let (bx, by) = (vb.centre, hb.centre);
-            let (clear_a, clear_b) = if d.0 != 0 { (va.half_width + 1.0, vb.half_width + 1.0) } else { (ha.half_width + 1.0, hb.half_width + 1.0) };
+            let (clear_a, clear_b) = if d.0 != 0 {
+                (va.half_width + 1.0, vb.half_width + 1.0)
+            } else {
+                (ha.half_width + 1.0, hb.half_width + 1.0)
+            };
             let p0 = (ax + dx * clear_a + rx * off, ay + dy * clear_a + ry * off);
             let p1 = (bx - dx * clear_b + rx * off, by - dy * clear_b + ry * off);
             for p in [p0, p1] {
@@ -420,28 +588,68 @@ pub fn generate(city: &City, world: &super::world::World, run_seed: u64, duratio
             continue;
         }
         let vertical = ri < city.n_vroads;
-        let (lo, hi) = if vertical { (city.bounds.y0, city.bounds.y1) } else { (city.bounds.x0, city.bounds.x1) };
-        let cross_roads = if vertical { city.hroads() } else { city.vroads() };
+        let (lo, hi) = if vertical {
+            (city.bounds.y0, city.bounds.y1)
+        } else {
+            (city.bounds.x0, city.bounds.x1)
+        };
+        let cross_roads = if vertical {
+            city.hroads()
+        } else {
+            city.vroads()
+        };
         for side in [-1.0, 1.0] {
             let mut a = lo + 3.0;
             while a < hi - 3.0 {
                 let len = prng.range(3.9, 4.8);
                 let c = a + len * 0.5;
-                let near_cross_road = cross_roads.iter().any(|r| (c - r.centre).abs() < r.half_width + r.sidewalk_w + 4.0);
-                let near_crossing = road.crossings.iter().filter_map(|&k| city.crossings.get(k)).any(|cr| {
-                    let (s0, s1) = if vertical { (cr.rect.y0, cr.rect.y1) } else { (cr.rect.x0, cr.rect.x1) };
-                    c > s0 - 5.0 && c < s1 + 5.0
-                });
-                let in_city = if vertical { c > city.bounds.y0 + 26.0 && c < city.bounds.y1 - 26.0 } else { c > city.bounds.x0 + 26.0 && c < city.bounds.x1 - 26.0 };
-                if !near_cross_road && !near_crossing && in_city && prng.chance(world.city.parked_per_100m * 5.5 / 100.0) {
+                let near_cross_road = cross_roads
+                    .iter()
+                    .any(|r| (c - r.centre).abs() < r.half_width + r.sidewalk_w + 4.0);
+                let near_crossing = road
+                    .crossings
+                    .iter()
+                    .filter_map(|&k| city.crossings.get(k))
+                    .any(|cr| {
+                        let (s0, s1) = if vertical {
+                            (cr.rect.y0, cr.rect.y1)
+                        } else {
+                            (cr.rect.x0, cr.rect.x1)
+                        };
+                        c > s0 - 5.0 && c < s1 + 5.0
+                    });
+                let in_city = if vertical {
+                    c > city.bounds.y0 + 26.0 && c < city.bounds.y1 - 26.0
+                } else {
+                    c > city.bounds.x0 + 26.0 && c < city.bounds.x1 - 26.0
+                };
+                if !near_cross_road
+                    && !near_crossing
+                    && in_city
+                    && prng.chance(world.city.parked_per_100m * 5.5 / 100.0)
+                {
                     let off = side * (road.half_width - road.parking_w * 0.5);
-                    let (x, y) = if vertical { (road.centre + off, c) } else { (c, road.centre + off) };
+                    let (x, y) = if vertical {
+                        (road.centre + off, c)
+                    } else {
+                        (c, road.centre + off)
+                    };
                     let yaw_dir = if prng.chance(0.5) { 1.0 } else { -1.0 };
-                    let (ex, ey) = if vertical { (0.0, 0.01 * yaw_dir) } else { (0.01 * yaw_dir, 0.0) };
+                    let (ex, ey) = if vertical {
+                        (0.0, 0.01 * yaw_dir)
+                    } else {
+                        (0.01 * yaw_dir, 0.0)
+                    };
                     agents.push(Agent {
                         id,
                         kind: AgentKind::Parked,
-                        path: Path::new(vec![(x - ex, y - ey), (x + ex, y + ey)], vec![0.0], 1e-9, 0.0, 0.0),
+                        path: Path::new(
+                            vec![(x - ex, y - ey), (x + ex, y + ey)],
+                            vec![0.0],
+                            1e-9,
+                            0.0,
+                            0.0,
+                        ),
                         length: len,
                         width: prng.range(1.7, 1.9),
                         height: prng.range(1.4, 1.6),
@@ -458,12 +666,18 @@ pub fn generate(city: &City, world: &super::world::World, run_seed: u64, duratio
     // The robot: along sidewalks, across at crossings, never jaywalking; it keeps close
     // to the mid-line of the sidewalk, weaving a little as a teleoperator would.
     let start = rng.below(n_nodes);
-    let (pts, kinds) = walk(&g, &mut rng, start, world.robot.speed_mps * (duration + 10.0) + 10.0, |k| match k {
-        EdgeKind::Sidewalk => 1.0,
-        EdgeKind::Crossing => 1.6,
-        EdgeKind::Plaza => 0.8,
-        EdgeKind::Jaywalk => 0.0,
-    });
+    let (pts, kinds) = walk(
+        &g,
+        &mut rng,
+        start,
+        world.robot.speed_mps * (duration + 10.0) + 10.0,
+        |k| match k {
+            EdgeKind::Sidewalk => 1.0,
+            EdgeKind::Crossing => 1.6,
+            EdgeKind::Plaza => 0.8,
+            EdgeKind::Jaywalk => 0.0,
+        },
+    );
     let lateral = kinds.iter().map(|_| rng.range(-0.3, 0.3)).collect();
     let robot = Path::new(pts, lateral, world.robot.speed_mps, 0.0, 1.2);
     Traffic { agents, robot }

@@ -113,13 +113,26 @@ pub struct Block {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Ground {
     /// On road `road` (both set inside an intersection).
-    Road { road: Option<usize>, cross_road: Option<usize> },
-    Crossing { crossing: usize },
-    Sidewalk { block: usize },
-    Curb { block: usize },
-    Plaza { block: usize },
+    Road {
+        road: Option<usize>,
+        cross_road: Option<usize>,
+    },
+    Crossing {
+        crossing: usize,
+    },
+    Sidewalk {
+        block: usize,
+    },
+    Curb {
+        block: usize,
+    },
+    Plaza {
+        block: usize,
+    },
     /// Unpaved ground inside a building block (yards behind walls): not traversable.
-    Yard { block: usize },
+    Yard {
+        block: usize,
+    },
 }
 
 impl Ground {
@@ -161,19 +174,68 @@ fn sidewalk_palette(rng: &mut Rng, asphalt_grey: f32) -> Paving {
     };
     match rng.below(7) {
         // Square concrete slabs.
-        0 => Paving { stone: [0.4, 0.4], staggered: false, colour: jitter(rng, [0.52, 0.51, 0.49], 0.3), variation: 0.06, joint: 0.5, seed },
+        0 => Paving {
+            stone: [0.4, 0.4],
+            staggered: false,
+            colour: jitter(rng, [0.52, 0.51, 0.49], 0.3),
+            variation: 0.06,
+            joint: 0.5,
+            seed,
+        },
         // Small grey setts.
-        1 => Paving { stone: [0.12, 0.12], staggered: true, colour: jitter(rng, [0.42, 0.42, 0.43], 0.3), variation: 0.12, joint: 0.55, seed },
+        1 => Paving {
+            stone: [0.12, 0.12],
+            staggered: true,
+            colour: jitter(rng, [0.42, 0.42, 0.43], 0.3),
+            variation: 0.12,
+            joint: 0.55,
+            seed,
+        },
         // Red-brown clinker.
-        2 => Paving { stone: [0.2, 0.1], staggered: true, colour: jitter(rng, [0.50, 0.36, 0.31], 0.25), variation: 0.1, joint: 0.6, seed },
+        2 => Paving {
+            stone: [0.2, 0.1],
+            staggered: true,
+            colour: jitter(rng, [0.50, 0.36, 0.31], 0.25),
+            variation: 0.1,
+            joint: 0.6,
+            seed,
+        },
         // Beige rectangular slabs.
-        3 => Paving { stone: [0.6, 0.3], staggered: true, colour: jitter(rng, [0.60, 0.56, 0.49], 0.2), variation: 0.05, joint: 0.6, seed },
+        3 => Paving {
+            stone: [0.6, 0.3],
+            staggered: true,
+            colour: jitter(rng, [0.60, 0.56, 0.49], 0.2),
+            variation: 0.05,
+            joint: 0.6,
+            seed,
+        },
         // Asphalt sidewalk, as dark as a road: only context tells it apart.
-        4 => Paving { stone: [0.0, 0.0], staggered: false, colour: [asphalt_grey * 1.02, asphalt_grey * 1.0, asphalt_grey * 0.98], variation: 0.0, joint: 1.0, seed },
+        4 => Paving {
+            stone: [0.0, 0.0],
+            staggered: false,
+            colour: [asphalt_grey * 1.02, asphalt_grey * 1.0, asphalt_grey * 0.98],
+            variation: 0.0,
+            joint: 1.0,
+            seed,
+        },
         // Charcoal slabs.
-        5 => Paving { stone: [0.3, 0.3], staggered: false, colour: jitter(rng, [0.33, 0.33, 0.34], 0.3), variation: 0.08, joint: 0.7, seed },
+        5 => Paving {
+            stone: [0.3, 0.3],
+            staggered: false,
+            colour: jitter(rng, [0.33, 0.33, 0.34], 0.3),
+            variation: 0.08,
+            joint: 0.7,
+            seed,
+        },
         // Poured concrete with expansion joints every 1.5 m.
-        _ => Paving { stone: [1.5, 1.5], staggered: false, colour: jitter(rng, [0.47, 0.46, 0.44], 0.3), variation: 0.03, joint: 0.75, seed },
+        _ => Paving {
+            stone: [1.5, 1.5],
+            staggered: false,
+            colour: jitter(rng, [0.47, 0.46, 0.44], 0.3),
+            variation: 0.03,
+            joint: 0.75,
+            seed,
+        },
     }
 }
 
@@ -183,8 +245,16 @@ impl City {
         let nx = cfg.blocks_x as usize;
         let ny = cfg.blocks_y as usize;
         let make_road = |rng: &mut Rng, axis: Axis| -> Road {
-            let lanes = if rng.chance(cfg.four_lane_share) { 2 } else { 1 };
-            let parking_w = if rng.chance(cfg.parking_share) { 2.2 } else { 0.0 };
+            let lanes = if rng.chance(cfg.four_lane_share) {
+                2
+            } else {
+                1
+            };
+            let parking_w = if rng.chance(cfg.parking_share) {
+                2.2
+            } else {
+                0.0
+            };
             let half_width = lanes as f64 * cfg.lane_width_m + parking_w;
             Road {
                 axis,
@@ -209,8 +279,12 @@ impl City {
             let n = roads.len();
             for k in 0..n {
                 if k > 0 {
-                    let (prev_hw, prev_sw) = roads.get(k - 1).map_or((0.0, 0.0), |r| (r.half_width, r.sidewalk_w));
-                    let (hw, sw) = roads.get(k).map_or((0.0, 0.0), |r| (r.half_width, r.sidewalk_w));
+                    let (prev_hw, prev_sw) = roads
+                        .get(k - 1)
+                        .map_or((0.0, 0.0), |r| (r.half_width, r.sidewalk_w));
+                    let (hw, sw) = roads
+                        .get(k)
+                        .map_or((0.0, 0.0), |r| (r.half_width, r.sidewalk_w));
                     c += prev_hw + prev_sw + rng.range(cfg.block_min_m, cfg.block_max_m) + sw + hw;
                 }
                 if let Some(r) = roads.get_mut(k) {
@@ -222,12 +296,21 @@ impl City {
         place(&mut rng, &mut hroads);
         let edge = |roads: &[Road], first: bool| -> f64 {
             if first {
-                roads.first().map_or(0.0, |r| r.centre - r.half_width - r.sidewalk_w - ring)
+                roads
+                    .first()
+                    .map_or(0.0, |r| r.centre - r.half_width - r.sidewalk_w - ring)
             } else {
-                roads.last().map_or(0.0, |r| r.centre + r.half_width + r.sidewalk_w + ring)
+                roads
+                    .last()
+                    .map_or(0.0, |r| r.centre + r.half_width + r.sidewalk_w + ring)
             }
         };
-        let bounds = Rect { x0: edge(&vroads, true), x1: edge(&vroads, false), y0: edge(&hroads, true), y1: edge(&hroads, false) };
+        let bounds = Rect {
+            x0: edge(&vroads, true),
+            x1: edge(&vroads, false),
+            y0: edge(&hroads, true),
+            y1: edge(&hroads, false),
+        };
         let n_vroads = vroads.len();
         let mut roads = vroads;
         roads.extend(hroads);
@@ -236,14 +319,52 @@ impl City {
         let mut blocks = Vec::new();
         for j in -1..=(ny as i32) {
             for i in -1..=(nx as i32) {
-                let v = |k: i32| usize::try_from(k).ok().filter(|&k| k < n_vroads).and_then(|k| roads.get(k));
-                let h = |k: i32| usize::try_from(k).ok().filter(|&k| k <= ny).and_then(|k| roads.get(n_vroads + k));
-                let (ox0, ix0) = match v(i) { Some(r) => (r.centre + r.half_width, r.centre + r.half_width + r.sidewalk_w), None => (bounds.x0, bounds.x0) };
-                let (ox1, ix1) = match v(i + 1) { Some(r) => (r.centre - r.half_width, r.centre - r.half_width - r.sidewalk_w), None => (bounds.x1, bounds.x1) };
-                let (oy0, iy0) = match h(j) { Some(r) => (r.centre + r.half_width, r.centre + r.half_width + r.sidewalk_w), None => (bounds.y0, bounds.y0) };
-                let (oy1, iy1) = match h(j + 1) { Some(r) => (r.centre - r.half_width, r.centre - r.half_width - r.sidewalk_w), None => (bounds.y1, bounds.y1) };
+                let v = |k: i32| {
+                    usize::try_from(k)
+                        .ok()
+                        .filter(|&k| k < n_vroads)
+                        .and_then(|k| roads.get(k))
+                };
+                let h = |k: i32| {
+                    usize::try_from(k)
+                        .ok()
+                        .filter(|&k| k <= ny)
+                        .and_then(|k| roads.get(n_vroads + k))
+                };
+                let (ox0, ix0) = match v(i) {
+                    Some(r) => (
+                        r.centre + r.half_width,
+                        r.centre + r.half_width + r.sidewalk_w,
+                    ),
+                    None => (bounds.x0, bounds.x0),
+                };
+                let (ox1, ix1) = match v(i + 1) {
+                    Some(r) => (
+                        r.centre - r.half_width,
+                        r.centre - r.half_width - r.sidewalk_w,
+                    ),
+                    None => (bounds.x1, bounds.x1),
+                };
+                let (oy0, iy0) = match h(j) {
+                    Some(r) => (
+                        r.centre + r.half_width,
+                        r.centre + r.half_width + r.sidewalk_w,
+                    ),
+                    None => (bounds.y0, bounds.y0),
+                };
+                let (oy1, iy1) = match h(j + 1) {
+                    Some(r) => (
+                        r.centre - r.half_width,
+                        r.centre - r.half_width - r.sidewalk_w,
+                    ),
+                    None => (bounds.y1, bounds.y1),
+                };
                 let interior = i >= 0 && j >= 0 && i < nx as i32 && j < ny as i32;
-                let kind = if interior && rng.chance(cfg.plaza_share) { BlockKind::Plaza } else { BlockKind::Buildings };
+                let kind = if interior && rng.chance(cfg.plaza_share) {
+                    BlockKind::Plaza
+                } else {
+                    BlockKind::Buildings
+                };
                 let asphalt_grey = roads.first().map_or(0.35, |r| r.grey);
                 let sidewalk = sidewalk_palette(&mut rng, asphalt_grey);
                 let mut plaza = sidewalk_palette(&mut rng, asphalt_grey);
@@ -256,8 +377,18 @@ impl City {
                     i,
                     j,
                     kind,
-                    inner: Rect { x0: ix0, y0: iy0, x1: ix1, y1: iy1 },
-                    outer: Rect { x0: ox0, y0: oy0, x1: ox1, y1: oy1 },
+                    inner: Rect {
+                        x0: ix0,
+                        y0: iy0,
+                        x1: ix1,
+                        y1: iy1,
+                    },
+                    outer: Rect {
+                        x0: ox0,
+                        y0: oy0,
+                        x1: ox1,
+                        y1: oy1,
+                    },
                     sidewalk,
                     plaza,
                     interior,
@@ -269,19 +400,34 @@ impl City {
         let mut crossings: Vec<Crossing> = Vec::new();
         let cw = cfg.crossing_width_m;
         for ri in 0..roads.len() {
-            let (axis, inner_road, n_seg) = if ri < n_vroads { (Axis::Y, ri > 0 && ri < nx, ny) } else { (Axis::X, ri - n_vroads > 0 && ri - n_vroads < ny, nx) };
+            let (axis, inner_road, n_seg) = if ri < n_vroads {
+                (Axis::Y, ri > 0 && ri < nx, ny)
+            } else {
+                (Axis::X, ri - n_vroads > 0 && ri - n_vroads < ny, nx)
+            };
             if !inner_road {
                 continue;
             }
             let Some(road) = roads.get(ri) else { continue };
             let (c, hw) = (road.centre, road.half_width);
             let perp: Vec<(f64, f64)> = if axis == Axis::Y {
-                roads.iter().skip(n_vroads).map(|r| (r.centre, r.half_width + r.sidewalk_w * 0.5)).collect()
+                roads
+                    .iter()
+                    .skip(n_vroads)
+                    .map(|r| (r.centre, r.half_width + r.sidewalk_w * 0.5))
+                    .collect()
             } else {
-                roads.iter().take(n_vroads).map(|r| (r.centre, r.half_width + r.sidewalk_w * 0.5)).collect()
+                roads
+                    .iter()
+                    .take(n_vroads)
+                    .map(|r| (r.centre, r.half_width + r.sidewalk_w * 0.5))
+                    .collect()
             };
             for seg in 0..n_seg {
-                let (Some(&(a_c, a_off)), Some(&(b_c, b_off))) = (perp.get(seg), perp.get(seg + 1)) else { continue };
+                let (Some(&(a_c, a_off)), Some(&(b_c, b_off))) = (perp.get(seg), perp.get(seg + 1))
+                else {
+                    continue;
+                };
                 // Arms at both ends of the segment, aligned with the cross street's sidewalk.
                 let mut centres: Vec<(f64, bool)> = Vec::new();
                 for along in [a_c + a_off, b_c - b_off] {
@@ -304,11 +450,27 @@ impl City {
                     };
                     let Some(kind) = kind else { continue };
                     let rect = if axis == Axis::Y {
-                        Rect { x0: c - hw, x1: c + hw, y0: along - cw * 0.5, y1: along + cw * 0.5 }
+                        Rect {
+                            x0: c - hw,
+                            x1: c + hw,
+                            y0: along - cw * 0.5,
+                            y1: along + cw * 0.5,
+                        }
                     } else {
-                        Rect { x0: along - cw * 0.5, x1: along + cw * 0.5, y0: c - hw, y1: c + hw }
+                        Rect {
+                            x0: along - cw * 0.5,
+                            x1: along + cw * 0.5,
+                            y0: c - hw,
+                            y1: c + hw,
+                        }
                     };
-                    crossings.push(Crossing { rect, kind, road_axis: axis, road: ri, midblock });
+                    crossings.push(Crossing {
+                        rect,
+                        kind,
+                        road_axis: axis,
+                        road: ri,
+                        midblock,
+                    });
                 }
             }
         }
@@ -317,7 +479,15 @@ impl City {
                 r.crossings.push(k);
             }
         }
-        City { cfg: cfg.clone(), roads, n_vroads, crossings, blocks, bounds, curb_h: cfg.curb_height_m }
+        City {
+            cfg: cfg.clone(),
+            roads,
+            n_vroads,
+            crossings,
+            blocks,
+            bounds,
+            curb_h: cfg.curb_height_m,
+        }
     }
 
     pub fn vroads(&self) -> &[Road] {
@@ -366,13 +536,26 @@ impl City {
                 }
             }
             return match (v, h) {
-                (Some(a), Some(b)) => Ground::Road { road: Some(a), cross_road: Some(b) },
-                (Some(a), None) => Ground::Road { road: Some(a), cross_road: None },
-                (None, b) => Ground::Road { road: b, cross_road: None },
+                (Some(a), Some(b)) => Ground::Road {
+                    road: Some(a),
+                    cross_road: Some(b),
+                },
+                (Some(a), None) => Ground::Road {
+                    road: Some(a),
+                    cross_road: None,
+                },
+                (None, b) => Ground::Road {
+                    road: b,
+                    cross_road: None,
+                },
             };
         }
-        let Some(bi) = self.block_index(x, y) else { return Ground::Yard { block: 0 } };
-        let Some(b) = self.blocks.get(bi) else { return Ground::Yard { block: 0 } };
+        let Some(bi) = self.block_index(x, y) else {
+            return Ground::Yard { block: 0 };
+        };
+        let Some(b) = self.blocks.get(bi) else {
+            return Ground::Yard { block: 0 };
+        };
         if b.inner.contains(x, y) {
             return match b.kind {
                 BlockKind::Plaza => Ground::Plaza { block: bi },
@@ -402,6 +585,8 @@ impl City {
 
     pub fn block_at(&self, i: i32, j: i32) -> Option<&Block> {
         let w = self.cfg.blocks_x as i32 + 2;
-        usize::try_from((j + 1) * w + (i + 1)).ok().and_then(|k| self.blocks.get(k))
+        usize::try_from((j + 1) * w + (i + 1))
+            .ok()
+            .and_then(|k| self.blocks.get(k))
     }
 }

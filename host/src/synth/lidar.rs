@@ -17,7 +17,13 @@ use crate::recording::LidarPoint;
 
 const SECTORS: usize = 360;
 
-pub fn scan(city: &City, cfg: &LidarConfig, objects: &[Object], world_from_lidar: &Isometry3<f64>, seed: u64) -> Vec<LidarPoint> {
+pub fn scan(
+    city: &City,
+    cfg: &LidarConfig,
+    objects: &[Object],
+    world_from_lidar: &Isometry3<f64>,
+    seed: u64,
+) -> Vec<LidarPoint> {
     let lidar_from_world = world_from_lidar.inverse();
     let range = cfg.max_range_m as f32;
     let mut sectors: Vec<Vec<u32>> = vec![Vec::new(); SECTORS];
@@ -30,11 +36,19 @@ pub fn scan(city: &City, cfg: &LidarConfig, objects: &[Object], world_from_lidar
             *a = p.y.atan2(p.x);
             mind = mind.min((p.x * p.x + p.y * p.y).sqrt());
         }
-        let centre = lidar_from_world * nalgebra::Point3::new(0.5 * (obj.lo.x + obj.hi.x) as f64, 0.5 * (obj.lo.y + obj.hi.y) as f64, 0.0);
+        let centre = lidar_from_world
+            * nalgebra::Point3::new(
+                0.5 * (obj.lo.x + obj.hi.x) as f64,
+                0.5 * (obj.lo.y + obj.hi.y) as f64,
+                0.0,
+            );
         let ac = centre.y.atan2(centre.x);
         let inside = {
             let o = world_from_lidar.translation.vector;
-            (o.x as f32) >= obj.lo.x && (o.x as f32) <= obj.hi.x && (o.y as f32) >= obj.lo.y && (o.y as f32) <= obj.hi.y
+            (o.x as f32) >= obj.lo.x
+                && (o.x as f32) <= obj.hi.x
+                && (o.y as f32) >= obj.lo.y
+                && (o.y as f32) <= obj.hi.y
         };
         if mind > cfg.max_range_m + 30.0 && !inside {
             continue;
@@ -73,7 +87,13 @@ pub fn scan(city: &City, cfg: &LidarConfig, objects: &[Object], world_from_lidar
     let seed32 = (mix(&[seed]) & 0xFFFF_FFFF) as u32;
     let mut points = Vec::with_capacity(n_az * beams / 2);
     for b in 0..beams {
-        let el = if beams == 1 { cfg.min_elevation_deg } else { cfg.min_elevation_deg + (cfg.max_elevation_deg - cfg.min_elevation_deg) * b as f64 / (beams - 1) as f64 }.to_radians();
+        let el = if beams == 1 {
+            cfg.min_elevation_deg
+        } else {
+            cfg.min_elevation_deg
+                + (cfg.max_elevation_deg - cfg.min_elevation_deg) * b as f64 / (beams - 1) as f64
+        }
+        .to_radians();
         for a in 0..n_az {
             let az = (a as f64 * cfg.azimuth_step_deg).to_radians();
             let shot = (b * n_az + a) as i32;
@@ -84,9 +104,16 @@ pub fn scan(city: &City, cfg: &LidarConfig, objects: &[Object], world_from_lidar
             let dw = rot * dl;
             let d = V3::new(dw.x as f32, dw.y as f32, dw.z as f32);
             let sector = ((az.to_degrees().floor() as usize) % SECTORS).min(SECTORS - 1);
-            let g = trace_ground(city, [o64.x, o64.y, o64.z], [dw.x, dw.y, dw.z], range as f64);
+            let g = trace_ground(
+                city,
+                [o64.x, o64.y, o64.z],
+                [dw.x, dw.y, dw.z],
+                range as f64,
+            );
             let tg = g.map_or(range, |g| g.t as f32);
-            let hit = sectors.get(sector).and_then(|l| trace_objects(objects, l, &o, &d, tg));
+            let hit = sectors
+                .get(sector)
+                .and_then(|l| trace_objects(objects, l, &o, &d, tg));
             let (t, refl, cos_i) = match (hit, g) {
                 (Some((h, obj)), _) => (h.t, obj.material.reflectivity(), h.normal.dot(&d).abs()),
                 (None, Some(g)) => {
@@ -94,7 +121,11 @@ pub fn scan(city: &City, cfg: &LidarConfig, objects: &[Object], world_from_lidar
                         Some((nx, ny)) => (nx * dw.x + ny * dw.y).abs() as f32,
                         None => dw.z.abs() as f32,
                     };
-                    (g.t as f32, ground_reflectivity(city, &g.ground, g.x, g.y), ci)
+                    (
+                        g.t as f32,
+                        ground_reflectivity(city, &g.ground, g.x, g.y),
+                        ci,
+                    )
                 }
                 (None, None) => continue,
             };
@@ -102,10 +133,18 @@ pub fn scan(city: &City, cfg: &LidarConfig, objects: &[Object], world_from_lidar
                 continue;
             }
             // Gaussian-ish range noise from three hashes (deterministic per shot).
-            let nz = (hash01(shot, 2, seed32) + hash01(shot, 3, seed32) + hash01(shot, 4, seed32) - 1.5) * 2.0;
+            let nz = (hash01(shot, 2, seed32) + hash01(shot, 3, seed32) + hash01(shot, 4, seed32)
+                - 1.5)
+                * 2.0;
             let r = t + nz * cfg.range_noise_m as f32;
-            let intensity = (refl * (0.4 + 0.6 * cos_i) + 0.03 * (hash01(shot, 5, seed32) - 0.5)).clamp(0.0, 1.0);
-            points.push(LidarPoint { x: (dl.x as f32) * r, y: (dl.y as f32) * r, z: (dl.z as f32) * r, intensity });
+            let intensity = (refl * (0.4 + 0.6 * cos_i) + 0.03 * (hash01(shot, 5, seed32) - 0.5))
+                .clamp(0.0, 1.0);
+            points.push(LidarPoint {
+                x: (dl.x as f32) * r,
+                y: (dl.y as f32) * r,
+                z: (dl.z as f32) * r,
+                intensity,
+            });
         }
     }
     points

@@ -16,6 +16,14 @@
 //! sidewalks exist; signalled crossings are plain asphalt between two dashed borders), so
 //! only texture and context — curbs, stripes, position — tell them apart.
 
+// Comparisons are written `!(a > b)` on purpose: they also reject NaN. Renderer entry
+// points take the whole scene description as separate borrowed parts.
+#![allow(
+    clippy::neg_cmp_op_on_partial_ord,
+    clippy::too_many_arguments,
+    clippy::type_complexity
+)]
+
 pub mod agents;
 pub mod city;
 pub mod lidar;
@@ -39,7 +47,11 @@ pub enum SynthError {
     #[error(transparent)]
     Io(#[from] crate::fsutil::PathError),
     #[error("{path}: {location}: {message}")]
-    World { path: PathBuf, location: String, message: String },
+    World {
+        path: PathBuf,
+        location: String,
+        message: String,
+    },
     #[error(transparent)]
     Recording(#[from] crate::recording::RecordingError),
     #[error("internal error: {0}")]
@@ -51,20 +63,36 @@ pub const BEV_CELL_M: f64 = 0.1;
 
 /// Number of progress ticks (camera frames + LiDAR scans) the world will produce.
 pub fn total_work(world: &World) -> u64 {
-    world.runs.iter().map(|r| {
-        let c = run::clocks(world, r);
-        (c.camera.len() + c.lidar.len()) as u64
-    }).sum()
+    world
+        .runs
+        .iter()
+        .map(|r| {
+            let c = run::clocks(world, r);
+            (c.camera.len() + c.lidar.len()) as u64
+        })
+        .sum()
 }
 
 /// Synthesises every run of `world` into `out/<run name>/`.
-pub fn synthesize(world: &World, out: &Path, tick: &(dyn Fn() + Sync)) -> Result<Vec<RunSummary>, SynthError> {
+pub fn synthesize(
+    world: &World,
+    out: &Path,
+    tick: &(dyn Fn() + Sync),
+) -> Result<Vec<RunSummary>, SynthError> {
     let city = city::City::generate(&world.city, world.seed);
     let statics = scenery::generate(&city, world.seed);
     let bev = run::bev_map(&city, BEV_CELL_M);
     let mut out_runs = Vec::new();
     for r in &world.runs {
-        out_runs.push(run::record_run(world, &city, &statics, &bev, r, &out.join(&r.name), tick)?);
+        out_runs.push(run::record_run(
+            world,
+            &city,
+            &statics,
+            &bev,
+            r,
+            &out.join(&r.name),
+            tick,
+        )?);
     }
     Ok(out_runs)
 }

@@ -6,16 +6,26 @@ use std::path::Path;
 use image::{Rgb, RgbImage};
 use trackletmapper_core::classes::train_id_colour;
 
-use crate::recording::{BevMap, Calibration, Recording};
 use super::SynthError;
+use crate::recording::{BevMap, Calibration, Recording};
 
 /// Writes `pictures/frame_NNNNNN.png` for four frames and `pictures/bev.png`; returns the
 /// paths relative to `dir`.
-pub fn write(dir: &Path, calib: &Calibration, frames: usize, bev: &BevMap, trajectory: &[(f64, f64)]) -> Result<(Vec<String>, String), SynthError> {
+pub fn write(
+    dir: &Path,
+    calib: &Calibration,
+    frames: usize,
+    bev: &BevMap,
+    trajectory: &[(f64, f64)],
+) -> Result<(Vec<String>, String), SynthError> {
     let rec = Recording::open(dir)?;
     let (w, h) = (calib.camera.width, calib.camera.height);
     let mut names = Vec::new();
-    let picks: Vec<usize> = if frames <= 4 { (0..frames).collect() } else { (0..4).map(|k| (k * (frames - 1)) / 3).collect() };
+    let picks: Vec<usize> = if frames <= 4 {
+        (0..frames).collect()
+    } else {
+        (0..4).map(|k| (k * (frames - 1)) / 3).collect()
+    };
     for k in picks {
         let rgb = rec.image(k)?;
         let labels = rec.gt_labels(k)?;
@@ -28,10 +38,22 @@ pub fn write(dir: &Path, calib: &Calibration, frames: usize, bev: &BevMap, traje
                 let c = train_id_colour(l);
                 out.put_pixel(x, y, Rgb(p));
                 let blend = |a: u8, b: u8| ((a as u16 + b as u16) / 2) as u8;
-                out.put_pixel(w + x, y, Rgb([blend(p[0], c[0]), blend(p[1], c[1]), blend(p[2], c[2])]));
+                out.put_pixel(
+                    w + x,
+                    y,
+                    Rgb([blend(p[0], c[0]), blend(p[1], c[1]), blend(p[2], c[2])]),
+                );
                 let d = depth.get((y * w + x) as usize).copied().unwrap_or(0.0);
-                let g = if d > 0.0 { (255.0 * (1.0 - (d / 60.0).min(1.0))) as u8 } else { 0 };
-                out.put_pixel(2 * w + x, y, Rgb([g, g, (g as u16 * 3 / 4 + 40).min(255) as u8]));
+                let g = if d > 0.0 {
+                    (255.0 * (1.0 - (d / 60.0).min(1.0))) as u8
+                } else {
+                    0
+                };
+                out.put_pixel(
+                    2 * w + x,
+                    y,
+                    Rgb([g, g, (g as u16 * 3 / 4 + 40).min(255) as u8]),
+                );
             }
         }
         let name = format!("pictures/frame_{k:06}.png");
@@ -44,7 +66,11 @@ pub fn write(dir: &Path, calib: &Calibration, frames: usize, bev: &BevMap, traje
     let mut img = RgbImage::new(bw.max(1), bh.max(1));
     for r in 0..bh {
         for c in 0..bw {
-            let id = bev.cells.get(((r * f + f / 2) * bev.width + c * f + f / 2) as usize).copied().unwrap_or(255);
+            let id = bev
+                .cells
+                .get(((r * f + f / 2) * bev.width + c * f + f / 2) as usize)
+                .copied()
+                .unwrap_or(255);
             img.put_pixel(c, r, Rgb(train_id_colour(id)));
         }
     }

@@ -39,14 +39,34 @@ impl Lighting {
         let az = rng.range(0.0, std::f64::consts::TAU);
         let overcast = rng.chance(0.3);
         let warm = rng.range(-1.0, 1.0) as f32;
-        let sun_k = if overcast { rng.range(0.15, 0.3) } else { rng.range(0.75, 1.0) } as f32;
-        let amb_k = if overcast { rng.range(0.75, 0.95) } else { rng.range(0.35, 0.5) } as f32;
+        let sun_k = if overcast {
+            rng.range(0.15, 0.3)
+        } else {
+            rng.range(0.75, 1.0)
+        } as f32;
+        let amb_k = if overcast {
+            rng.range(0.75, 0.95)
+        } else {
+            rng.range(0.35, 0.5)
+        } as f32;
         Lighting {
             sun: [elev.cos() * az.cos(), elev.cos() * az.sin(), elev.sin()],
-            sun_colour: [sun_k * (1.0 + 0.08 * warm), sun_k, sun_k * (1.0 - 0.1 * warm)],
+            sun_colour: [
+                sun_k * (1.0 + 0.08 * warm),
+                sun_k,
+                sun_k * (1.0 - 0.1 * warm),
+            ],
             ambient: [amb_k * 0.95, amb_k, amb_k * 1.08],
-            sky_horizon: if overcast { [0.78, 0.79, 0.8] } else { [0.75, 0.82, 0.9] },
-            sky_zenith: if overcast { [0.62, 0.64, 0.67] } else { [0.32, 0.5, 0.82] },
+            sky_horizon: if overcast {
+                [0.78, 0.79, 0.8]
+            } else {
+                [0.75, 0.82, 0.9]
+            },
+            sky_zenith: if overcast {
+                [0.62, 0.64, 0.67]
+            } else {
+                [0.32, 0.5, 0.82]
+            },
             exposure: rng.range(0.85, 1.25) as f32,
             haze_m: rng.range(250.0, 600.0) as f32,
             noise: rng.range(0.006, 0.02) as f32,
@@ -67,7 +87,9 @@ pub struct ShadowMap {
 
 fn convex_hull(mut pts: Vec<(f64, f64)>) -> Vec<(f64, f64)> {
     pts.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)));
-    let cross = |o: (f64, f64), a: (f64, f64), b: (f64, f64)| (a.0 - o.0) * (b.1 - o.1) - (a.1 - o.1) * (b.0 - o.0);
+    let cross = |o: (f64, f64), a: (f64, f64), b: (f64, f64)| {
+        (a.0 - o.0) * (b.1 - o.1) - (a.1 - o.1) * (b.0 - o.0)
+    };
     let mut lower: Vec<(f64, f64)> = Vec::new();
     for &p in &pts {
         while lower.len() >= 2 && cross(lower[lower.len() - 2], lower[lower.len() - 1], p) <= 0.0 {
@@ -99,28 +121,50 @@ impl ShadowMap {
         let (ox, oy) = (-s[0] / s[2].max(0.05), -s[1] / s[2].max(0.05));
         for obj in objects {
             let (ring, z0, z1, floating): (Vec<(f64, f64)>, f64, f64, bool) = match obj.shape {
-                Shape::Box { cx, cy, hx, hy, z0, z1, cos, sin } => {
+                Shape::Box {
+                    cx,
+                    cy,
+                    hx,
+                    hy,
+                    z0,
+                    z1,
+                    cos,
+                    sin,
+                } => {
                     let r: Vec<(f64, f64)> = [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)]
                         .iter()
                         .map(|&(a, b2)| {
                             let (lx, ly) = (a * hx, b2 * hy);
-                            ((cx + cos * lx - sin * ly) as f64, (cy + sin * lx + cos * ly) as f64)
+                            (
+                                (cx + cos * lx - sin * ly) as f64,
+                                (cy + sin * lx + cos * ly) as f64,
+                            )
                         })
                         .collect();
                     (r, z0 as f64, z1 as f64, z0 > 0.3)
                 }
                 Shape::Cylinder { cx, cy, r, z0, z1 } => {
-                    let ring = (0..8).map(|k| {
-                        let a = k as f64 * std::f64::consts::FRAC_PI_4;
-                        (cx as f64 + r as f64 * a.cos(), cy as f64 + r as f64 * a.sin())
-                    }).collect();
+                    let ring = (0..8)
+                        .map(|k| {
+                            let a = k as f64 * std::f64::consts::FRAC_PI_4;
+                            (
+                                cx as f64 + r as f64 * a.cos(),
+                                cy as f64 + r as f64 * a.sin(),
+                            )
+                        })
+                        .collect();
                     (ring, z0 as f64, z1 as f64, false)
                 }
                 Shape::Sphere { cx, cy, cz, r } => {
-                    let ring = (0..8).map(|k| {
-                        let a = k as f64 * std::f64::consts::FRAC_PI_4;
-                        (cx as f64 + r as f64 * a.cos(), cy as f64 + r as f64 * a.sin())
-                    }).collect();
+                    let ring = (0..8)
+                        .map(|k| {
+                            let a = k as f64 * std::f64::consts::FRAC_PI_4;
+                            (
+                                cx as f64 + r as f64 * a.cos(),
+                                cy as f64 + r as f64 * a.sin(),
+                            )
+                        })
+                        .collect();
                     (ring, (cz - r * 0.7) as f64, (cz + r * 0.7) as f64, true)
                 }
             };
@@ -145,12 +189,19 @@ impl ShadowMap {
             let c1 = (((maxx - b.x0) / cell).ceil().max(0.0) as usize).min(w);
             let r0 = (((miny - b.y0) / cell).floor().max(0.0) as usize).min(h);
             let r1 = (((maxy - b.y0) / cell).ceil().max(0.0) as usize).min(h);
-            let shade = if matches!(obj.material, super::scene::Material::Foliage { .. }) { 170u8 } else { 255u8 };
+            let shade = if matches!(obj.material, super::scene::Material::Foliage { .. }) {
+                170u8
+            } else {
+                255u8
+            };
             for r in r0..r1 {
                 let y = b.y0 + (r as f64 + 0.5) * cell;
                 for c in c0..c1 {
                     let x = b.x0 + (c as f64 + 0.5) * cell;
-                    let inside = hull.iter().zip(hull.iter().cycle().skip(1)).all(|(a, bb)| (bb.0 - a.0) * (y - a.1) - (bb.1 - a.1) * (x - a.0) >= 0.0);
+                    let inside = hull
+                        .iter()
+                        .zip(hull.iter().cycle().skip(1))
+                        .all(|(a, bb)| (bb.0 - a.0) * (y - a.1) - (bb.1 - a.1) * (x - a.0) >= 0.0);
                     if inside {
                         if let Some(m) = mask.get_mut(r * w + c) {
                             *m = (*m).max(shade);
@@ -159,7 +210,14 @@ impl ShadowMap {
                 }
             }
         }
-        ShadowMap { x0: b.x0, y0: b.y0, cell, w, h, mask }
+        ShadowMap {
+            x0: b.x0,
+            y0: b.y0,
+            cell,
+            w,
+            h,
+            mask,
+        }
     }
 
     /// Shadow amount in [0, 1] at (x, y), bilinear.
@@ -174,7 +232,9 @@ impl ShadowMap {
             return 0.0;
         }
         let (tx, ty) = ((fx - c as f64) as f32, (fy - r as f64) as f32);
-        let g = |cc: usize, rr: usize| self.mask.get(rr * self.w + cc).copied().unwrap_or(0) as f32 / 255.0;
+        let g = |cc: usize, rr: usize| {
+            self.mask.get(rr * self.w + cc).copied().unwrap_or(0) as f32 / 255.0
+        };
         let a = g(c, r) + (g(c + 1, r) - g(c, r)) * tx;
         let bb = g(c, r + 1) + (g(c + 1, r + 1) - g(c, r + 1)) * tx;
         a + (bb - a) * ty
@@ -219,7 +279,13 @@ impl CameraModel {
                 tile_bounds.push([b[0] - m, b[1] - m, b[2] + m, b[3] + m]);
             }
         }
-        CameraModel { intr: intr.clone(), dirs, tiles_x, tiles_y, tile_bounds }
+        CameraModel {
+            intr: intr.clone(),
+            dirs,
+            tiles_x,
+            tiles_y,
+            tile_bounds,
+        }
     }
 }
 
@@ -232,7 +298,16 @@ pub struct Frame {
 }
 
 /// Renders `objects` and the city ground from `world_from_camera` (optical frame).
-pub fn render(city: &City, model: &CameraModel, objects: &[Object], shadows: &ShadowMap, light: &Lighting, world_from_camera: &Isometry3<f64>, max_range: f32, frame_seed: u32) -> Frame {
+pub fn render(
+    city: &City,
+    model: &CameraModel,
+    objects: &[Object],
+    shadows: &ShadowMap,
+    light: &Lighting,
+    world_from_camera: &Isometry3<f64>,
+    max_range: f32,
+    frame_seed: u32,
+) -> Frame {
     let (w, h) = (model.intr.width as usize, model.intr.height as usize);
     let rot = world_from_camera.rotation.to_rotation_matrix();
     let rm = rot.matrix();
@@ -268,7 +343,12 @@ pub fn render(city: &City, model: &CameraModel, objects: &[Object], shadows: &Sh
             }
         }
     }
-    let mut frame = Frame { rgb: vec![0; w * h * 3], labels: vec![255; w * h], depth: vec![0.0; w * h], instance: vec![0; w * h] };
+    let mut frame = Frame {
+        rgb: vec![0; w * h * 3],
+        labels: vec![255; w * h],
+        depth: vec![0.0; w * h],
+        instance: vec![0; w * h],
+    };
     let o = V3::new(o64.x as f32, o64.y as f32, o64.z as f32);
     let o3 = [o64.x, o64.y, o64.z];
     let sun = light.sun;
@@ -279,7 +359,9 @@ pub fn render(city: &City, model: &CameraModel, objects: &[Object], shadows: &Sh
     for v in 0..h {
         for u in 0..w {
             let idx = v * w + u;
-            let Some(&(xn, yn)) = model.dirs.get(idx) else { continue };
+            let Some(&(xn, yn)) = model.dirs.get(idx) else {
+                continue;
+            };
             let dc = Vector3::new(xn as f64, yn as f64, 1.0);
             let dw = rm * dc;
             let d = V3::new(dw.x as f32, dw.y as f32, dw.z as f32);
@@ -287,47 +369,72 @@ pub fn render(city: &City, model: &CameraModel, objects: &[Object], shadows: &Sh
             let tile = (v / TILE) * model.tiles_x + u / TILE;
             let ground = trace_ground(city, o3, [dw.x, dw.y, dw.z], max_range as f64);
             let t_ground = ground.map_or(max_range, |g| g.t as f32);
-            let obj_hit = tile_lists.get(tile).and_then(|l| trace_objects(objects, l, &o, &d, t_ground));
-            let (colour, label, depth, inst): (Rgb, u8, f32, u32) = if let Some((hit, obj)) = obj_hit {
-                let fp = hit.t * dlen / fx;
-                let alb = object_albedo(obj, &hit, fp);
-                let n = hit.normal;
-                let ndl = n.dot(&sun_v).max(0.0);
-                let sky = 0.75 + 0.25 * n.z;
-                let lit = [alb[0] * (light.ambient[0] * sky + light.sun_colour[0] * ndl), alb[1] * (light.ambient[1] * sky + light.sun_colour[1] * ndl), alb[2] * (light.ambient[2] * sky + light.sun_colour[2] * ndl)];
-                (lit, 0, hit.t, obj.instance)
-            } else if let Some(g) = ground {
-                let t = g.t as f32;
-                let fp = t * dlen / fx / (d.z.abs() / dlen).max(0.05);
-                let alb = ground_albedo(city, &g.ground, g.x, g.y, fp, g.face.is_some());
-                let ndl = match g.face {
-                    Some((nx, ny)) => (nx as f32 * sun_v.x + ny as f32 * sun_v.y).max(0.0),
-                    None => sun_v.z * (1.0 - shadows.at(g.x, g.y)),
-                };
-                let lit = [alb[0] * (light.ambient[0] + light.sun_colour[0] * ndl), alb[1] * (light.ambient[1] + light.sun_colour[1] * ndl), alb[2] * (light.ambient[2] + light.sun_colour[2] * ndl)];
-                (lit, g.ground.train_id(), t, 0)
-            } else {
-                let el = (d.z / dlen).clamp(-1.0, 1.0);
-                let k = el.max(0.0).sqrt();
-                let base = [
-                    light.sky_horizon[0] + (light.sky_zenith[0] - light.sky_horizon[0]) * k,
-                    light.sky_horizon[1] + (light.sky_zenith[1] - light.sky_horizon[1]) * k,
-                    light.sky_horizon[2] + (light.sky_zenith[2] - light.sky_horizon[2]) * k,
-                ];
-                let cl = if d.z > 0.0 {
-                    let (px, py) = (d.x / d.z, d.y / d.z);
-                    value_noise(px * 1.5, py * 1.5, light.seed) * 0.6 + value_noise(px * 4.0, py * 4.0, light.seed ^ 1) * 0.4
+            let obj_hit = tile_lists
+                .get(tile)
+                .and_then(|l| trace_objects(objects, l, &o, &d, t_ground));
+            let (colour, label, depth, inst): (Rgb, u8, f32, u32) =
+                if let Some((hit, obj)) = obj_hit {
+                    let fp = hit.t * dlen / fx;
+                    let alb = object_albedo(obj, &hit, fp);
+                    let n = hit.normal;
+                    let ndl = n.dot(&sun_v).max(0.0);
+                    let sky = 0.75 + 0.25 * n.z;
+                    let lit = [
+                        alb[0] * (light.ambient[0] * sky + light.sun_colour[0] * ndl),
+                        alb[1] * (light.ambient[1] * sky + light.sun_colour[1] * ndl),
+                        alb[2] * (light.ambient[2] * sky + light.sun_colour[2] * ndl),
+                    ];
+                    (lit, 0, hit.t, obj.instance)
+                } else if let Some(g) = ground {
+                    let t = g.t as f32;
+                    let fp = t * dlen / fx / (d.z.abs() / dlen).max(0.05);
+                    let alb = ground_albedo(city, &g.ground, g.x, g.y, fp, g.face.is_some());
+                    let ndl = match g.face {
+                        Some((nx, ny)) => (nx as f32 * sun_v.x + ny as f32 * sun_v.y).max(0.0),
+                        None => sun_v.z * (1.0 - shadows.at(g.x, g.y)),
+                    };
+                    let lit = [
+                        alb[0] * (light.ambient[0] + light.sun_colour[0] * ndl),
+                        alb[1] * (light.ambient[1] + light.sun_colour[1] * ndl),
+                        alb[2] * (light.ambient[2] + light.sun_colour[2] * ndl),
+                    ];
+                    (lit, g.ground.train_id(), t, 0)
                 } else {
-                    0.0
+                    let el = (d.z / dlen).clamp(-1.0, 1.0);
+                    let k = el.max(0.0).sqrt();
+                    let base = [
+                        light.sky_horizon[0] + (light.sky_zenith[0] - light.sky_horizon[0]) * k,
+                        light.sky_horizon[1] + (light.sky_zenith[1] - light.sky_horizon[1]) * k,
+                        light.sky_horizon[2] + (light.sky_zenith[2] - light.sky_horizon[2]) * k,
+                    ];
+                    let cl = if d.z > 0.0 {
+                        let (px, py) = (d.x / d.z, d.y / d.z);
+                        value_noise(px * 1.5, py * 1.5, light.seed) * 0.6
+                            + value_noise(px * 4.0, py * 4.0, light.seed ^ 1) * 0.4
+                    } else {
+                        0.0
+                    };
+                    let cloud = ((cl - 0.45) * 2.5).clamp(0.0, 1.0);
+                    let c = [
+                        base[0] + (0.92 - base[0]) * cloud,
+                        base[1] + (0.92 - base[1]) * cloud,
+                        base[2] + (0.93 - base[2]) * cloud,
+                    ];
+                    ([c[0] * 1.25, c[1] * 1.25, c[2] * 1.25], 255, 0.0, 0)
                 };
-                let cloud = ((cl - 0.45) * 2.5).clamp(0.0, 1.0);
-                let c = [base[0] + (0.92 - base[0]) * cloud, base[1] + (0.92 - base[1]) * cloud, base[2] + (0.93 - base[2]) * cloud];
-                ([c[0] * 1.25, c[1] * 1.25, c[2] * 1.25], 255, 0.0, 0)
+            let haze = if depth > 0.0 {
+                1.0 - (-(depth * dlen) / light.haze_m).exp()
+            } else {
+                0.0
             };
-            let haze = if depth > 0.0 { 1.0 - (-(depth * dlen) / light.haze_m).exp() } else { 0.0 };
             let (du, dv) = (u as f32 - cx, v as f32 - cy);
             let vig = 1.0 - 0.22 * (du * du + dv * dv) / diag2;
-            let n = (hash01(idx as i32, 17, frame_seed) + hash01(idx as i32, 29, frame_seed) + hash01(idx as i32, 43, frame_seed) - 1.5) * 2.0 * light.noise;
+            let n = (hash01(idx as i32, 17, frame_seed)
+                + hash01(idx as i32, 29, frame_seed)
+                + hash01(idx as i32, 43, frame_seed)
+                - 1.5)
+                * 2.0
+                * light.noise;
             let e = light.exposure * vig;
             for ch in 0..3 {
                 let hz = light.sky_horizon.get(ch).copied().unwrap_or(0.8);
@@ -353,7 +460,12 @@ pub fn render(city: &City, model: &CameraModel, objects: &[Object], shadows: &Sh
 
 /// Pixels covered by `obj` alone inside `rect` (u0, v0, u1, v1): the unoccluded silhouette,
 /// for the visibility ratio of ground-truth boxes.
-pub fn silhouette_pixels(model: &CameraModel, objs: &[&Object], world_from_camera: &Isometry3<f64>, rect: (usize, usize, usize, usize)) -> usize {
+pub fn silhouette_pixels(
+    model: &CameraModel,
+    objs: &[&Object],
+    world_from_camera: &Isometry3<f64>,
+    rect: (usize, usize, usize, usize),
+) -> usize {
     let w = model.intr.width as usize;
     let rm = world_from_camera.rotation.to_rotation_matrix();
     let o64 = world_from_camera.translation.vector;
@@ -361,10 +473,15 @@ pub fn silhouette_pixels(model: &CameraModel, objs: &[&Object], world_from_camer
     let mut n = 0;
     for v in rect.1..rect.3 {
         for u in rect.0..rect.2 {
-            let Some(&(xn, yn)) = model.dirs.get(v * w + u) else { continue };
+            let Some(&(xn, yn)) = model.dirs.get(v * w + u) else {
+                continue;
+            };
             let dw = rm.matrix() * Vector3::new(xn as f64, yn as f64, 1.0);
             let d = V3::new(dw.x as f32, dw.y as f32, dw.z as f32);
-            if objs.iter().any(|obj| obj.intersect(&o, &d, 1e-3, f32::MAX).is_some()) {
+            if objs
+                .iter()
+                .any(|obj| obj.intersect(&o, &d, 1e-3, f32::MAX).is_some())
+            {
                 n += 1;
             }
         }

@@ -10,24 +10,67 @@ pub type V3 = Vector3<f32>;
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Shape {
     /// Box with footprint centre (cx, cy), half extents (hx, hy) in its yawed frame.
-    Box { cx: f32, cy: f32, hx: f32, hy: f32, z0: f32, z1: f32, cos: f32, sin: f32 },
-    Cylinder { cx: f32, cy: f32, r: f32, z0: f32, z1: f32 },
-    Sphere { cx: f32, cy: f32, cz: f32, r: f32 },
+    Box {
+        cx: f32,
+        cy: f32,
+        hx: f32,
+        hy: f32,
+        z0: f32,
+        z1: f32,
+        cos: f32,
+        sin: f32,
+    },
+    Cylinder {
+        cx: f32,
+        cy: f32,
+        r: f32,
+        z0: f32,
+        z1: f32,
+    },
+    Sphere {
+        cx: f32,
+        cy: f32,
+        cz: f32,
+        r: f32,
+    },
 }
 
 /// Surface appearance of an object.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Material {
-    Facade { colour: [f32; 3], window: [f32; 3], floor_h: f32, bay_w: f32, win_frac: f32, seed: u32 },
-    Wall { colour: [f32; 3], seed: u32 },
-    Metal { colour: [f32; 3] },
+    Facade {
+        colour: [f32; 3],
+        window: [f32; 3],
+        floor_h: f32,
+        bay_w: f32,
+        win_frac: f32,
+        seed: u32,
+    },
+    Wall {
+        colour: [f32; 3],
+        seed: u32,
+    },
+    Metal {
+        colour: [f32; 3],
+    },
     Bark,
-    Foliage { colour: [f32; 3], seed: u32 },
+    Foliage {
+        colour: [f32; 3],
+        seed: u32,
+    },
     Wood,
-    CarPaint { colour: [f32; 3] },
+    CarPaint {
+        colour: [f32; 3],
+    },
     Glass,
-    Clothes { top: [f32; 3], bottom: [f32; 3], split_z: f32 },
-    Skin { colour: [f32; 3] },
+    Clothes {
+        top: [f32; 3],
+        bottom: [f32; 3],
+        split_z: f32,
+    },
+    Skin {
+        colour: [f32; 3],
+    },
     Planter,
 }
 
@@ -72,20 +115,58 @@ pub struct Hit {
 impl Object {
     pub fn new(shape: Shape, material: Material, instance: u32) -> Object {
         let (lo, hi) = match shape {
-            Shape::Box { cx, cy, hx, hy, z0, z1, cos, sin } => {
+            Shape::Box {
+                cx,
+                cy,
+                hx,
+                hy,
+                z0,
+                z1,
+                cos,
+                sin,
+            } => {
                 let ex = hx * cos.abs() + hy * sin.abs();
                 let ey = hx * sin.abs() + hy * cos.abs();
                 (V3::new(cx - ex, cy - ey, z0), V3::new(cx + ex, cy + ey, z1))
             }
-            Shape::Cylinder { cx, cy, r, z0, z1 } => (V3::new(cx - r, cy - r, z0), V3::new(cx + r, cy + r, z1)),
-            Shape::Sphere { cx, cy, cz, r } => (V3::new(cx - r, cy - r, cz - r), V3::new(cx + r, cy + r, cz + r)),
+            Shape::Cylinder { cx, cy, r, z0, z1 } => {
+                (V3::new(cx - r, cy - r, z0), V3::new(cx + r, cy + r, z1))
+            }
+            Shape::Sphere { cx, cy, cz, r } => (
+                V3::new(cx - r, cy - r, cz - r),
+                V3::new(cx + r, cy + r, cz + r),
+            ),
         };
-        Object { shape, material, instance, lo, hi }
+        Object {
+            shape,
+            material,
+            instance,
+            lo,
+            hi,
+        }
     }
 
     /// An axis-aligned box from two corners.
-    pub fn aabox(x0: f32, y0: f32, x1: f32, y1: f32, z0: f32, z1: f32, material: Material, instance: u32) -> Object {
-        let shape = Shape::Box { cx: 0.5 * (x0 + x1), cy: 0.5 * (y0 + y1), hx: 0.5 * (x1 - x0).abs(), hy: 0.5 * (y1 - y0).abs(), z0, z1, cos: 1.0, sin: 0.0 };
+    pub fn aabox(
+        x0: f32,
+        y0: f32,
+        x1: f32,
+        y1: f32,
+        z0: f32,
+        z1: f32,
+        material: Material,
+        instance: u32,
+    ) -> Object {
+        let shape = Shape::Box {
+            cx: 0.5 * (x0 + x1),
+            cy: 0.5 * (y0 + y1),
+            hx: 0.5 * (x1 - x0).abs(),
+            hy: 0.5 * (y1 - y0).abs(),
+            z0,
+            z1,
+            cos: 1.0,
+            sin: 0.0,
+        };
         Object::new(shape, material, instance)
     }
 
@@ -108,7 +189,16 @@ impl Object {
     #[inline]
     pub fn intersect(&self, o: &V3, d: &V3, t_min: f32, t_max: f32) -> Option<Hit> {
         match self.shape {
-            Shape::Box { cx, cy, hx, hy, z0, z1, cos, sin } => {
+            Shape::Box {
+                cx,
+                cy,
+                hx,
+                hy,
+                z0,
+                z1,
+                cos,
+                sin,
+            } => {
                 // Into the box frame (rotate by −yaw).
                 let px = o.x - cx;
                 let py = o.y - cy;
@@ -153,7 +243,11 @@ impl Object {
                 let mut ln = V3::zeros();
                 ln[axis] = sign;
                 let normal = V3::new(cos * ln.x - sin * ln.y, sin * ln.x + cos * ln.y, ln.z);
-                Some(Hit { t: t0, normal, local: V3::new(local.x, local.y, local.z) })
+                Some(Hit {
+                    t: t0,
+                    normal,
+                    local: V3::new(local.x, local.y, local.z),
+                })
             }
             Shape::Cylinder { cx, cy, r, z0, z1 } => {
                 let (px, py) = (o.x - cx, o.y - cy);
@@ -169,7 +263,11 @@ impl Object {
                             let z = o.z + d.z * t;
                             if z >= z0 && z <= z1 {
                                 let (hx, hy) = (px + d.x * t, py + d.y * t);
-                                best = Some(Hit { t, normal: V3::new(hx / r, hy / r, 0.0), local: V3::new(hx, hy, z) });
+                                best = Some(Hit {
+                                    t,
+                                    normal: V3::new(hx / r, hy / r, 0.0),
+                                    local: V3::new(hx, hy, z),
+                                });
                             }
                         }
                     }
@@ -180,7 +278,11 @@ impl Object {
                     if t > t_min && t < t_max && best.is_none_or(|h| t < h.t) {
                         let (hx, hy) = (px + d.x * t, py + d.y * t);
                         if hx * hx + hy * hy <= r * r {
-                            best = Some(Hit { t, normal: V3::new(0.0, 0.0, 1.0), local: V3::new(hx, hy, z1) });
+                            best = Some(Hit {
+                                t,
+                                normal: V3::new(0.0, 0.0, 1.0),
+                                local: V3::new(hx, hy, z1),
+                            });
                         }
                     }
                 }
@@ -198,7 +300,11 @@ impl Object {
                 let t = (-b - disc.sqrt()) / a;
                 if t > t_min && t < t_max {
                     let h = p + d * t;
-                    Some(Hit { t, normal: h / r, local: V3::new(h.x, h.y, h.z + cz) })
+                    Some(Hit {
+                        t,
+                        normal: h / r,
+                        local: V3::new(h.x, h.y, h.z + cz),
+                    })
                 } else {
                     None
                 }

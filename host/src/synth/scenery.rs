@@ -20,7 +20,11 @@ const FACADE_COLOURS: [[f32; 3]; 9] = [
 
 fn jitter(rng: &mut Rng, c: [f32; 3], s: f64) -> [f32; 3] {
     let k = rng.range(1.0 - s, 1.0 + s) as f32;
-    [(c[0] * k).min(1.0), (c[1] * k).min(1.0), (c[2] * k).min(1.0)]
+    [
+        (c[0] * k).min(1.0),
+        (c[1] * k).min(1.0),
+        (c[2] * k).min(1.0),
+    ]
 }
 
 fn facade(rng: &mut Rng) -> Material {
@@ -49,16 +53,40 @@ fn road_sides(city: &City, outer: &Rect, i: i32, j: i32) -> Vec<Side> {
     let (nx, ny) = (city.cfg.blocks_x as i32, city.cfg.blocks_y as i32);
     let mut s = Vec::new();
     if i >= 0 {
-        s.push(Side { vertical: true, c: outer.x0, from: outer.y0, to: outer.y1, inward: 1.0 });
+        s.push(Side {
+            vertical: true,
+            c: outer.x0,
+            from: outer.y0,
+            to: outer.y1,
+            inward: 1.0,
+        });
     }
     if i < nx {
-        s.push(Side { vertical: true, c: outer.x1, from: outer.y0, to: outer.y1, inward: -1.0 });
+        s.push(Side {
+            vertical: true,
+            c: outer.x1,
+            from: outer.y0,
+            to: outer.y1,
+            inward: -1.0,
+        });
     }
     if j >= 0 {
-        s.push(Side { vertical: false, c: outer.y0, from: outer.x0, to: outer.x1, inward: 1.0 });
+        s.push(Side {
+            vertical: false,
+            c: outer.y0,
+            from: outer.x0,
+            to: outer.x1,
+            inward: 1.0,
+        });
     }
     if j < ny {
-        s.push(Side { vertical: false, c: outer.y1, from: outer.x0, to: outer.x1, inward: -1.0 });
+        s.push(Side {
+            vertical: false,
+            c: outer.y1,
+            from: outer.x0,
+            to: outer.x1,
+            inward: -1.0,
+        });
     }
     s
 }
@@ -74,20 +102,78 @@ fn pt(side: &Side, along: f64, inset: f64) -> (f32, f32) {
 fn tree(rng: &mut Rng, x: f32, y: f32, z: f32, out: &mut Vec<Object>) {
     let h = rng.range(2.2, 3.2) as f32;
     let r = rng.range(1.3, 2.3) as f32;
-    out.push(Object::new(Shape::Cylinder { cx: x, cy: y, r: rng.range(0.11, 0.18) as f32, z0: z, z1: z + h + r * 0.5 }, Material::Bark, 0));
+    out.push(Object::new(
+        Shape::Cylinder {
+            cx: x,
+            cy: y,
+            r: rng.range(0.11, 0.18) as f32,
+            z0: z,
+            z1: z + h + r * 0.5,
+        },
+        Material::Bark,
+        0,
+    ));
     let green = jitter(rng, [0.22, 0.36, 0.16], 0.25);
-    out.push(Object::new(Shape::Sphere { cx: x, cy: y, cz: z + h + r * 0.8, r }, Material::Foliage { colour: green, seed: (rng.f64() * 4e9) as u32 }, 0));
+    out.push(Object::new(
+        Shape::Sphere {
+            cx: x,
+            cy: y,
+            cz: z + h + r * 0.8,
+            r,
+        },
+        Material::Foliage {
+            colour: green,
+            seed: (rng.f64() * 4e9) as u32,
+        },
+        0,
+    ));
 }
 
 fn lamp(x: f32, y: f32, z: f32, out: &mut Vec<Object>) {
-    out.push(Object::new(Shape::Cylinder { cx: x, cy: y, r: 0.07, z0: z, z1: z + 5.5 }, Material::Metal { colour: [0.30, 0.31, 0.33] }, 0));
-    out.push(Object::aabox(x - 0.25, y - 0.25, x + 0.25, y + 0.25, z + 5.5, z + 5.8, Material::Metal { colour: [0.25, 0.25, 0.27] }, 0));
+    out.push(Object::new(
+        Shape::Cylinder {
+            cx: x,
+            cy: y,
+            r: 0.07,
+            z0: z,
+            z1: z + 5.5,
+        },
+        Material::Metal {
+            colour: [0.30, 0.31, 0.33],
+        },
+        0,
+    ));
+    out.push(Object::aabox(
+        x - 0.25,
+        y - 0.25,
+        x + 0.25,
+        y + 0.25,
+        z + 5.5,
+        z + 5.8,
+        Material::Metal {
+            colour: [0.25, 0.25, 0.27],
+        },
+        0,
+    ));
 }
 
 fn bench(side: &Side, along: f64, inset: f64, z: f32, out: &mut Vec<Object>) {
     let (x, y) = pt(side, along, inset);
-    let (hx, hy) = if side.vertical { (0.25, 0.8) } else { (0.8, 0.25) };
-    out.push(Object::aabox(x - hx, y - hy, x + hx, y + hy, z + 0.05, z + 0.48, Material::Wood, 0));
+    let (hx, hy) = if side.vertical {
+        (0.25, 0.8)
+    } else {
+        (0.8, 0.25)
+    };
+    out.push(Object::aabox(
+        x - hx,
+        y - hy,
+        x + hx,
+        y + hy,
+        z + 0.05,
+        z + 0.48,
+        Material::Wood,
+        0,
+    ));
 }
 
 /// Builds the static scenery of a city.
@@ -117,20 +203,26 @@ pub fn generate(city: &City, seed: u64) -> Vec<Object> {
                 // Crossing spans are stored as (is_x_span, lo, hi) of the crossed road edge:
                 // a side running along x meets crossings of vertical roads only at its ends,
                 // so only spans measured along this side's direction matter.
-                let blocked = crossing_spans.iter().any(|&(x_span, lo, hi)| x_span != side.vertical && along > lo && along < hi);
+                let blocked = crossing_spans
+                    .iter()
+                    .any(|&(x_span, lo, hi)| x_span != side.vertical && along > lo && along < hi);
                 if !blocked {
-                    let roll = rng.f64() * (cfg.trees_per_100m + cfg.poles_per_100m + cfg.benches_per_100m);
+                    let roll = rng.f64()
+                        * (cfg.trees_per_100m + cfg.poles_per_100m + cfg.benches_per_100m);
                     let (x, y) = pt(side, along, 0.45);
                     if roll < cfg.trees_per_100m {
                         tree(&mut rng, x, y, zc, &mut out);
                     } else if roll < cfg.trees_per_100m + cfg.poles_per_100m {
                         lamp(x, y, zc, &mut out);
                     } else {
-                        let sw = (b.inner.x0 - b.outer.x0).max(b.inner.y0 - b.outer.y0).max(3.0);
+                        let sw = (b.inner.x0 - b.outer.x0)
+                            .max(b.inner.y0 - b.outer.y0)
+                            .max(3.0);
                         bench(side, along, sw - 0.5, zc, &mut out);
                     }
                 }
-                let density = (cfg.trees_per_100m + cfg.poles_per_100m + cfg.benches_per_100m).max(0.1);
+                let density =
+                    (cfg.trees_per_100m + cfg.poles_per_100m + cfg.benches_per_100m).max(0.1);
                 along += (100.0 / density) * rng.range(0.5, 1.5);
                 let _ = len;
             }
@@ -143,12 +235,41 @@ pub fn generate(city: &City, seed: u64) -> Vec<Object> {
                     let a = k as f64 * std::f64::consts::FRAC_PI_2 + rng.range(-0.25, 0.25);
                     let (x, y) = ((cx + rad * a.cos()) as f32, (cy + rad * a.sin()) as f32);
                     tree(&mut rng, x, y, zc, &mut out);
-                    let (bx, by) = ((cx + rad * 0.6 * a.cos()) as f32, (cy + rad * 0.6 * a.sin()) as f32);
-                    out.push(Object::aabox(bx - 0.8, by - 0.25, bx + 0.8, by + 0.25, zc + 0.05, zc + 0.48, Material::Wood, 0));
-                    let (px, py) = ((cx + rad * 1.35 * a.cos()) as f32, (cy + rad * 1.35 * a.sin()) as f32);
-                    out.push(Object::aabox(px - 1.0, py - 1.0, px + 1.0, py + 1.0, zc, zc + 0.6, Material::Planter, 0));
+                    let (bx, by) = (
+                        (cx + rad * 0.6 * a.cos()) as f32,
+                        (cy + rad * 0.6 * a.sin()) as f32,
+                    );
+                    out.push(Object::aabox(
+                        bx - 0.8,
+                        by - 0.25,
+                        bx + 0.8,
+                        by + 0.25,
+                        zc + 0.05,
+                        zc + 0.48,
+                        Material::Wood,
+                        0,
+                    ));
+                    let (px, py) = (
+                        (cx + rad * 1.35 * a.cos()) as f32,
+                        (cy + rad * 1.35 * a.sin()) as f32,
+                    );
+                    out.push(Object::aabox(
+                        px - 1.0,
+                        py - 1.0,
+                        px + 1.0,
+                        py + 1.0,
+                        zc,
+                        zc + 0.6,
+                        Material::Planter,
+                        0,
+                    ));
                     if rng.chance(0.5) {
-                        lamp((cx + rad * 0.8 * (a + 0.5).cos()) as f32, (cy + rad * 0.8 * (a + 0.5).sin()) as f32, zc, &mut out);
+                        lamp(
+                            (cx + rad * 0.8 * (a + 0.5).cos()) as f32,
+                            (cy + rad * 0.8 * (a + 0.5).sin()) as f32,
+                            zc,
+                            &mut out,
+                        );
                     }
                 }
             }
@@ -167,23 +288,60 @@ pub fn generate(city: &City, seed: u64) -> Vec<Object> {
                         let w = rng.range(8.0, 22.0).min(to - a);
                         let w = if to - (a + w) < 6.0 { to - a } else { w };
                         let depth = rng.range(10.0, 18.0).min(depth_max.max(4.0));
-                        let height = rng.range(cfg.building_min_height_m, cfg.building_max_height_m);
-                        let (setback, with_wall) = if rng.chance(cfg.wall_share) { (rng.range(5.0, 9.0), true) } else { (0.0, false) };
+                        let height =
+                            rng.range(cfg.building_min_height_m, cfg.building_max_height_m);
+                        let (setback, with_wall) = if rng.chance(cfg.wall_share) {
+                            (rng.range(5.0, 9.0), true)
+                        } else {
+                            (0.0, false)
+                        };
                         let lot = |inset0: f64, inset1: f64| -> (f32, f32, f32, f32) {
                             let (p0, p1) = (c + side.inward * inset0, c + side.inward * inset1);
                             if side.vertical {
-                                (p0.min(p1) as f32, a as f32, p0.max(p1) as f32, (a + w) as f32)
+                                (
+                                    p0.min(p1) as f32,
+                                    a as f32,
+                                    p0.max(p1) as f32,
+                                    (a + w) as f32,
+                                )
                             } else {
-                                (a as f32, p0.min(p1) as f32, (a + w) as f32, p0.max(p1) as f32)
+                                (
+                                    a as f32,
+                                    p0.min(p1) as f32,
+                                    (a + w) as f32,
+                                    p0.max(p1) as f32,
+                                )
                             }
                         };
                         if with_wall {
                             let (x0, y0, x1, y1) = lot(0.0, 0.3);
                             let colour = jitter(&mut rng, [0.6, 0.58, 0.55], 0.2);
-                            out.push(Object::aabox(x0, y0, x1, y1, zc, zc + rng.range(1.6, 2.6) as f32, Material::Wall { colour, seed: (rng.f64() * 4e9) as u32 }, 0));
+                            out.push(Object::aabox(
+                                x0,
+                                y0,
+                                x1,
+                                y1,
+                                zc,
+                                zc + rng.range(1.6, 2.6) as f32,
+                                Material::Wall {
+                                    colour,
+                                    seed: (rng.f64() * 4e9) as u32,
+                                },
+                                0,
+                            ));
                             if setback + 4.0 < depth_max {
-                                let (x0, y0, x1, y1) = lot(setback, depth.max(setback + 4.0).min(depth_max));
-                                out.push(Object::aabox(x0, y0, x1, y1, zc, zc + height as f32, facade(&mut rng), 0));
+                                let (x0, y0, x1, y1) =
+                                    lot(setback, depth.max(setback + 4.0).min(depth_max));
+                                out.push(Object::aabox(
+                                    x0,
+                                    y0,
+                                    x1,
+                                    y1,
+                                    zc,
+                                    zc + height as f32,
+                                    facade(&mut rng),
+                                    0,
+                                ));
                             }
                             if rng.chance(0.5) {
                                 let (tx, ty) = {
@@ -194,7 +352,16 @@ pub fn generate(city: &City, seed: u64) -> Vec<Object> {
                             }
                         } else {
                             let (x0, y0, x1, y1) = lot(0.0, depth);
-                            out.push(Object::aabox(x0, y0, x1, y1, zc, zc + height as f32, facade(&mut rng), 0));
+                            out.push(Object::aabox(
+                                x0,
+                                y0,
+                                x1,
+                                y1,
+                                zc,
+                                zc + height as f32,
+                                facade(&mut rng),
+                                0,
+                            ));
                         }
                         a += w;
                     }
@@ -203,7 +370,16 @@ pub fn generate(city: &City, seed: u64) -> Vec<Object> {
                 let (cx, cy) = r.centre();
                 let (hx, hy) = (0.5 * (r.x1 - r.x0) - 9.0, 0.5 * (r.y1 - r.y0) - 9.0);
                 if hx > 1.0 && hy > 1.0 {
-                    out.push(Object::aabox((cx - hx) as f32, (cy - hy) as f32, (cx + hx) as f32, (cy + hy) as f32, zc, zc + 6.0, facade(&mut rng), 0));
+                    out.push(Object::aabox(
+                        (cx - hx) as f32,
+                        (cy - hy) as f32,
+                        (cx + hx) as f32,
+                        (cy + hy) as f32,
+                        zc,
+                        zc + 6.0,
+                        facade(&mut rng),
+                        0,
+                    ));
                 }
             }
         }
@@ -213,18 +389,70 @@ pub fn generate(city: &City, seed: u64) -> Vec<Object> {
     for c in &city.crossings {
         let r = &c.rect;
         let ends: [(f32, f32); 2] = match c.road_axis {
-            super::city::Axis::Y => [((r.x0 - 0.5) as f32, (r.y0 - 0.4) as f32), ((r.x1 + 0.5) as f32, (r.y1 + 0.4) as f32)],
-            super::city::Axis::X => [((r.x0 - 0.4) as f32, (r.y0 - 0.5) as f32), ((r.x1 + 0.4) as f32, (r.y1 + 0.5) as f32)],
+            super::city::Axis::Y => [
+                ((r.x0 - 0.5) as f32, (r.y0 - 0.4) as f32),
+                ((r.x1 + 0.5) as f32, (r.y1 + 0.4) as f32),
+            ],
+            super::city::Axis::X => [
+                ((r.x0 - 0.4) as f32, (r.y0 - 0.5) as f32),
+                ((r.x1 + 0.4) as f32, (r.y1 + 0.5) as f32),
+            ],
         };
         for (x, y) in ends {
             match c.kind {
                 CrossingKind::Signal => {
-                    out.push(Object::new(Shape::Cylinder { cx: x, cy: y, r: 0.06, z0: zc, z1: zc + 3.1 }, Material::Metal { colour: [0.2, 0.2, 0.2] }, 0));
-                    out.push(Object::aabox(x - 0.16, y - 0.16, x + 0.16, y + 0.16, zc + 2.2, zc + 3.0, Material::Metal { colour: [0.12, 0.12, 0.12] }, 0));
+                    out.push(Object::new(
+                        Shape::Cylinder {
+                            cx: x,
+                            cy: y,
+                            r: 0.06,
+                            z0: zc,
+                            z1: zc + 3.1,
+                        },
+                        Material::Metal {
+                            colour: [0.2, 0.2, 0.2],
+                        },
+                        0,
+                    ));
+                    out.push(Object::aabox(
+                        x - 0.16,
+                        y - 0.16,
+                        x + 0.16,
+                        y + 0.16,
+                        zc + 2.2,
+                        zc + 3.0,
+                        Material::Metal {
+                            colour: [0.12, 0.12, 0.12],
+                        },
+                        0,
+                    ));
                 }
                 CrossingKind::Zebra => {
-                    out.push(Object::new(Shape::Cylinder { cx: x, cy: y, r: 0.04, z0: zc, z1: zc + 2.7 }, Material::Metal { colour: [0.55, 0.56, 0.58] }, 0));
-                    out.push(Object::aabox(x - 0.3, y - 0.3, x + 0.3, y + 0.3, zc + 2.1, zc + 2.7, Material::Metal { colour: [0.15, 0.3, 0.7] }, 0));
+                    out.push(Object::new(
+                        Shape::Cylinder {
+                            cx: x,
+                            cy: y,
+                            r: 0.04,
+                            z0: zc,
+                            z1: zc + 2.7,
+                        },
+                        Material::Metal {
+                            colour: [0.55, 0.56, 0.58],
+                        },
+                        0,
+                    ));
+                    out.push(Object::aabox(
+                        x - 0.3,
+                        y - 0.3,
+                        x + 0.3,
+                        y + 0.3,
+                        zc + 2.1,
+                        zc + 2.7,
+                        Material::Metal {
+                            colour: [0.15, 0.3, 0.7],
+                        },
+                        0,
+                    ));
                 }
             }
         }

@@ -9,7 +9,8 @@ use super::world::{World, SMALL_WORLD};
 use crate::recording::Recording;
 
 fn small(frames: [u32; 2]) -> World {
-    let mut w = World::parse(Path::new("worlds/small.toml"), SMALL_WORLD).expect("small world parses");
+    let mut w =
+        World::parse(Path::new("worlds/small.toml"), SMALL_WORLD).expect("small world parses");
     for (r, f) in w.runs.iter_mut().zip(frames) {
         r.camera_frames = f;
     }
@@ -25,7 +26,11 @@ fn files(dir: &Path) -> Vec<(String, Vec<u8>)> {
             if p.is_dir() {
                 stack.push(p);
             } else {
-                let rel = p.strip_prefix(dir).expect("prefix").to_string_lossy().into_owned();
+                let rel = p
+                    .strip_prefix(dir)
+                    .expect("prefix")
+                    .to_string_lossy()
+                    .into_owned();
                 out.push((rel, std::fs::read(&p).expect("read")));
             }
         }
@@ -37,14 +42,26 @@ fn files(dir: &Path) -> Vec<(String, Vec<u8>)> {
 #[test]
 fn same_world_and_seed_give_byte_identical_recordings() {
     let world = small([6, 3]);
-    let (a, b, c) = (tempfile::tempdir().expect("tmp"), tempfile::tempdir().expect("tmp"), tempfile::tempdir().expect("tmp"));
+    let (a, b, c) = (
+        tempfile::tempdir().expect("tmp"),
+        tempfile::tempdir().expect("tmp"),
+        tempfile::tempdir().expect("tmp"),
+    );
     super::synthesize(&world, a.path(), &|| {}).expect("synth a");
     // A different thread count must not change a byte.
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().expect("pool");
-    pool.install(|| super::synthesize(&world, b.path(), &|| {})).expect("synth b");
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .expect("pool");
+    pool.install(|| super::synthesize(&world, b.path(), &|| {}))
+        .expect("synth b");
     let fa = files(a.path());
     let fb = files(b.path());
-    assert!(fa.len() > 30, "expected a full recording, got {} files", fa.len());
+    assert!(
+        fa.len() > 30,
+        "expected a full recording, got {} files",
+        fa.len()
+    );
     assert_eq!(fa.len(), fb.len());
     for ((na, da), (nb, db)) in fa.iter().zip(&fb) {
         assert_eq!(na, nb);
@@ -74,9 +91,16 @@ fn lidar_depth_labels_and_bev_agree() {
     let gt_poses = rec.gt_poses().expect("gt poses");
     let tracks = rec.gt_tracks().expect("tracks");
     let bev = rec.gt_bev().expect("bev");
-    let (w, h) = (rec.calibration.camera.width as usize, rec.calibration.camera.height as usize);
+    let (w, h) = (
+        rec.calibration.camera.width as usize,
+        rec.calibration.camera.height as usize,
+    );
     // Re-centre at the first pose in f64 before going to f32, as every stage does.
-    let origin = gt_poses.poses().first().map(|p| p.pose.translation.vector).expect("poses");
+    let origin = gt_poses
+        .poses()
+        .first()
+        .map(|p| p.pose.translation.vector)
+        .expect("poses");
     let recentre = |p: Isometry3<f64>| {
         let mut q = p;
         q.translation.vector -= origin;
@@ -84,30 +108,57 @@ fn lidar_depth_labels_and_bev_agree() {
     };
     let (mut checked, mut agree) = (0usize, 0usize);
     for (li, &tl) in rec.lidar_times.iter().enumerate() {
-        let Some((ci, &tc)) = rec.camera_times.iter().enumerate().min_by(|a, b| (a.1 - tl).abs().total_cmp(&(b.1 - tl).abs())) else { continue };
+        let Some((ci, &tc)) = rec
+            .camera_times
+            .iter()
+            .enumerate()
+            .min_by(|a, b| (a.1 - tl).abs().total_cmp(&(b.1 - tl).abs()))
+        else {
+            continue;
+        };
         if (tc - tl).abs() > 0.1 {
             continue;
         }
         let depth = rec.gt_depth(ci).expect("depth");
-        let boxes: Vec<_> = tracks.iter().filter(|d| d.frame as usize == ci + 1).collect();
-        let world_from_lidar = recentre(gt_poses.interpolate(tl).expect("pose") * rec.calibration.base_from_lidar);
-        let camera_from_world = recentre(gt_poses.interpolate(tc).expect("pose") * rec.calibration.base_from_camera).inverse();
+        let boxes: Vec<_> = tracks
+            .iter()
+            .filter(|d| d.frame as usize == ci + 1)
+            .collect();
+        let world_from_lidar =
+            recentre(gt_poses.interpolate(tl).expect("pose") * rec.calibration.base_from_lidar);
+        let camera_from_world =
+            recentre(gt_poses.interpolate(tc).expect("pose") * rec.calibration.base_from_camera)
+                .inverse();
         let camera_from_lidar = f32_iso(&(camera_from_world * world_from_lidar));
         for p in rec.scan(li).expect("scan") {
             let pc = camera_from_lidar * Point3::new(p.x, p.y, p.z);
-            let Ok(ip) = cam.project_in_camera(&pc) else { continue };
+            let Ok(ip) = cam.project_in_camera(&pc) else {
+                continue;
+            };
             let (u, v) = (ip.u, ip.v);
             if !(u >= 0.0 && v >= 0.0 && u < (w - 1) as f32 && v < (h - 1) as f32) {
                 continue;
             }
             // Dynamic objects (and parked cars) move between the two timestamps or are
             // not part of the static scene: skip points inside any ground-truth box.
-            if boxes.iter().any(|b| u as f64 >= b.left - 2.0 && u as f64 <= b.left + b.width + 2.0 && v as f64 >= b.top - 2.0 && v as f64 <= b.top + b.height + 2.0) {
+            if boxes.iter().any(|b| {
+                u as f64 >= b.left - 2.0
+                    && u as f64 <= b.left + b.width + 2.0
+                    && v as f64 >= b.top - 2.0
+                    && v as f64 <= b.top + b.height + 2.0
+            }) {
                 continue;
             }
             let (u0, v0) = (u.floor() as usize, v.floor() as usize);
-            let n = [depth[v0 * w + u0], depth[v0 * w + u0 + 1], depth[(v0 + 1) * w + u0], depth[(v0 + 1) * w + u0 + 1]];
-            let (lo, hi) = n.iter().fold((f32::MAX, 0.0f32), |a, &d| (a.0.min(d), a.1.max(d)));
+            let n = [
+                depth[v0 * w + u0],
+                depth[v0 * w + u0 + 1],
+                depth[(v0 + 1) * w + u0],
+                depth[(v0 + 1) * w + u0 + 1],
+            ];
+            let (lo, hi) = n
+                .iter()
+                .fold((f32::MAX, 0.0f32), |a, &d| (a.0.min(d), a.1.max(d)));
             // Away from depth edges: the four neighbours lie on one smooth surface.
             if lo <= 0.0 || hi / lo > 1.08 {
                 continue;
@@ -127,14 +178,18 @@ fn lidar_depth_labels_and_bev_agree() {
     assert!(checked > 5000, "too few LiDAR points checked: {checked}");
     let share = agree as f64 / checked as f64;
     eprintln!("LiDAR/depth agreement: {share:.4} of {checked} static points within 2 %");
-    assert!(share >= 0.99, "LiDAR/depth agreement {share:.4} on {checked} points");
+    assert!(
+        share >= 0.99,
+        "LiDAR/depth agreement {share:.4} on {checked} points"
+    );
 
     // Ground pixels: label from the BEV map at the unprojected depth vs the rendered label.
     let (mut ground, mut same) = (0usize, 0usize);
     for ci in 0..rec.camera_times.len() {
         let labels = rec.gt_labels(ci).expect("labels");
         let depth = rec.gt_depth(ci).expect("depth");
-        let world_from_camera = gt_poses.interpolate(rec.camera_times[ci]).expect("pose") * rec.calibration.base_from_camera;
+        let world_from_camera = gt_poses.interpolate(rec.camera_times[ci]).expect("pose")
+            * rec.calibration.base_from_camera;
         for v in 0..h {
             for u in 0..w {
                 let l = labels.as_raw()[v * w + u];
@@ -142,8 +197,11 @@ fn lidar_depth_labels_and_bev_agree() {
                 if !(1..=3).contains(&l) || d <= 0.0 {
                     continue;
                 }
-                let Ok((xn, yn)) = cam.normalized(u as f32, v as f32) else { continue };
-                let p = world_from_camera * Point3::new(xn as f64 * d as f64, yn as f64 * d as f64, d as f64);
+                let Ok((xn, yn)) = cam.normalized(u as f32, v as f32) else {
+                    continue;
+                };
+                let p = world_from_camera
+                    * Point3::new(xn as f64 * d as f64, yn as f64 * d as f64, d as f64);
                 ground += 1;
                 if bev.at(p.x, p.y) == Some(l) {
                     same += 1;
@@ -154,26 +212,49 @@ fn lidar_depth_labels_and_bev_agree() {
     let share = same as f64 / ground as f64;
     eprintln!("BEV/label agreement: {share:.4} of {ground} ground pixels");
     assert!(ground > 100_000, "too few ground pixels: {ground}");
-    assert!(share >= 0.99, "BEV/label agreement {share:.4} on {ground} ground pixels");
+    assert!(
+        share >= 0.99,
+        "BEV/label agreement {share:.4} on {ground} ground pixels"
+    );
 }
 
 #[test]
 fn world_file_errors_name_the_place() {
-    let e = World::parse(Path::new("w.toml"), "name = \"x\"\n[city]\nblocks_x = 2\nbloks_y = 3\n").unwrap_err().to_string();
+    let e = World::parse(
+        Path::new("w.toml"),
+        "name = \"x\"\n[city]\nblocks_x = 2\nbloks_y = 3\n",
+    )
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("w.toml: line 4") && e.contains("bloks_y"), "{e}");
-    let e = World::parse(Path::new("w.toml"), "[camera]\nwidth = 4000\n").unwrap_err().to_string();
+    let e = World::parse(Path::new("w.toml"), "[camera]\nwidth = 4000\n")
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("w.toml: field camera.width"), "{e}");
-    World::parse(Path::new("default.toml"), super::world::DEFAULT_WORLD).expect("default world parses");
+    World::parse(Path::new("default.toml"), super::world::DEFAULT_WORLD)
+        .expect("default world parses");
 }
 
 #[test]
 fn texture_is_not_colour_separable_per_pixel() {
     // Asphalt sidewalks and plain asphalt crossings must exist in the layout palette, so
     // colour alone cannot separate road, crossing and sidewalk.
-    let world = World::parse(Path::new("default.toml"), super::world::DEFAULT_WORLD).expect("default");
+    let world =
+        World::parse(Path::new("default.toml"), super::world::DEFAULT_WORLD).expect("default");
     let city = super::city::City::generate(&world.city, world.seed);
-    let signal = city.crossings.iter().filter(|c| c.kind == super::city::CrossingKind::Signal).count();
-    let zebra = city.crossings.iter().filter(|c| c.kind == super::city::CrossingKind::Zebra).count();
+    let signal = city
+        .crossings
+        .iter()
+        .filter(|c| c.kind == super::city::CrossingKind::Signal)
+        .count();
+    let zebra = city
+        .crossings
+        .iter()
+        .filter(|c| c.kind == super::city::CrossingKind::Zebra)
+        .count();
     assert!(signal > 0 && zebra > 0, "signal {signal} zebra {zebra}");
-    assert!(city.blocks.iter().any(|b| b.kind == super::city::BlockKind::Plaza));
+    assert!(city
+        .blocks
+        .iter()
+        .any(|b| b.kind == super::city::BlockKind::Plaza));
 }

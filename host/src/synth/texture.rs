@@ -17,7 +17,11 @@ fn scale(c: Rgb, k: f32) -> Rgb {
 
 fn mix(a: Rgb, b: Rgb, t: f32) -> Rgb {
     let t = t.clamp(0.0, 1.0);
-    [a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t, a[2] + (b[2] - a[2]) * t]
+    [
+        a[0] + (b[0] - a[0]) * t,
+        a[1] + (b[1] - a[1]) * t,
+        a[2] + (b[2] - a[2]) * t,
+    ]
 }
 
 const PAINT: Rgb = [0.86, 0.86, 0.83];
@@ -51,7 +55,8 @@ fn line(d: f32, hw: f32, fp: f32) -> f32 {
 fn dashes(a: f32, on: f32, period: f32, fp: f32) -> f32 {
     let f = a.rem_euclid(period);
     let e = (fp / period).max(1e-3);
-    let cov = ((on - f) / (e * period) * 0.5 + 0.5).clamp(0.0, 1.0) * ((f) / (e * period) * 2.0).clamp(0.0, 1.0);
+    let cov = ((on - f) / (e * period) * 0.5 + 0.5).clamp(0.0, 1.0)
+        * ((f) / (e * period) * 2.0).clamp(0.0, 1.0);
     if fp > period * 0.5 {
         on / period
     } else {
@@ -60,7 +65,9 @@ fn dashes(a: f32, on: f32, period: f32, fp: f32) -> f32 {
 }
 
 fn road_colour(city: &City, road_idx: usize, x: f64, y: f64, fp: f32) -> Rgb {
-    let Some(road) = city.roads.get(road_idx) else { return [0.3, 0.3, 0.3] };
+    let Some(road) = city.roads.get(road_idx) else {
+        return [0.3, 0.3, 0.3];
+    };
     let (xf, yf) = (x as f32, y as f32);
     let mut c = asphalt(road, xf, yf, fp);
     let (cross, along) = match road.axis {
@@ -70,7 +77,11 @@ fn road_colour(city: &City, road_idx: usize, x: f64, y: f64, fp: f32) -> Rgb {
     // Tyre polish in the wheel tracks.
     let lane_w = road.lane_w as f32;
     let in_lane = (cross.abs() / lane_w).fract();
-    let track = line((in_lane - 0.25).abs().min((in_lane - 0.75).abs()) * lane_w, 0.35, fp.max(0.3));
+    let track = line(
+        (in_lane - 0.25).abs().min((in_lane - 0.75).abs()) * lane_w,
+        0.35,
+        fp.max(0.3),
+    );
     if (cross.abs()) < road.lanes_per_dir as f32 * lane_w {
         c = scale(c, 1.0 - 0.06 * track);
     }
@@ -101,9 +112,14 @@ fn road_colour(city: &City, road_idx: usize, x: f64, y: f64, fp: f32) -> Rgb {
             paint = paint.max(line(cross.abs() - lane_w, 0.06, fp) * dashes(along, 3.0, 9.0, fp));
         }
         if road.parking_w > 0.0 {
-            paint = paint.max(line(cross.abs() - lanes * lane_w, 0.06, fp) * dashes(along, 1.0, 2.0, fp));
+            paint = paint
+                .max(line(cross.abs() - lanes * lane_w, 0.06, fp) * dashes(along, 1.0, 2.0, fp));
         } else {
-            paint = paint.max(line(cross.abs() - (road.half_width as f32 - 0.35), 0.06, fp));
+            paint = paint.max(line(
+                cross.abs() - (road.half_width as f32 - 0.35),
+                0.06,
+                fp,
+            ));
         }
     }
     let w = wear(xf, yf, fp, road.seed, road.wear);
@@ -111,20 +127,42 @@ fn road_colour(city: &City, road_idx: usize, x: f64, y: f64, fp: f32) -> Rgb {
 }
 
 fn crossing_colour(city: &City, k: usize, x: f64, y: f64, fp: f32) -> Rgb {
-    let Some(cr) = city.crossings.get(k) else { return [0.3, 0.3, 0.3] };
-    let Some(road) = city.roads.get(cr.road) else { return [0.3, 0.3, 0.3] };
+    let Some(cr) = city.crossings.get(k) else {
+        return [0.3, 0.3, 0.3];
+    };
+    let Some(road) = city.roads.get(cr.road) else {
+        return [0.3, 0.3, 0.3];
+    };
     let (xf, yf) = (x as f32, y as f32);
     let c = asphalt(road, xf, yf, fp);
     // `across`: coordinate across the road (walking direction); `along`: along the road.
     let (across, lo, hi, along, alo, ahi) = match cr.road_axis {
-        Axis::Y => (xf, cr.rect.x0 as f32, cr.rect.x1 as f32, yf, cr.rect.y0 as f32, cr.rect.y1 as f32),
-        Axis::X => (yf, cr.rect.y0 as f32, cr.rect.y1 as f32, xf, cr.rect.x0 as f32, cr.rect.x1 as f32),
+        Axis::Y => (
+            xf,
+            cr.rect.x0 as f32,
+            cr.rect.x1 as f32,
+            yf,
+            cr.rect.y0 as f32,
+            cr.rect.y1 as f32,
+        ),
+        Axis::X => (
+            yf,
+            cr.rect.y0 as f32,
+            cr.rect.y1 as f32,
+            xf,
+            cr.rect.x0 as f32,
+            cr.rect.x1 as f32,
+        ),
     };
     let paint = match cr.kind {
         CrossingKind::Zebra => {
             let inside = line(across - 0.5 * (lo + hi), 0.5 * (hi - lo) - 0.4, fp);
             let u = across - lo - 0.4;
-            let stripe = if fp > 0.5 { 0.5 } else { line((u.rem_euclid(1.0)) - 0.25, 0.25, fp) };
+            let stripe = if fp > 0.5 {
+                0.5
+            } else {
+                line((u.rem_euclid(1.0)) - 0.25, 0.25, fp)
+            };
             let ends = line(along - 0.5 * (alo + ahi), 0.5 * (ahi - alo) - 0.15, fp);
             inside * stripe * ends
         }
@@ -146,7 +184,11 @@ fn paving(p: &Paving, x: f32, y: f32, fp: f32) -> Rgb {
     }
     let (sx, sy) = (p.stone[0], p.stone[1]);
     let row = (y / sy).floor();
-    let shift = if p.staggered && (row as i32).rem_euclid(2) == 1 { 0.5 * sx } else { 0.0 };
+    let shift = if p.staggered && (row as i32).rem_euclid(2) == 1 {
+        0.5 * sx
+    } else {
+        0.0
+    };
     let col = ((x + shift) / sx).floor();
     let fx = (x + shift) / sx - col;
     let fy = y / sy - row;
@@ -170,25 +212,46 @@ fn paving(p: &Paving, x: f32, y: f32, fp: f32) -> Rgb {
 pub fn ground_albedo(city: &City, g: &Ground, x: f64, y: f64, fp: f32, face: bool) -> Rgb {
     let (xf, yf) = (x as f32, y as f32);
     match *g {
-        Ground::Road { road: Some(r), cross_road: None } => road_colour(city, r, x, y, fp),
+        Ground::Road {
+            road: Some(r),
+            cross_road: None,
+        } => road_colour(city, r, x, y, fp),
         Ground::Road { road, cross_road } => {
             let r = road.or(cross_road).unwrap_or(0);
-            city.roads.get(r).map_or([0.3, 0.3, 0.3], |rd| asphalt(rd, xf, yf, fp))
+            city.roads
+                .get(r)
+                .map_or([0.3, 0.3, 0.3], |rd| asphalt(rd, xf, yf, fp))
         }
         Ground::Crossing { crossing } => crossing_colour(city, crossing, x, y, fp),
-        Ground::Sidewalk { block } => city.blocks.get(block).map_or([0.5, 0.5, 0.5], |b| paving(&b.sidewalk, xf, yf, fp)),
-        Ground::Plaza { block } => city.blocks.get(block).map_or([0.5, 0.5, 0.5], |b| paving(&b.plaza, xf, yf, fp)),
+        Ground::Sidewalk { block } => city
+            .blocks
+            .get(block)
+            .map_or([0.5, 0.5, 0.5], |b| paving(&b.sidewalk, xf, yf, fp)),
+        Ground::Plaza { block } => city
+            .blocks
+            .get(block)
+            .map_or([0.5, 0.5, 0.5], |b| paving(&b.plaza, xf, yf, fp)),
         Ground::Curb { .. } => {
             let n = fbm(xf, yf, 0.08, 3, fp, 0xC0B) - 0.5;
-            let seam = if fp < 0.2 { line((xf + yf).rem_euclid(1.0) - 0.5, 0.005, fp) } else { 0.0 };
+            let seam = if fp < 0.2 {
+                line((xf + yf).rem_euclid(1.0) - 0.5, 0.005, fp)
+            } else {
+                0.0
+            };
             let k = if face { 0.8 } else { 1.0 };
             let _ = CURB_W;
-            scale(mix([0.62, 0.62, 0.6], [0.3, 0.3, 0.3], seam), k * (1.0 + n * 0.3))
+            scale(
+                mix([0.62, 0.62, 0.6], [0.3, 0.3, 0.3], seam),
+                k * (1.0 + n * 0.3),
+            )
         }
         Ground::Yard { .. } => {
             let n = fbm(xf, yf, 0.4, 3, fp, 0x9A) - 0.5;
             let m = value_noise(xf / 3.0, yf / 3.0, 0x9B);
-            scale(mix([0.45, 0.40, 0.32], [0.30, 0.38, 0.22], m), 1.0 + n * 0.4)
+            scale(
+                mix([0.45, 0.40, 0.32], [0.30, 0.38, 0.22], m),
+                1.0 + n * 0.4,
+            )
         }
     }
 }
@@ -203,7 +266,14 @@ pub fn ground_reflectivity(city: &City, g: &Ground, x: f64, y: f64) -> f32 {
 pub fn object_albedo(obj: &Object, hit: &Hit, fp: f32) -> Rgb {
     let l = hit.local;
     match obj.material {
-        Material::Facade { colour, window, floor_h, bay_w, win_frac, seed } => {
+        Material::Facade {
+            colour,
+            window,
+            floor_h,
+            bay_w,
+            win_frac,
+            seed,
+        } => {
             if hit.normal.z > 0.5 {
                 return [0.35, 0.33, 0.32];
             }
@@ -215,8 +285,13 @@ pub fn object_albedo(obj: &Object, hit: &Hit, fp: f32) -> Rgb {
             let fu = u / bay_w - bay;
             let grain = 1.0 + 0.1 * (value_noise(u * 2.0, v * 2.0, seed) - 0.5);
             let wall = scale(colour, grain);
-            let (v0, v1, w) = if floor < 1.0 { (0.12, 0.8, win_frac.max(0.7)) } else { (0.3, 0.78, win_frac) };
-            let win_cov = line(fu - 0.5, 0.5 * w, fp / bay_w) * line(fv - 0.5 * (v0 + v1), 0.5 * (v1 - v0), fp / floor_h);
+            let (v0, v1, w) = if floor < 1.0 {
+                (0.12, 0.8, win_frac.max(0.7))
+            } else {
+                (0.3, 0.78, win_frac)
+            };
+            let win_cov = line(fu - 0.5, 0.5 * w, fp / bay_w)
+                * line(fv - 0.5 * (v0 + v1), 0.5 * (v1 - v0), fp / floor_h);
             let lit = hash01(bay as i32, floor as i32, seed);
             let glass = scale(window, 0.7 + 0.6 * lit + 0.3 * fv);
             // Cornice line at every floor.
@@ -239,7 +314,11 @@ pub fn object_albedo(obj: &Object, hit: &Hit, fp: f32) -> Rgb {
         Material::Wood => [0.45, 0.32, 0.2],
         Material::CarPaint { colour } => colour,
         Material::Glass => [0.08, 0.1, 0.13],
-        Material::Clothes { top, bottom, split_z } => {
+        Material::Clothes {
+            top,
+            bottom,
+            split_z,
+        } => {
             if l.z > split_z {
                 top
             } else {

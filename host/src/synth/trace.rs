@@ -32,12 +32,26 @@ pub fn trace_ground(city: &City, o: [f64; 3], d: [f64; 3], t_max: f64) -> Option
     let (x, y, z) = at(t_hi);
     let g = city.ground_at(x, y);
     if g.raised() && o[2] >= h {
-        return Some(GroundHit { t: t_hi, x, y, z, ground: g, face: None });
+        return Some(GroundHit {
+            t: t_hi,
+            x,
+            y,
+            z,
+            ground: g,
+            face: None,
+        });
     }
     let (x, y, z) = at(t_lo);
     let g = city.ground_at(x, y);
     if !g.raised() {
-        return (t_lo <= t_max).then_some(GroundHit { t: t_lo, x, y, z, ground: g, face: None });
+        return (t_lo <= t_max).then_some(GroundHit {
+            t: t_lo,
+            x,
+            y,
+            z,
+            ground: g,
+            face: None,
+        });
     }
     // Passed over the carriageway at curb height and reached a raised surface at z = 0:
     // the ray hit a curb face in between. Bisect for the step.
@@ -53,12 +67,25 @@ pub fn trace_ground(city: &City, o: [f64; 3], d: [f64; 3], t_max: f64) -> Option
     }
     let (x, y, z) = at(b);
     let n = (d[0] * d[0] + d[1] * d[1]).sqrt().max(1e-12);
-    (b <= t_max).then_some(GroundHit { t: b, x, y, z, ground: city.ground_at(x, y), face: Some((-d[0] / n, -d[1] / n)) })
+    (b <= t_max).then_some(GroundHit {
+        t: b,
+        x,
+        y,
+        z,
+        ground: city.ground_at(x, y),
+        face: Some((-d[0] / n, -d[1] / n)),
+    })
 }
 
 /// Nearest hit among `candidates` (indices into `objects`) before `t_max`.
 #[inline]
-pub fn trace_objects<'a>(objects: &'a [Object], candidates: &[u32], o: &V3, d: &V3, t_max: f32) -> Option<(Hit, &'a Object)> {
+pub fn trace_objects<'a>(
+    objects: &'a [Object],
+    candidates: &[u32],
+    o: &V3,
+    d: &V3,
+    t_max: f32,
+) -> Option<(Hit, &'a Object)> {
     let mut best: Option<(Hit, &Object)> = None;
     let mut limit = t_max;
     for &k in candidates {

@@ -288,7 +288,8 @@ impl World {
     }
 
     pub fn read(path: &Path) -> Result<World, SynthError> {
-        let text = std::fs::read_to_string(path).map_err(|e| SynthError::Io(crate::fsutil::PathError::new(path, e)))?;
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| SynthError::Io(crate::fsutil::PathError::new(path, e)))?;
         Self::parse(path, &text)
     }
 
@@ -300,61 +301,144 @@ impl World {
         };
         let c = &self.city;
         if !(1..=12).contains(&c.blocks_x) || !(1..=12).contains(&c.blocks_y) {
-            return Err(err("city.blocks_x/blocks_y", "1 to 12 blocks", format!("{}x{}", c.blocks_x, c.blocks_y)));
+            return Err(err(
+                "city.blocks_x/blocks_y",
+                "1 to 12 blocks",
+                format!("{}x{}", c.blocks_x, c.blocks_y),
+            ));
         }
         if !(c.block_min_m >= 20.0 && c.block_max_m >= c.block_min_m && c.block_max_m <= 300.0) {
-            return Err(err("city.block_min_m/block_max_m", "20 <= min <= max <= 300", format!("{} / {}", c.block_min_m, c.block_max_m)));
+            return Err(err(
+                "city.block_min_m/block_max_m",
+                "20 <= min <= max <= 300",
+                format!("{} / {}", c.block_min_m, c.block_max_m),
+            ));
         }
-        if !(c.sidewalk_min_m >= 2.0 && c.sidewalk_max_m >= c.sidewalk_min_m && c.sidewalk_max_m <= 10.0) {
-            return Err(err("city.sidewalk_min_m/sidewalk_max_m", "2 <= min <= max <= 10", format!("{} / {}", c.sidewalk_min_m, c.sidewalk_max_m)));
+        if !(c.sidewalk_min_m >= 2.0
+            && c.sidewalk_max_m >= c.sidewalk_min_m
+            && c.sidewalk_max_m <= 10.0)
+        {
+            return Err(err(
+                "city.sidewalk_min_m/sidewalk_max_m",
+                "2 <= min <= max <= 10",
+                format!("{} / {}", c.sidewalk_min_m, c.sidewalk_max_m),
+            ));
         }
         if !(c.crossing_width_m >= 2.0 && c.crossing_width_m <= c.sidewalk_min_m + 1.0) {
-            return Err(err("city.crossing_width_m", "2 m up to sidewalk_min_m + 1 m", format!("{}", c.crossing_width_m)));
+            return Err(err(
+                "city.crossing_width_m",
+                "2 m up to sidewalk_min_m + 1 m",
+                format!("{}", c.crossing_width_m),
+            ));
         }
         if !(c.lane_width_m >= 2.5 && c.lane_width_m <= 4.5) {
-            return Err(err("city.lane_width_m", "2.5 to 4.5", format!("{}", c.lane_width_m)));
+            return Err(err(
+                "city.lane_width_m",
+                "2.5 to 4.5",
+                format!("{}", c.lane_width_m),
+            ));
         }
         if !(c.curb_height_m >= 0.0 && c.curb_height_m <= 0.3) {
-            return Err(err("city.curb_height_m", "0 to 0.3", format!("{}", c.curb_height_m)));
+            return Err(err(
+                "city.curb_height_m",
+                "0 to 0.3",
+                format!("{}", c.curb_height_m),
+            ));
         }
         let cam = &self.camera;
         if !(16..=1280).contains(&cam.width) || !(16..=960).contains(&cam.height) {
-            return Err(err("camera.width/height", "16x16 up to 1280x960", format!("{}x{}", cam.width, cam.height)));
+            return Err(err(
+                "camera.width/height",
+                "16x16 up to 1280x960",
+                format!("{}x{}", cam.width, cam.height),
+            ));
         }
         if !(cam.hfov_deg > 10.0 && cam.hfov_deg < 120.0) {
-            return Err(err("camera.hfov_deg", "10 to 120", format!("{}", cam.hfov_deg)));
+            return Err(err(
+                "camera.hfov_deg",
+                "10 to 120",
+                format!("{}", cam.hfov_deg),
+            ));
         }
         if !(cam.rate_hz > 0.0 && cam.rate_hz <= 60.0) {
-            return Err(err("camera.rate_hz", "0 < rate <= 60", format!("{}", cam.rate_hz)));
+            return Err(err(
+                "camera.rate_hz",
+                "0 < rate <= 60",
+                format!("{}", cam.rate_hz),
+            ));
         }
         let l = &self.lidar;
-        if !(1..=128).contains(&l.beams) || !(l.rate_hz > 0.0 && l.rate_hz <= 30.0) || !(l.azimuth_step_deg >= 0.05 && l.azimuth_step_deg <= 10.0) {
-            return Err(err("lidar.beams/rate_hz/azimuth_step_deg", "1-128 beams, 0-30 Hz, 0.05-10 deg", format!("{} / {} / {}", l.beams, l.rate_hz, l.azimuth_step_deg)));
+        if !((1..=128).contains(&l.beams)
+            && l.rate_hz > 0.0
+            && l.rate_hz <= 30.0
+            && (0.05..=10.0).contains(&l.azimuth_step_deg))
+        {
+            return Err(err(
+                "lidar.beams/rate_hz/azimuth_step_deg",
+                "1-128 beams, 0-30 Hz, 0.05-10 deg",
+                format!("{} / {} / {}", l.beams, l.rate_hz, l.azimuth_step_deg),
+            ));
         }
         if !(l.max_elevation_deg > l.min_elevation_deg) {
-            return Err(err("lidar.min_elevation_deg/max_elevation_deg", "min < max", format!("{} / {}", l.min_elevation_deg, l.max_elevation_deg)));
+            return Err(err(
+                "lidar.min_elevation_deg/max_elevation_deg",
+                "min < max",
+                format!("{} / {}", l.min_elevation_deg, l.max_elevation_deg),
+            ));
         }
         if !(self.slam.rate_hz > 0.0 && self.slam.rate_hz <= 100.0) {
-            return Err(err("slam.rate_hz", "0 < rate <= 100", format!("{}", self.slam.rate_hz)));
+            return Err(err(
+                "slam.rate_hz",
+                "0 < rate <= 100",
+                format!("{}", self.slam.rate_hz),
+            ));
         }
         if !(self.robot.speed_mps > 0.1 && self.robot.speed_mps < 5.0) {
-            return Err(err("robot.speed_mps", "0.1 to 5", format!("{}", self.robot.speed_mps)));
+            return Err(err(
+                "robot.speed_mps",
+                "0.1 to 5",
+                format!("{}", self.robot.speed_mps),
+            ));
         }
         if self.runs.is_empty() {
             return Err(err("runs", "at least one [[runs]] table", "none".into()));
         }
         for (i, r) in self.runs.iter().enumerate() {
             if r.camera_frames == 0 || r.camera_frames > 100_000 {
-                return Err(err(&format!("runs[{i}].camera_frames"), "1 to 100000", format!("{}", r.camera_frames)));
+                return Err(err(
+                    &format!("runs[{i}].camera_frames"),
+                    "1 to 100000",
+                    format!("{}", r.camera_frames),
+                ));
             }
-            if r.name.is_empty() || !r.name.chars().all(|ch| ch.is_ascii_alphanumeric() || ch == '_' || ch == '-') {
-                return Err(err(&format!("runs[{i}].name"), "a non-empty name of letters, digits, '-' and '_'", format!("{:?}", r.name)));
+            if r.name.is_empty()
+                || !r
+                    .name
+                    .chars()
+                    .all(|ch| ch.is_ascii_alphanumeric() || ch == '_' || ch == '-')
+            {
+                return Err(err(
+                    &format!("runs[{i}].name"),
+                    "a non-empty name of letters, digits, '-' and '_'",
+                    format!("{:?}", r.name),
+                ));
             }
             if self.runs.iter().take(i).any(|o| o.name == r.name) {
-                return Err(err(&format!("runs[{i}].name"), "a unique run name", format!("{:?}", r.name)));
+                return Err(err(
+                    &format!("runs[{i}].name"),
+                    "a unique run name",
+                    format!("{:?}", r.name),
+                ));
             }
         }
-        for (field, v) in [("traffic.jaywalk_share", self.traffic.jaywalk_share), ("city.plaza_share", c.plaza_share), ("city.zebra_share", c.zebra_share), ("city.signal_share", c.signal_share), ("city.midblock_share", c.midblock_share), ("detector.miss_rate", self.detector.miss_rate)] {
+        for (field, v) in [
+            ("traffic.jaywalk_share", self.traffic.jaywalk_share),
+            ("city.plaza_share", c.plaza_share),
+            ("city.zebra_share", c.zebra_share),
+            ("city.signal_share", c.signal_share),
+            ("city.midblock_share", c.midblock_share),
+            ("detector.miss_rate", self.detector.miss_rate),
+        ] {
             if !(0.0..=1.0).contains(&v) {
                 return Err(err(field, "a share between 0 and 1", format!("{v}")));
             }
