@@ -80,6 +80,26 @@ proptest! {
         prop_assert_eq!(got.last(), Some(&frame));
     }
 
+    /// Outside reference: our frames are byte-identical to postcard's own flavor stack
+    /// `CrcModifier<Cobs<Slice>>` (postcard → CRC-32 → COBS + 0x00), and postcard's
+    /// `cobs` crate + `from_bytes_crc32` decode them.
+    #[test]
+    fn frames_equal_postcard_flavor_stack(seq in any::<u16>(), req in request()) {
+        use postcard::ser_flavors::{crc::CrcModifier, Cobs, Slice};
+        use trackletmapper_core::wire::framing::CRC32;
+        let frame = RequestFrame { seq, request: req };
+        let mut ours = [0u8; MAX_FRAME];
+        let n = encode_frame(&frame, &mut ours).unwrap();
+        let mut theirs = [0u8; MAX_FRAME + 8];
+        let flavor = CrcModifier::new(Cobs::try_new(Slice::new(&mut theirs)).unwrap(), CRC32.digest());
+        let t = postcard::serialize_with_flavor(&frame, flavor).unwrap();
+        prop_assert_eq!(&ours[..n], &t[..]);
+        let mut buf = ours;
+        let k = cobs::decode_in_place(&mut buf[..n - 1]).unwrap();
+        let back: RequestFrame = postcard::from_bytes_crc32(&buf[..k], CRC32.digest()).unwrap();
+        prop_assert_eq!(back, frame);
+    }
+
     #[test]
     fn cobs_round_trips(data in proptest::collection::vec(any::<u8>(), 0..700)) {
         let mut enc = vec![0u8; cobs_max_len(data.len())];
