@@ -146,19 +146,28 @@ pub fn cell_centre_metres(c: i32, origin: f64, cell_size: f64) -> f64 {
 }
 
 /// Clamp bounds of the accumulated evidence `d = h − h_0`, in 1/16-nat units.
+///
+/// Stored as offsets from the default bounds so that [`GridConfig::DEFAULT`] — and hence a
+/// `LogOddsGrid::new(CellCoord::new(0, 0), GridConfig::DEFAULT)` — is all zero bits: a
+/// `static` grid then lands in `.bss` rather than costing its size in flash (`.data`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct GridConfig {
-    clamp_min: i8,
-    clamp_max: i8,
+    /// `clamp_min − DEFAULT_MIN` (in −32 ..= 96).
+    min_offset: i8,
+    /// `clamp_max − DEFAULT_MAX` (in −96 ..= 31).
+    max_offset: i8,
 }
+
+const DEFAULT_MIN: i8 = -96;
+const DEFAULT_MAX: i8 = 96;
 
 impl GridConfig {
     /// Default: `d ∈ [−6, +6]` nats (±96 units). One confident observation (p ≈ 0.95,
     /// ≈ +4 nats) nearly saturates a class, and two contradicting confident observations
     /// flip a saturated cell.
     pub const DEFAULT: GridConfig = GridConfig {
-        clamp_min: -96,
-        clamp_max: 96,
+        min_offset: 0,
+        max_offset: 0,
     };
 
     /// Bounds in 1/16-nat units; requires `clamp_min <= 0 <= clamp_max`.
@@ -166,26 +175,27 @@ impl GridConfig {
         if clamp_min > 0 || clamp_max < 0 {
             return Err(GridError::InvalidClamp);
         }
+        // −128 ..= 0 minus −96 is −32 ..= 96; 0 ..= 127 minus 96 is −96 ..= 31: no overflow.
         Ok(GridConfig {
-            clamp_min,
-            clamp_max,
+            min_offset: clamp_min.wrapping_sub(DEFAULT_MIN),
+            max_offset: clamp_max.wrapping_sub(DEFAULT_MAX),
         })
     }
 
     pub const fn clamp_min(&self) -> i8 {
-        self.clamp_min
+        self.min_offset.wrapping_add(DEFAULT_MIN)
     }
 
     pub const fn clamp_max(&self) -> i8 {
-        self.clamp_max
+        self.max_offset.wrapping_add(DEFAULT_MAX)
     }
 
     #[inline]
     fn clamp(&self, v: i16) -> i8 {
         // clamp_min <= 0 <= clamp_max is an invariant, and both are i8.
         let c = v
-            .max(i16::from(self.clamp_min))
-            .min(i16::from(self.clamp_max));
+            .max(i16::from(self.clamp_min()))
+            .min(i16::from(self.clamp_max()));
         c as i8
     }
 }

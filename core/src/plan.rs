@@ -221,9 +221,10 @@ pub struct PlanScratch<const CELLS: usize, const OPEN: usize> {
 }
 
 impl<const CELLS: usize, const OPEN: usize> PlanScratch<CELLS, OPEN> {
+    /// All zero bits (a `static` lands in `.bss`); `plan` initialises what it uses.
     pub const fn new() -> Self {
         PlanScratch {
-            g: [u32::MAX; CELLS],
+            g: [0; CELLS],
             open: [OpenEntry::EMPTY; OPEN],
         }
     }

@@ -49,3 +49,26 @@ fn default_coprocessor_static_state_fits_the_budget() {
     assert!(total <= 256 * 1024, "hard budget exceeded: {total}");
     assert!(total <= 192 * 1024, "stretch budget exceeded: {total}");
 }
+
+/// `GridConfig` stores offsets from the default bounds (so the default grid is all zero
+/// bits and a firmware `static` lands in `.bss`); the offsets must round-trip every bound.
+#[test]
+fn grid_config_offsets_round_trip() {
+    use trackletmapper_core::grid::GridConfig;
+    let grid: Box<LogOddsGrid<8, 8, K>> =
+        Box::new(LogOddsGrid::new(CellCoord::new(0, 0), GridConfig::DEFAULT));
+    assert!(grid
+        .cells()
+        .all(|(_, s)| s.count == 0 && s.evidence == [0; K]));
+    assert_eq!(GridConfig::DEFAULT, GridConfig::new(-96, 96).unwrap());
+    assert_eq!(GridConfig::DEFAULT.clamp_min(), -96);
+    assert_eq!(GridConfig::new(-128, 127).unwrap().clamp_max(), 127);
+    assert_eq!(GridConfig::new(-128, 127).unwrap().clamp_min(), -128);
+    assert_eq!(GridConfig::new(0, 0).unwrap().clamp_max(), 0);
+    for lo in -128i8..=0 {
+        for hi in 0i8..=127 {
+            let c = GridConfig::new(lo, hi).unwrap();
+            assert_eq!((c.clamp_min(), c.clamp_max()), (lo, hi));
+        }
+    }
+}
