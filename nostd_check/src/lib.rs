@@ -41,7 +41,13 @@ pub extern "C" fn nostd_check_map(x: i32, y: i32, code: u8) -> u32 {
     let _ = costs.smooth(&kernel, &mut smooth);
     let mut scratch: PlanScratch<256, 256> = PlanScratch::new();
     let mut path = [CellCoord::default(); 64];
-    match costs.plan(grid.origin(), cell, &PlanConfig::DEFAULT, &mut scratch, &mut path) {
+    match costs.plan(
+        grid.origin(),
+        cell,
+        &PlanConfig::DEFAULT,
+        &mut scratch,
+        &mut path,
+    ) {
         Ok(out) => acc = acc.wrapping_add(out.cost),
         Err(_) => acc = acc.wrapping_add(1),
     }
