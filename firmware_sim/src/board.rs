@@ -524,3 +524,76 @@ impl FaultProxy {
         self.counts.lock().map(|c| *c).unwrap_or_default()
     }
 }
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+mod tests {
+    use super::*;
+
+    fn inject(faults: Faults, seed: u64, input: &[u8]) -> (Vec<u8>, FaultCounts) {
+        let counts = Arc::new(Mutex::new(FaultCounts::default()));
+        let mut inj = FaultInjector {
+            faults,
+            rng: SplitMix64::new(seed),
+            counts: Arc::clone(&counts),
+        };
+        let mut out = Vec::new();
+        inj.apply(input, &mut out);
+        let c = *counts.lock().unwrap();
+        (out, c)
+    }
+
+    #[test]
+    fn faults_follow_their_rates_and_are_seeded() {
+        let input: Vec<u8> = (0..200_000u32).map(|i| (i % 251) as u8).collect();
+        let f = Faults {
+            flip: 0.01,
+            drop: 0.005,
+            dup: 0.002,
+        };
+        let (out, c) = inject(f, 42, &input);
+        assert_eq!(c.bytes, 200_000);
+        // Binomial: mean n·p, σ = sqrt(n·p); allow 5σ.
+        let near = |k: u64, p: f64| {
+            let m = 200_000.0 * p;
+            (k as f64 - m).abs() < 5.0 * m.sqrt()
+        };
+        assert!(near(c.dropped, 0.005), "{c:?}");
+        assert!(near(c.flipped, 0.01 * 0.995), "{c:?}");
+        assert!(near(c.duplicated, 0.002 * 0.995), "{c:?}");
+        assert_eq!(out.len() as u64, c.bytes - c.dropped + c.duplicated);
+        // Same seed, same faults; a flip changes exactly one bit.
+        let (again, c2) = inject(f, 42, &input);
+        assert_eq!((again, c2), (out, c));
+        let (flipped, _) = inject(
+            Faults {
+                flip: 1.0,
+                ..Faults::NONE
+            },
+            1,
+            &input[..1000],
+        );
+        assert!(flipped
+            .iter()
+            .zip(&input[..1000])
+            .all(|(a, b)| (a ^ b).count_ones() == 1));
+        let (clean, _) = inject(Faults::NONE, 9, &input);
+        assert_eq!(clean, input);
+    }
+
+    #[test]
+    fn pacer_spaces_bytes_at_the_baud_rate() {
+        let mut p = Pacer::new(921_600);
+        // 10 bits per byte at 921,600 baud.
+        assert_eq!(p.byte_time, Duration::from_nanos(10_850));
+        // The line is busy for ~1 s after the first burst, so the next burst queues
+        // exactly behind it.
+        let first = p.due(92_160);
+        let second = p.due(9_216);
+        assert_eq!(
+            second.duration_since(first),
+            Duration::from_nanos(10_850 * 9_216)
+        );
+        assert_eq!(Pacer::new(0).byte_time, Duration::ZERO);
+    }
+}

@@ -18,8 +18,10 @@ use std::time::{Duration, Instant};
 use trackletmapper::coproc::mirror::Mirror;
 use trackletmapper::coproc::scenario::ScenarioConfig;
 use trackletmapper::coproc::{
-    run_session_with_mirror, CoprocClient, LinkConfig, SessionOptions, SessionReport,
+    plan_and_check, run_session_with_mirror, CoprocClient, LinkConfig, SessionOptions,
+    SessionReport,
 };
+use trackletmapper_core::grid::CellCoord;
 use trackletmapper_firmware::board::{self, BoardConfig, FaultProxy, Faults};
 use trackletmapper_firmware::DefaultCoprocessor;
 
@@ -43,9 +45,41 @@ fn options(stride: usize, radius: i32) -> SessionOptions {
 }
 
 fn session(addr: SocketAddr, link: LinkConfig, opts: &SessionOptions) -> (SessionReport, Mirror) {
+    let (r, m, _) = session_client(addr, link, opts);
+    (r, m)
+}
+
+fn session_client(
+    addr: SocketAddr,
+    link: LinkConfig,
+    opts: &SessionOptions,
+) -> (SessionReport, Mirror, CoprocClient) {
     let mut client = CoprocClient::connect(addr, link).expect("connect");
     let mut log = |l: String| eprintln!("  {l}");
-    run_session_with_mirror(&mut client, opts, &mut |_, _| {}, &mut log).expect("session")
+    let (r, m) =
+        run_session_with_mirror(&mut client, opts, &mut |_, _| {}, &mut log).expect("session");
+    (r, m, client)
+}
+
+/// Round trip of plan requests (request → summary; path chunks not included) on the map
+/// the session left: each must equal the host's plan. Prints min / median / max.
+fn plan_latency(client: &mut CoprocClient, mirror: &mut Mirror, label: &str) {
+    let o = mirror.grid().origin();
+    let mut rtts = Vec::new();
+    for i in 0..30 {
+        let start = CellCoord::new(o.x + 40 + i % 5, o.y + 40);
+        let goal = CellCoord::new(o.x + 90 - i % 7, o.y + 88);
+        let check = plan_and_check(client, mirror, start, goal).unwrap();
+        assert!(check.equal, "{check:?}");
+        rtts.push(check.rtt_us);
+    }
+    rtts.sort_unstable();
+    eprintln!(
+        "{label}: plan request round trip over 30 plans: min {} us, median {} us, max {} us",
+        rtts[0],
+        rtts[rtts.len() / 2],
+        rtts[rtts.len() - 1]
+    );
 }
 
 /// Cell-by-cell equality of the board's map with the host's.
@@ -75,8 +109,11 @@ fn assert_report(r: &SessionReport) {
 #[test]
 fn host_native_board_plans_equal_host() {
     let b = board::spawn(BoardConfig::default(), 1).unwrap();
-    let (report, mirror) = session(b.addr, LinkConfig::default(), &options(3, 8));
+    let (report, mut mirror, mut client) =
+        session_client(b.addr, LinkConfig::default(), &options(3, 8));
     assert_report(&report);
+    plan_latency(&mut client, &mut mirror, "host-native board at 921600 baud");
+    drop(client);
     // No faults: nothing is rejected (a retransmission after a timeout on this loaded
     // machine is answered from the cache and counted as a duplicate, never re-applied).
     assert_eq!(report.coproc_frames_rejected, 0);
@@ -250,8 +287,13 @@ fn qemu_link() -> LinkConfig {
 #[test]
 fn qemu_cortex_m4_plans_equal_host() {
     let qemu = Qemu::start(Duration::from_secs(240));
-    let (report, _) = session(qemu.addr, qemu_link(), &options(4, 8));
+    let (report, mut mirror, mut client) = session_client(qemu.addr, qemu_link(), &options(4, 8));
     assert_report(&report);
+    plan_latency(
+        &mut client,
+        &mut mirror,
+        "QEMU mps2-an386 (unthrottled UART)",
+    );
     let (used, size) = report
         .stack
         .expect("the Cortex-M4 firmware reports its stack");
