@@ -185,6 +185,7 @@ impl<const W: usize, const H: usize, const CELLS: usize, const OPEN: usize, cons
     pub fn handle(&mut self, request: &Request) -> Response {
         if let Request::Hello { version, .. } = request {
             if *version != PROTOCOL_VERSION {
+                self.hello = false;
                 return Response::Error(WireError::VersionMismatch {
                     supported: PROTOCOL_VERSION,
                 });
