@@ -13,4 +13,5 @@ pub mod coproc;
 pub mod fsutil;
 pub mod kitti;
 pub mod recording;
+pub mod segment;
 pub mod synth;

@@ -4,9 +4,11 @@
 use clap::{Parser, Subcommand};
 
 mod classes;
-mod demo;
-mod synth;
 mod coproc;
+mod demo;
+mod segment;
+mod synth;
+mod train;
 
 /// Ground-surface labelling from traffic-participant trajectories (TrackletMapper).
 ///
@@ -23,21 +25,27 @@ pub struct Cli {
 enum Command {
     /// Print the surface classes: train ids, colours, loss weights.
     Classes,
+    /// Stream observations to a map coprocessor (board or QEMU), request plans, check them.
+    Coproc(coproc::CoprocArgs),
+    /// Train the surface segmentation model (CPU, burn) and export MODEL.onnx + MODEL.json.
+    Train(train::TrainArgs),
+    /// Run an ONNX segmentation model over a recording: probabilities, labels, overlays.
+    Segment(segment::SegmentArgs),
     /// Synthesise recordings (camera, LiDAR, poses, detections, ground truth) of a world file.
     Synth(synth::SynthArgs),
     /// Run the pipeline on the built-in synthetic city and write a Markdown report.
     Demo(demo::DemoArgs),
-    /// Stream observations to a map coprocessor (board or QEMU), request plans, check them.
-    Coproc(coproc::CoprocArgs),
 }
 
 impl Cli {
     pub fn run(self) -> anyhow::Result<()> {
         match self.command {
             Command::Classes => classes::run(),
+            Command::Coproc(args) => coproc::run(args),
+            Command::Train(args) => train::run(args),
+            Command::Segment(args) => segment::run(args),
             Command::Synth(args) => synth::run(args),
             Command::Demo(args) => demo::run(args),
-            Command::Coproc(args) => coproc::run(args),
         }
     }
 }

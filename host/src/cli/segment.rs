@@ -1,0 +1,86 @@
+//! `trackletmapper segment RECORDING --model MODEL.onnx`: per-pixel class probabilities for
+//! every camera frame, through ONNX Runtime.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+
+use trackletmapper::recording::Recording;
+use trackletmapper::segment::infer::{
+    parse_class_map, segment_recording, SegmentOptions, Segmenter,
+};
+
+#[derive(Debug, Args)]
+pub struct SegmentArgs {
+    /// Recording directory (docs/FORMAT.md).
+    pub recording: PathBuf,
+    /// ONNX model: one NCHW float input with 3 channels, one N×K×h×w output.
+    #[arg(long)]
+    pub model: PathBuf,
+    /// Model sidecar JSON (default: MODEL with .json; optional for user models).
+    #[arg(long)]
+    pub sidecar: Option<PathBuf>,
+    /// For a model with K ≠ 4 outputs: K comma-separated train ids (0 obstacle, 1 road,
+    /// 2 pedestrian, 3 crossing, 255 drop), one per output channel.
+    #[arg(long)]
+    pub class_map: Option<String>,
+    /// Output directory (default: RECORDING/segmentation).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Frames per inference batch.
+    #[arg(long, default_value_t = 8)]
+    pub batch: usize,
+    /// ONNX Runtime intra-op threads (0 = its default: all cores).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    /// Write a colour overlay for every n-th frame (0 = none).
+    #[arg(long, default_value_t = 10)]
+    pub overlay_every: usize,
+    /// Segment every n-th frame only.
+    #[arg(long, default_value_t = 1)]
+    pub stride: usize,
+}
+
+pub fn run(args: SegmentArgs) -> anyhow::Result<()> {
+    let rec = Recording::open(&args.recording)?;
+    let class_map = args.class_map.as_deref().map(parse_class_map).transpose()?;
+    let mut seg = Segmenter::load(
+        &args.model,
+        args.sidecar.as_deref(),
+        class_map,
+        args.threads,
+    )?;
+    let out_dir = args
+        .out
+        .clone()
+        .unwrap_or_else(|| args.recording.join("segmentation"));
+    let opts = SegmentOptions {
+        out_dir: out_dir.clone(),
+        batch: args.batch,
+        overlay_every: args.overlay_every,
+        stride: args.stride,
+    };
+    let bar = ProgressBar::new(0).with_style(
+        ProgressStyle::with_template(
+            "segment {bar:40} {pos}/{len} frames [{elapsed_precise}<{eta_precise}]",
+        )
+        .context("progress template")?,
+    );
+    let summary = segment_recording(&rec, &mut seg, &opts, &bar)?;
+    bar.finish_and_clear();
+    println!(
+        "segmented {} frames at {}×{} (model input) in {:.1} s ({:.1} frames/s) -> {}",
+        summary.frames,
+        summary.input_size[1],
+        summary.input_size[0],
+        summary.seconds,
+        summary.frames_per_second,
+        out_dir.display()
+    );
+    if let Some(m) = &summary.metrics {
+        println!("against ground truth: {}", m.one_line());
+    }
+    Ok(())
+}

@@ -1,0 +1,266 @@
+//! `trackletmapper train RECORDING… --labels d0|d1|ego --out MODEL.onnx`: train the surface
+//! model on the CPU (burn), export it to ONNX with a JSON sidecar.
+
+use std::path::PathBuf;
+
+use clap::Args;
+
+#[derive(Debug, Args)]
+pub struct TrainArgs {
+    /// Training recordings.
+    #[arg(required = true)]
+    pub recordings: Vec<PathBuf>,
+    /// Held-out recordings with ground truth for per-epoch validation (default: the last
+    /// 10 % of the frames of each training recording).
+    #[arg(long, num_args = 1..)]
+    pub val: Vec<PathBuf>,
+    /// Label source: d0 (sparse trajectory labels), d1 (map reprojection), ego (ego
+    /// trajectory only), gt (dense ground truth, synthetic recordings).
+    #[arg(long, default_value = "d0")]
+    pub labels: String,
+    /// Directory of {frame:06}.png train-id labels, relative to each recording (needed for d1).
+    #[arg(long)]
+    pub label_dir: Option<PathBuf>,
+    /// Output model; MODEL.json (sidecar) is written beside it.
+    #[arg(long)]
+    pub out: PathBuf,
+    #[arg(long, default_value_t = 8)]
+    pub epochs: usize,
+    #[arg(long, default_value_t = 8)]
+    pub batch_size: usize,
+    /// Stop after this many steps (0 = no limit).
+    #[arg(long, default_value_t = 0)]
+    pub max_steps: usize,
+    /// Training (and model input) resolution WIDTHxHEIGHT.
+    #[arg(long, default_value = "160x120")]
+    pub size: String,
+    #[arg(long, default_value_t = 7)]
+    pub seed: u64,
+    /// Model base width (channels at stride 2).
+    #[arg(long, default_value_t = 16)]
+    pub width: usize,
+    /// Atrous residual blocks at stride 8.
+    #[arg(long, default_value_t = 2)]
+    pub depth: usize,
+    /// Use every n-th camera frame.
+    #[arg(long, default_value_t = 1)]
+    pub stride: usize,
+    /// Disable all augmentation.
+    #[arg(long)]
+    pub no_augment: bool,
+    /// Horizontal flip probability.
+    #[arg(long, default_value_t = 0.5)]
+    pub flip: f32,
+    /// Brightness jitter (fraction of full scale).
+    #[arg(long, default_value_t = 0.15)]
+    pub brightness: f32,
+    /// Contrast jitter (fraction).
+    #[arg(long, default_value_t = 0.2)]
+    pub contrast: f32,
+    /// Random-crop probability.
+    #[arg(long, default_value_t = 0.5)]
+    pub crop: f32,
+    /// Smallest crop side as a fraction of the image.
+    #[arg(long, default_value_t = 0.7)]
+    pub crop_min: f32,
+    /// Checkpoint directory (default: MODEL.ckpt beside the output).
+    #[arg(long)]
+    pub checkpoint: Option<PathBuf>,
+    /// Resume from the checkpoint if one exists.
+    #[arg(long)]
+    pub resume: bool,
+}
+
+#[cfg(not(feature = "train"))]
+pub fn run(_args: TrainArgs) -> anyhow::Result<()> {
+    anyhow::bail!(
+        "this trackletmapper was built without training support; rebuild with `cargo build --release -p trackletmapper --features train`"
+    )
+}
+
+#[cfg(feature = "train")]
+pub fn run(args: TrainArgs) -> anyhow::Result<()> {
+    imp::run(args)
+}
+
+#[cfg(feature = "train")]
+mod imp {
+    use super::TrainArgs;
+    use anyhow::{bail, Context};
+    use indicatif::{ProgressBar, ProgressStyle};
+    use serde_json::json;
+
+    use trackletmapper::recording::Recording;
+    use trackletmapper::segment::baseline::ColourBaseline;
+    use trackletmapper::segment::config::{AugmentConfig, ModelConfig, TrainConfig};
+    use trackletmapper::segment::dataset::{
+        load_recording, LabelSource, LabelStats, LoadOptions, Sample,
+    };
+    use trackletmapper::segment::export::{export_onnx, sidecar_for, write_model};
+    use trackletmapper::segment::train::train;
+
+    fn parse_size(s: &str) -> anyhow::Result<[usize; 2]> {
+        let (w, h) = s
+            .split_once(['x', 'X'])
+            .with_context(|| format!("--size: expected WIDTHxHEIGHT, found {s:?}"))?;
+        let w: usize = w
+            .trim()
+            .parse()
+            .with_context(|| format!("--size width {w:?}"))?;
+        let h: usize = h
+            .trim()
+            .parse()
+            .with_context(|| format!("--size height {h:?}"))?;
+        if w < 8 || h < 8 {
+            bail!("--size: width and height must be at least 8, found {w}x{h}");
+        }
+        Ok([h, w])
+    }
+
+    fn bar(len: u64, template: &str) -> anyhow::Result<ProgressBar> {
+        Ok(ProgressBar::new(len)
+            .with_style(ProgressStyle::with_template(template).context("progress template")?))
+    }
+
+    pub fn run(args: TrainArgs) -> anyhow::Result<()> {
+        let source: LabelSource = args
+            .labels
+            .parse()
+            .map_err(|e: String| anyhow::anyhow!("--labels: {e}"))?;
+        let size = parse_size(&args.size)?;
+        let augment = if args.no_augment {
+            AugmentConfig::none()
+        } else {
+            AugmentConfig {
+                flip: args.flip,
+                brightness: args.brightness,
+                contrast: args.contrast,
+                crop: args.crop,
+                crop_min_scale: args.crop_min,
+            }
+        };
+        let cfg = TrainConfig {
+            epochs: args.epochs,
+            batch_size: args.batch_size,
+            max_steps: args.max_steps,
+            input_size: size,
+            seed: args.seed,
+            augment,
+            model: ModelConfig {
+                width: args.width,
+                depth: args.depth,
+                ..ModelConfig::default()
+            },
+            ..TrainConfig::default()
+        };
+        let opts = LoadOptions {
+            source,
+            label_dir: args.label_dir.clone(),
+            size,
+            stride: args.stride,
+        };
+        let mut train_set: Vec<Sample> = Vec::new();
+        let mut val_set: Vec<Sample> = Vec::new();
+        let mut stats = LabelStats::default();
+        for path in &args.recordings {
+            let rec = Recording::open(path)?;
+            let b = bar(
+                rec.camera_times.len().div_ceil(args.stride.max(1)) as u64,
+                "labels {bar:40} {pos}/{len} frames {msg}",
+            )?;
+            b.set_message(path.display().to_string());
+            let (mut samples, st) = load_recording(&rec, &opts, &b)?;
+            b.finish_and_clear();
+            stats.add(&st);
+            if args.val.is_empty() {
+                let keep = samples.len() - samples.len() / 10;
+                val_set.extend(samples.split_off(keep));
+            }
+            train_set.extend(samples);
+        }
+        let val_opts = LoadOptions {
+            source: LabelSource::Gt,
+            label_dir: None,
+            ..opts.clone()
+        };
+        for path in &args.val {
+            let rec = Recording::open(path)?;
+            let b = bar(
+                rec.camera_times.len().div_ceil(args.stride.max(1)) as u64,
+                "val    {bar:40} {pos}/{len} frames {msg}",
+            )?;
+            b.set_message(path.display().to_string());
+            let (samples, _) = load_recording(&rec, &val_opts, &b)?;
+            b.finish_and_clear();
+            val_set.extend(samples);
+        }
+        println!(
+            "{} training frames ({} labels: {:.1} % of pixels labelled, {:.2} % of those disagree with ground truth), {} held-out frames",
+            train_set.len(),
+            source,
+            stats.share() * 100.0,
+            if stats.labelled > 0 { stats.wrong as f64 * 100.0 / stats.labelled as f64 } else { 0.0 },
+            val_set.len()
+        );
+
+        let ckpt = args
+            .checkpoint
+            .clone()
+            .unwrap_or_else(|| args.out.with_extension("ckpt"));
+        let b = bar(
+            0,
+            "train  {bar:40} {pos}/{len} steps [{elapsed_precise}<{eta_precise}] {msg}",
+        )?;
+        let start = std::time::Instant::now();
+        let trained = train(&train_set, &val_set, &cfg, Some(&ckpt), args.resume, &b)?;
+        b.finish_and_clear();
+        let wall = start.elapsed().as_secs_f64();
+
+        let onnx = export_onnx(&trained.model, size, &args.out)?;
+        let final_val = trained.history.last().and_then(|h| h.validation.clone());
+        let baseline = if val_set.iter().any(|s| s.gt.is_some()) {
+            let sparse = ColourBaseline::fit(&train_set, false)
+                .evaluate(&val_set)
+                .report();
+            let dense = ColourBaseline::fit(&train_set, true)
+                .evaluate(&val_set)
+                .report();
+            println!("colour baseline (same labels): {}", sparse.one_line());
+            println!("colour baseline (dense GT):    {}", dense.one_line());
+            Some(json!({ "fit_on_training_labels": sparse, "fit_on_dense_ground_truth": dense }))
+        } else {
+            None
+        };
+        let mut sidecar = sidecar_for(size, trained.parameters);
+        sidecar.architecture = Some(json!({ "name": "deeplabv3plus-lite", "config": cfg.model }));
+        sidecar.training = Some(json!({
+            "recordings": args.recordings,
+            "validation_recordings": args.val,
+            "labels": source.to_string(),
+            "label_dir": args.label_dir,
+            "label_stats": stats,
+            "frames": train_set.len(),
+            "validation_frames": val_set.len(),
+            "config": cfg,
+            "steps": trained.steps,
+            "train_seconds": trained.train_seconds,
+            "steps_per_second": trained.history.iter().map(|h| h.steps).sum::<usize>() as f64 / trained.train_seconds.max(1e-9),
+            "wall_seconds": wall,
+            "history": trained.history,
+        }));
+        sidecar.metrics = Some(json!({ "validation": final_val, "colour_baseline": baseline }));
+        write_model(&args.out, &onnx, &sidecar)?;
+        println!(
+            "trained {} steps in {:.1} s ({} parameters) -> {} (+ sidecar {})",
+            trained.steps,
+            trained.train_seconds,
+            trained.parameters,
+            args.out.display(),
+            trackletmapper::segment::ModelSidecar::path_for(&args.out).display()
+        );
+        if let Some(v) = final_val {
+            println!("held-out: {}", v.one_line());
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,168 @@
+//! Configuration of the segmentation model and of training (serialised into checkpoints
+//! and the model sidecar, so a run can be reproduced and resumed).
+
+use serde::{Deserialize, Serialize};
+
+/// Size of the DeepLabv3+-style network (see `model` for the layer diagram).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelConfig {
+    /// Base width `w`: the encoder has w, 2w, 4w channels at strides 2, 4, 8.
+    pub width: usize,
+    /// Number of residual atrous blocks at stride 8 (dilations 2, 4, 8, 2, …).
+    pub depth: usize,
+    /// Dilation rates of the ASPP's 3×3 branches (beside its 1×1 and image-pooling branches).
+    pub aspp_rates: Vec<usize>,
+    pub aspp_channels: usize,
+    /// Channels of the 1×1 projection of the stride-4 skip features.
+    pub skip_channels: usize,
+    pub decoder_channels: usize,
+}
+
+impl Default for ModelConfig {
+    fn default() -> Self {
+        ModelConfig {
+            width: 16,
+            depth: 2,
+            aspp_rates: vec![3, 6],
+            aspp_channels: 48,
+            skip_channels: 16,
+            decoder_channels: 48,
+        }
+    }
+}
+
+/// Data augmentation, applied on the fly with a seeded RNG per (epoch, sample).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AugmentConfig {
+    /// Probability of a horizontal flip.
+    pub flip: f32,
+    /// Brightness jitter: add `U(−b, b)·255`.
+    pub brightness: f32,
+    /// Contrast jitter: scale around the mean by `U(1−c, 1+c)`.
+    pub contrast: f32,
+    /// Random crop probability; a crop keeps `U(crop_min_scale, 1)` of each side and is
+    /// resized back to the training resolution.
+    pub crop: f32,
+    pub crop_min_scale: f32,
+}
+
+impl Default for AugmentConfig {
+    fn default() -> Self {
+        AugmentConfig {
+            flip: 0.5,
+            brightness: 0.15,
+            contrast: 0.2,
+            crop: 0.5,
+            crop_min_scale: 0.7,
+        }
+    }
+}
+
+impl AugmentConfig {
+    /// No augmentation at all.
+    pub fn none() -> Self {
+        AugmentConfig {
+            flip: 0.0,
+            brightness: 0.0,
+            contrast: 0.0,
+            crop: 0.0,
+            crop_min_scale: 1.0,
+        }
+    }
+}
+
+/// Optimisation settings (defaults: the paper's).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    pub epochs: usize,
+    pub batch_size: usize,
+    /// Stop after this many optimisation steps in total (0 = no limit); for smoke tests.
+    pub max_steps: usize,
+    pub learning_rate: f64,
+    pub beta1: f32,
+    pub beta2: f32,
+    /// Exponential decay per epoch: `lr_e = lr · decay^e`.
+    pub lr_decay: f64,
+    /// Training resolution `[height, width]` (the exported model's input size).
+    pub input_size: [usize; 2],
+    pub seed: u64,
+    /// Cross-entropy weight per train id (Obstacle, Road, Pedestrian, Crossing).
+    pub class_weights: [f32; 4],
+    pub augment: AugmentConfig,
+    pub model: ModelConfig,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        TrainConfig {
+            epochs: 8,
+            batch_size: 8,
+            max_steps: 0,
+            learning_rate: 1e-3,
+            beta1: 0.9,
+            beta2: 0.999,
+            lr_decay: 0.9,
+            input_size: [120, 160],
+            seed: 7,
+            class_weights: [0.2, 1.0, 1.0, 5.0],
+            augment: AugmentConfig::default(),
+            model: ModelConfig::default(),
+        }
+    }
+}
+
+/// A small deterministic RNG (SplitMix64): the same seed gives the same augmentations and
+/// shuffles on every machine.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SplitMix64 {
+    pub state: u64,
+}
+
+impl SplitMix64 {
+    pub fn new(seed: u64) -> Self {
+        SplitMix64 { state: seed }
+    }
+
+    /// A stream derived from a seed and two indices (epoch, sample).
+    pub fn derived(seed: u64, a: u64, b: u64) -> Self {
+        let mut r = SplitMix64::new(
+            seed ^ a.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ b.wrapping_mul(0xC2B2_AE3D_27D4_EB4F),
+        );
+        r.next_u64();
+        r
+    }
+
+    pub fn next_u64(&mut self) -> u64 {
+        self.state = self.state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    /// Uniform in [0, 1).
+    pub fn next_f32(&mut self) -> f32 {
+        (self.next_u64() >> 40) as f32 / (1u64 << 24) as f32
+    }
+
+    /// Uniform in [lo, hi).
+    pub fn uniform(&mut self, lo: f32, hi: f32) -> f32 {
+        lo + (hi - lo) * self.next_f32()
+    }
+
+    /// Uniform integer in `0..n` (n > 0).
+    pub fn below(&mut self, n: usize) -> usize {
+        (((self.next_u64() >> 11) as u128 * n as u128) >> 53) as usize
+    }
+
+    /// Fisher–Yates shuffle.
+    pub fn shuffle<T>(&mut self, items: &mut [T]) {
+        for i in (1..items.len()).rev() {
+            let j = self.below(i + 1);
+            items.swap(i, j);
+        }
+    }
+}

@@ -1,0 +1,380 @@
+//! Training on the CPU with `burn` (flex backend + autodiff).
+//!
+//! Loss: the per-pixel weighted cross-entropy of the paper's supplement,
+//! `L = −Σ_i α_{y_i} log p̂_{y_i}(x_i) / Σ_i α_{y_i}` over labelled pixels (PyTorch's
+//! `CrossEntropyLoss(weight=α, ignore_index=255)` with mean reduction); Unknown (255) has
+//! weight 0. The one-hot weight tensor is built on the host, so the graph is just
+//! `log_softmax · W` summed.
+//!
+//! Optimiser: Adam (lr 1e-3, β = (0.9, 0.999), ε = 1e-8 as in PyTorch), learning rate
+//! `lr · 0.9^epoch`. Deterministic: the device is seeded, the per-epoch shuffle and every
+//! augmentation draw from [`SplitMix64`] streams derived from (seed, epoch, sample).
+//!
+//! Checkpoints are written after every completed epoch `e`: `CKPT/model-e.bpk`,
+//! `CKPT/optim-e.bpk` (burnpack), then `CKPT/state.json` naming `e` — each file atomic, and
+//! the state written last, so an interrupted write never pairs weights and state of
+//! different epochs. `resume` restarts after the last completed epoch and gives the same
+//! weights as an uninterrupted run.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use burn::module::Module;
+use burn::optim::{AdamConfig, GradientsParams};
+use burn::store::ModuleRecord;
+use burn::tensor::activation::log_softmax;
+use burn::tensor::{Bytes, Device, Tensor, TensorData};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use trackletmapper_core::classes::NUM_CLASSES;
+
+use super::config::{SplitMix64, TrainConfig};
+use super::dataset::{augment, Sample};
+use super::metrics::{Confusion, MetricsReport};
+use super::model::SurfaceNet;
+use super::{Normalisation, SegmentError};
+
+/// One epoch's record.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct EpochRecord {
+    pub epoch: usize,
+    pub learning_rate: f64,
+    pub mean_loss: f64,
+    pub steps: usize,
+    pub seconds: f64,
+    pub validation: Option<MetricsReport>,
+}
+
+/// What `state.json` in a checkpoint holds.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct CheckpointState {
+    pub config: TrainConfig,
+    pub epochs_done: usize,
+    pub steps_done: usize,
+    pub history: Vec<EpochRecord>,
+}
+
+/// The result of [`train`].
+pub struct Trained {
+    pub model: SurfaceNet,
+    pub history: Vec<EpochRecord>,
+    pub steps: usize,
+    /// Wall-clock seconds spent in optimisation steps (this process only).
+    pub train_seconds: f64,
+    pub parameters: usize,
+}
+
+fn ckpt_err(path: &Path, e: impl std::fmt::Display) -> SegmentError {
+    SegmentError::Checkpoint {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    }
+}
+
+/// The training device: flex CPU backend with autodiff.
+pub fn train_device() -> Device {
+    Device::flex().autodiff()
+}
+
+/// Builds the input tensor and the one-hot loss-weight tensor of a batch. Returns the sum
+/// of weights (0 = nothing labelled).
+fn make_batch(
+    samples: &[&Sample],
+    cfg: &TrainConfig,
+    epoch: usize,
+    indices: &[usize],
+    norm: &Normalisation,
+) -> (Vec<f32>, Vec<f32>, f64) {
+    let [h, w] = cfg.input_size;
+    let plane = h * w;
+    let n = samples.len();
+    let mut x = vec![0f32; n * 3 * plane];
+    let mut wt = vec![0f32; n * NUM_CLASSES * plane];
+    let sums: Vec<f64> = x
+        .par_chunks_mut(3 * plane)
+        .zip(wt.par_chunks_mut(NUM_CLASSES * plane))
+        .zip(samples.par_iter().zip(indices.par_iter()))
+        .map(|((xd, wd), (s, &idx))| {
+            let mut rng = SplitMix64::derived(cfg.seed, epoch as u64 + 1, idx as u64);
+            let (rgb, labels) = augment(s, &cfg.augment, &mut rng);
+            norm.to_chw(&rgb, w, h, xd);
+            let mut sum = 0f64;
+            for (p, &l) in labels.iter().enumerate() {
+                if let Some(&alpha) = cfg.class_weights.get(l as usize) {
+                    wd[l as usize * plane + p] = alpha;
+                    sum += alpha as f64;
+                }
+            }
+            sum
+        })
+        .collect();
+    (x, wt, sums.iter().sum())
+}
+
+/// Argmax predictions of `model` (validation mode) for `samples`, in batches.
+pub fn predict_samples(
+    model: &SurfaceNet,
+    samples: &[Sample],
+    batch: usize,
+    norm: &Normalisation,
+) -> Vec<Vec<u8>> {
+    let device = Device::flex();
+    let model = model.valid().to_device(&device);
+    let mut out = Vec::with_capacity(samples.len());
+    for chunk in samples.chunks(batch.max(1)) {
+        let (h, w) = (chunk[0].height, chunk[0].width);
+        let plane = h * w;
+        let mut x = vec![0f32; chunk.len() * 3 * plane];
+        x.par_chunks_mut(3 * plane)
+            .zip(chunk.par_iter())
+            .for_each(|(d, s)| norm.to_chw(&s.rgb, w, h, d));
+        let input = Tensor::<4>::from_data(TensorData::new(x, [chunk.len(), 3, h, w]), &device);
+        let pred = model.forward(input).argmax(1);
+        let data: Vec<i64> = pred
+            .into_data()
+            .convert::<i64>()
+            .try_to_vec::<i64>()
+            .unwrap_or_default();
+        for i in 0..chunk.len() {
+            out.push(
+                data[i * plane..(i + 1) * plane]
+                    .iter()
+                    .map(|&v| v as u8)
+                    .collect(),
+            );
+        }
+    }
+    out
+}
+
+/// Confusion of `model` on the ground truth of `samples`.
+pub fn evaluate(
+    model: &SurfaceNet,
+    samples: &[Sample],
+    batch: usize,
+    norm: &Normalisation,
+) -> Confusion {
+    let with_gt: Vec<Sample> = samples.iter().filter(|s| s.gt.is_some()).cloned().collect();
+    let preds = predict_samples(model, &with_gt, batch, norm);
+    let mut c = Confusion::new();
+    for (s, p) in with_gt.iter().zip(preds) {
+        if let Some(gt) = &s.gt {
+            c.add_frame(gt, &p);
+        }
+    }
+    c
+}
+
+/// Trains a model on `train` (labels) and validates on `val` (ground truth) after every
+/// epoch. With `checkpoint`, state is saved there after each epoch and, if `resume`, loaded
+/// from there first.
+pub fn train(
+    train: &[Sample],
+    val: &[Sample],
+    cfg: &TrainConfig,
+    checkpoint: Option<&Path>,
+    resume: bool,
+    progress: &indicatif::ProgressBar,
+) -> Result<Trained, SegmentError> {
+    if train.is_empty() {
+        return Err(SegmentError::Train("no training frames".into()));
+    }
+    let [h, w] = cfg.input_size;
+    if let Some(s) = train
+        .iter()
+        .chain(val)
+        .find(|s| s.width != w || s.height != h)
+    {
+        return Err(SegmentError::Train(format!(
+            "{}: sample is {}×{}, the training resolution is {w}×{h}",
+            s.origin, s.width, s.height
+        )));
+    }
+    let norm = Normalisation::default();
+    let device = train_device();
+    device.seed(cfg.seed);
+    let mut model = SurfaceNet::new(&cfg.model, &device);
+    let parameters = model.num_params();
+    let mut optim = AdamConfig::new()
+        .with_beta_1(cfg.beta1)
+        .with_beta_2(cfg.beta2)
+        .with_epsilon(1e-8)
+        .init();
+    let mut state = CheckpointState {
+        config: cfg.clone(),
+        epochs_done: 0,
+        steps_done: 0,
+        history: Vec::new(),
+    };
+    if let (Some(dir), true) = (checkpoint, resume) {
+        let state_path = dir.join("state.json");
+        if state_path.is_file() {
+            let text =
+                std::fs::read_to_string(&state_path).map_err(|e| ckpt_err(&state_path, e))?;
+            let saved: CheckpointState =
+                serde_json::from_str(&text).map_err(|e| ckpt_err(&state_path, e))?;
+            // Stopping criteria may change between runs ("train 4 more epochs"); everything
+            // that shapes the trajectory of the weights must not.
+            let comparable = |c: &TrainConfig| TrainConfig {
+                epochs: 0,
+                max_steps: 0,
+                ..c.clone()
+            };
+            if comparable(&saved.config) != comparable(cfg) {
+                return Err(ckpt_err(
+                    &state_path,
+                    "was written with a different training configuration; delete the checkpoint or train with the same options",
+                ));
+            }
+            let mpath = dir.join(format!("model-{:03}.bpk", saved.epochs_done));
+            let bytes = std::fs::read(&mpath).map_err(|e| ckpt_err(&mpath, e))?;
+            let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(bytes))
+                .map_err(|e| ckpt_err(&mpath, e))?;
+            model = model
+                .try_load_record(record)
+                .map_err(|e| ckpt_err(&mpath, format!("{e:?}")))?;
+            let opath = dir.join(format!("optim-{:03}.bpk", saved.epochs_done));
+            let bytes = std::fs::read(&opath).map_err(|e| ckpt_err(&opath, e))?;
+            optim = optim
+                .from_bytes(Bytes::from_bytes_vec(bytes))
+                .map_err(|e| ckpt_err(&opath, e))?;
+            state = CheckpointState {
+                config: cfg.clone(),
+                ..saved
+            };
+        }
+    }
+    let steps_per_epoch = train.len().div_ceil(cfg.batch_size.max(1));
+    let total_steps = if cfg.max_steps > 0 {
+        cfg.max_steps.min(steps_per_epoch * cfg.epochs)
+    } else {
+        steps_per_epoch * cfg.epochs
+    };
+    progress.set_length(total_steps as u64);
+    progress.set_position(state.steps_done.min(total_steps) as u64);
+    let mut train_seconds = 0.0;
+    'epochs: for epoch in state.epochs_done..cfg.epochs {
+        if cfg.max_steps > 0 && state.steps_done >= cfg.max_steps {
+            break;
+        }
+        let lr = cfg.learning_rate * cfg.lr_decay.powi(epoch as i32);
+        let mut order: Vec<usize> = (0..train.len()).collect();
+        SplitMix64::derived(cfg.seed, epoch as u64 + 1, u64::MAX).shuffle(&mut order);
+        let start = Instant::now();
+        let mut loss_sum = 0f64;
+        let mut steps = 0usize;
+        for idx in order.chunks(cfg.batch_size.max(1)) {
+            if cfg.max_steps > 0 && state.steps_done >= cfg.max_steps {
+                break;
+            }
+            let batch: Vec<&Sample> = idx.iter().map(|&i| &train[i]).collect();
+            let (x, wt, wsum) = make_batch(&batch, cfg, epoch, idx, &norm);
+            state.steps_done += 1;
+            progress.inc(1);
+            if wsum <= 0.0 {
+                continue;
+            }
+            let n = batch.len();
+            let input = Tensor::<4>::from_data(TensorData::new(x, [n, 3, h, w]), &device);
+            let weights =
+                Tensor::<4>::from_data(TensorData::new(wt, [n, NUM_CLASSES, h, w]), &device);
+            let logp = log_softmax(model.forward(input), 1);
+            let loss = (logp * weights).sum().neg().div_scalar(wsum as f32);
+            let loss_value = loss
+                .to_data()
+                .try_to_vec::<f32>()
+                .ok()
+                .and_then(|v| v.first().copied())
+                .unwrap_or(f32::NAN);
+            if !loss_value.is_finite() {
+                return Err(SegmentError::Train(format!(
+                    "loss became {loss_value} at epoch {epoch}, step {}",
+                    state.steps_done
+                )));
+            }
+            let grads = GradientsParams::from_grads(loss.backward(), &model);
+            model = optim.step(lr, model, grads);
+            loss_sum += loss_value as f64;
+            steps += 1;
+            progress.set_message(format!(
+                "epoch {}/{} loss {loss_value:.4}",
+                epoch + 1,
+                cfg.epochs
+            ));
+        }
+        let seconds = start.elapsed().as_secs_f64();
+        train_seconds += seconds;
+        let validation = if val.iter().any(|s| s.gt.is_some()) {
+            let report = evaluate(&model, val, cfg.batch_size, &norm).report();
+            progress.println(format!(
+                "epoch {:>2}: loss {:.4}, val {}",
+                epoch + 1,
+                loss_sum / steps.max(1) as f64,
+                report.one_line()
+            ));
+            Some(report)
+        } else {
+            None
+        };
+        state.history.push(EpochRecord {
+            epoch,
+            learning_rate: lr,
+            mean_loss: loss_sum / steps.max(1) as f64,
+            steps,
+            seconds,
+            validation,
+        });
+        let finished_epoch =
+            !(cfg.max_steps > 0 && state.steps_done >= cfg.max_steps && steps < steps_per_epoch);
+        if finished_epoch {
+            state.epochs_done = epoch + 1;
+        }
+        if !finished_epoch {
+            // A partial epoch (max_steps) is not checkpointed: resume restarts epochs whole.
+            break 'epochs;
+        }
+        if let Some(dir) = checkpoint {
+            save_checkpoint(dir, &model, &optim, &state)?;
+        }
+    }
+    Ok(Trained {
+        model: model.valid(),
+        history: state.history,
+        steps: state.steps_done,
+        train_seconds,
+        parameters,
+    })
+}
+
+fn save_checkpoint(
+    dir: &Path,
+    model: &SurfaceNet,
+    optim: &burn::optim::ModuleOptimizer,
+    state: &CheckpointState,
+) -> Result<(), SegmentError> {
+    let mpath: PathBuf = dir.join(format!("model-{:03}.bpk", state.epochs_done));
+    let bytes = model
+        .valid()
+        .into_record()
+        .into_bytes()
+        .map_err(|e| ckpt_err(&mpath, e))?;
+    crate::fsutil::write_bytes_atomic(&mpath, &bytes)?;
+    let opath = dir.join(format!("optim-{:03}.bpk", state.epochs_done));
+    let bytes = optim.into_bytes().map_err(|e| ckpt_err(&opath, e))?;
+    crate::fsutil::write_bytes_atomic(&opath, &bytes)?;
+    let spath = dir.join("state.json");
+    let text = serde_json::to_string_pretty(state).map_err(|e| ckpt_err(&spath, e))?;
+    // state.json last: a checkpoint is only "done" once its state names the epoch.
+    crate::fsutil::write_bytes_atomic(&spath, text.as_bytes())?;
+    // The previous epoch's files are no longer referenced.
+    if let Some(prev) = state.epochs_done.checked_sub(1) {
+        for name in [
+            format!("model-{prev:03}.bpk"),
+            format!("optim-{prev:03}.bpk"),
+        ] {
+            let _ = std::fs::remove_file(dir.join(name));
+        }
+    }
+    Ok(())
+}
