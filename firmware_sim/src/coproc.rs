@@ -53,14 +53,22 @@ pub struct Coprocessor<
     smooth: SmoothScratch<W>,
     scratch: PlanScratch<CELLS, OPEN>,
     path: [CellCoord; PATH],
-    plan: Option<PlanSummary>,
+    /// The current plan (valid if `plan_valid`). Flags instead of `Option`s keep the
+    /// initial value all zero bits, so the firmware's `static` lands in `.bss`.
+    plan: PlanSummary,
+    plan_valid: bool,
     next_plan_id: u16,
-    pose: Option<CellCoord>,
+    pose: CellCoord,
+    pose_valid: bool,
     session: ServerSession,
     hello: bool,
     decoder: FrameDecoder<MAX_ENCODED>,
     stats: Stats,
+    /// Negative acknowledgements are encoded here …
     tx: [u8; MAX_FRAME],
+    /// … and the answer to the last applied request here, kept for replays.
+    reply: [u8; MAX_FRAME],
+    reply_len: usize,
     stack_probe: Option<StackProbe>,
 }
 
@@ -86,9 +94,18 @@ impl<const W: usize, const H: usize, const CELLS: usize, const OPEN: usize, cons
             smooth: SmoothScratch::new(),
             scratch: PlanScratch::new(),
             path: [CellCoord::new(0, 0); PATH],
-            plan: None,
+            plan: PlanSummary {
+                plan_id: 0,
+                status: PlanStatus::Found,
+                cost: 0,
+                len: 0,
+                start: CellCoord::new(0, 0),
+                goal: CellCoord::new(0, 0),
+            },
+            plan_valid: false,
             next_plan_id: 0,
-            pose: None,
+            pose: CellCoord::new(0, 0),
+            pose_valid: false,
             session: ServerSession::new(),
             hello: false,
             decoder: FrameDecoder::new(),
@@ -106,6 +123,8 @@ impl<const W: usize, const H: usize, const CELLS: usize, const OPEN: usize, cons
                 queue_depth: 0,
             },
             tx: [0; MAX_FRAME],
+            reply: [0; MAX_FRAME],
+            reply_len: 0,
             stack_probe: None,
         }
     }
@@ -138,17 +157,13 @@ impl<const W: usize, const H: usize, const CELLS: usize, const OPEN: usize, cons
         self.stats.frames_ok = self.stats.frames_ok.saturating_add(1);
         let seq = frame.seq;
         match self.session.classify(&frame) {
-            Disposition::Replay(cached) => {
-                let out = ResponseFrame {
-                    ack: Some(seq),
-                    response: cached.clone(),
-                };
-                encode_into(&mut self.tx, &out)
-            }
+            Disposition::Replay => self.reply.get(..self.reply_len),
             Disposition::Apply => {
                 let response = self.handle(&frame.request);
                 let out = self.session.complete(seq, response);
-                encode_into(&mut self.tx, &out)
+                let n = encode_frame(&out, &mut self.reply).unwrap_or(0);
+                self.reply_len = n;
+                self.reply.get(..n)
             }
         }
     }
@@ -211,7 +226,8 @@ impl<const W: usize, const H: usize, const CELLS: usize, const OPEN: usize, cons
                 Response::Ack
             }
             Request::Pose { cell, .. } => {
-                self.pose = Some(*cell);
+                self.pose = *cell;
+                self.pose_valid = true;
                 Response::Ack
             }
             Request::Observe(batch) => {
@@ -251,8 +267,8 @@ impl<const W: usize, const H: usize, const CELLS: usize, const OPEN: usize, cons
             },
             Request::Reset => {
                 self.grid.clear();
-                self.plan = None;
-                self.pose = None;
+                self.plan_valid = false;
+                self.pose_valid = false;
                 self.stats = Stats::default();
                 Response::Ack
             }
@@ -263,7 +279,7 @@ impl<const W: usize, const H: usize, const CELLS: usize, const OPEN: usize, cons
         let plan_id = self.next_plan_id;
         self.next_plan_id = self.next_plan_id.wrapping_add(1);
         self.stats.plans = self.stats.plans.saturating_add(1);
-        let start = start.or(self.pose);
+        let start = start.or(self.pose_valid.then_some(self.pose));
         let mut summary = PlanSummary {
             plan_id,
             status: PlanStatus::Failed,
@@ -272,7 +288,7 @@ impl<const W: usize, const H: usize, const CELLS: usize, const OPEN: usize, cons
             start: start.unwrap_or(goal),
             goal,
         };
-        self.plan = None;
+        self.plan_valid = false;
         let Some(start) = start else {
             summary.status = PlanStatus::OutOfWindow;
             return Response::Plan(summary);
@@ -309,15 +325,17 @@ impl<const W: usize, const H: usize, const CELLS: usize, const OPEN: usize, cons
             Err(_) => PlanStatus::Failed,
         };
         if summary.status == PlanStatus::Found {
-            self.plan = Some(summary);
+            self.plan = summary;
+            self.plan_valid = true;
         }
         Response::Plan(summary)
     }
 
     fn path_chunk(&self, plan_id: u16, offset: u16) -> Response {
-        let Some(summary) = self.plan.filter(|p| p.plan_id == plan_id) else {
+        let summary = self.plan;
+        if !self.plan_valid || summary.plan_id != plan_id {
             return Response::Error(WireError::NoSuchPlan);
-        };
+        }
         let len = usize::from(summary.len);
         let first = usize::from(offset);
         // Moves are numbered 0 .. len − 1.

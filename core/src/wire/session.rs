@@ -3,9 +3,9 @@
 //! The host has at most one request in flight. It numbers each new request with the next
 //! wrapping `u16` and repeats the same number when it retransmits (after a timeout, a
 //! negative acknowledgement or a corrupted answer). The coprocessor remembers the sequence
-//! number of the last request it *applied* and the response it gave: a frame carrying that
-//! number again is a retry whose earlier response was lost, so it answers from the cache
-//! and does not apply it a second time. Because the host only moves on after an intact
+//! number of the last request it *applied* (here) and the encoded answer it gave (its own
+//! buffer): a frame carrying that number again is a retry whose earlier answer was lost,
+//! so it resends that answer and does not apply the request a second time. Because the host only moves on after an intact
 //! answer, the coprocessor only ever sees the current number or the next one, so one
 //! remembered number suffices and requests are applied strictly in order — which matters:
 //! log-odds clamping makes fusion order-dependent.
@@ -17,25 +17,22 @@
 use super::messages::{Request, RequestFrame, Response, ResponseFrame};
 
 /// What the coprocessor should do with an intact request frame.
-#[derive(Debug, PartialEq, Eq)]
-pub enum Disposition<'a> {
-    /// New request: apply it, then [`ServerSession::complete`] with the response.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Disposition {
+    /// New request: apply it, answer, and record it with [`ServerSession::complete`].
     Apply,
-    /// Retry of the last applied request: resend this response unchanged.
-    Replay(&'a Response),
+    /// Retry of the last applied request: resend the answer given then, unchanged (the
+    /// coprocessor keeps the encoded frame), and do not apply it again.
+    Replay,
 }
 
-/// The coprocessor's side: the duplicate filter and the response cache.
-#[derive(Debug, Clone)]
+/// The coprocessor's side: the duplicate filter. It holds only the last applied sequence
+/// number (the caller caches the encoded answer), so its `const` initial value is all
+/// zero bits and a firmware `static` lands in `.bss`.
+#[derive(Debug, Clone, Default)]
 pub struct ServerSession {
-    last: Option<(u16, Response)>,
+    last: Option<u16>,
     duplicates: u32,
-}
-
-impl Default for ServerSession {
-    fn default() -> Self {
-        Self::new()
-    }
 }
 
 impl ServerSession {
@@ -52,22 +49,22 @@ impl ServerSession {
     }
 
     /// Classifies an intact frame.
-    pub fn classify(&mut self, frame: &RequestFrame) -> Disposition<'_> {
+    pub fn classify(&mut self, frame: &RequestFrame) -> Disposition {
         if matches!(frame.request, Request::Hello { .. }) {
             return Disposition::Apply;
         }
-        match &self.last {
-            Some((seq, resp)) if *seq == frame.seq => {
-                self.duplicates = self.duplicates.saturating_add(1);
-                Disposition::Replay(resp)
-            }
-            _ => Disposition::Apply,
+        if self.last == Some(frame.seq) {
+            self.duplicates = self.duplicates.saturating_add(1);
+            Disposition::Replay
+        } else {
+            Disposition::Apply
         }
     }
 
-    /// Records the response to an applied request and returns the frame to send.
+    /// Records that request `seq` was applied and answered with `response`; returns the
+    /// frame to send (and to keep for a replay).
     pub fn complete(&mut self, seq: u16, response: Response) -> ResponseFrame {
-        self.last = Some((seq, response.clone()));
+        self.last = Some(seq);
         ResponseFrame {
             ack: Some(seq),
             response,
@@ -114,7 +111,7 @@ mod tests {
         assert_eq!(s.classify(&f), Disposition::Apply);
         let r = s.complete(f.seq, Response::Ack);
         assert!(ClientSession::answers(&f, &r));
-        assert_eq!(s.classify(&f), Disposition::Replay(&Response::Ack));
+        assert_eq!(s.classify(&f), Disposition::Replay);
         assert_eq!(s.duplicates(), 1);
         let g = c.frame(Request::Stats);
         assert_eq!(g.seq, 0);
