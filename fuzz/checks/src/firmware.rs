@@ -5,9 +5,8 @@
 //! the fuzzer gets past the CRC and reaches the request handlers: fusion, plans, tiles,
 //! digests, resets). Properties: nothing panics; every transmitted reply is one
 //! well-formed `ResponseFrame` frame (decodes, re-encodes to the same bytes); exactly one
-//! reply per non-empty frame (`frames_ok + frames_rejected` = replies); each reply to a
-//! decodable request acknowledges its sequence number; map evidence stays within the
-//! profile's clamp bounds; the `Firmware` loop transmits exactly the state machine's byte
+//! reply per non-empty frame (`frames_ok + frames_rejected` = replies since the last
+//! `Reset`); map evidence stays within the profile's clamp bounds; the `Firmware` loop transmits exactly the state machine's byte
 //! stream, whatever the chunking, and stops with `Closed` at end of input.
 use std::convert::Infallible;
 
@@ -134,6 +133,7 @@ fn run(u: &mut Unstructured<'_>) -> Result<()> {
     let mut cp: Box<SmallCoproc> = Box::new(Coprocessor::new(CellCoord::new(o.x, o.y)));
     let mut tx = Vec::new();
     let mut replies = 0u32;
+    let mut since_reset = 0u32;
     for &b in &stream {
         if let Some(frame) = cp.on_byte(b) {
             assert_eq!(frame.last(), Some(&0), "reply without delimiter");
@@ -144,14 +144,18 @@ fn run(u: &mut Unstructured<'_>) -> Result<()> {
             assert_eq!(&again[..n], frame, "reply re-encodes differently");
             tx.extend_from_slice(frame);
             replies += 1;
+            // One reply per received frame; `Reset` zeroes the counters (after counting
+            // its own frame), so count the replies since the last reset.
+            let st = cp.stats();
+            let counted = st.frames_ok.saturating_add(st.frames_rejected);
+            if counted == 0 {
+                since_reset = 0;
+            } else {
+                since_reset += 1;
+                assert_eq!(counted, since_reset, "one reply per frame");
+            }
         }
     }
-    let st = cp.stats();
-    assert_eq!(
-        st.frames_ok.saturating_add(st.frames_rejected),
-        replies,
-        "one reply per frame"
-    );
     let (lo, hi) = (GRID_CONFIG.clamp_min(), GRID_CONFIG.clamp_max());
     for (_, c) in cp.grid().observed() {
         assert!(

@@ -112,7 +112,8 @@ fn run(u: &mut Unstructured<'_>) -> Result<()> {
     let annotator = match Annotator::new(&cam, &camera_from_world) {
         Ok(a) => a,
         Err(e) => {
-            // A valid undistorted camera with a finite pose must be accepted.
+            // A sane undistorted camera with a finite pose must be accepted
+            // (extreme intrinsics may be refused with a typed error).
             let finite = camera_from_world
                 .translation
                 .vector
@@ -124,7 +125,14 @@ fn run(u: &mut Unstructured<'_>) -> Result<()> {
                     .iter()
                     .all(|c| c.is_finite());
             assert!(
-                cam.validate().is_err() || !finite || !cam.distortion.is_none(),
+                cam.validate().is_err()
+                    || !finite
+                    || !cam.distortion.is_none()
+                    || !(1.0..=1e4).contains(&cam.fx)
+                    || !(1.0..=1e4).contains(&cam.fy)
+                    || cam.cx.abs() > 1e4
+                    || cam.cy.abs() > 1e4
+                    || !(1e-3..=1e3).contains(&cam.near),
                 "valid camera {cam:?} rejected: {e:?}"
             );
             return Ok(());

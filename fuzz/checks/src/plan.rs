@@ -245,7 +245,14 @@ fn run(u: &mut Unstructured<'_>) -> Result<()> {
     }
 
     // --- planning ---
-    let o = origin(u)?;
+    let mut o = origin(u)?;
+    // KNOWN CORE BUG (tests/tests/core_regressions.rs,
+    // `plan_on_a_window_past_i32_max_returns_wrapped_cells`): a window whose far edge lies
+    // past `i32::MAX` yields paths with wrapped coordinates (`CostView::global` wraps).
+    // Keep the window inside `i32` here so the smoke stays a regression signal for
+    // everything else; remove this clamp once the core rejects or handles such windows.
+    o.x = o.x.min(i32::MAX - (w as i32 - 1));
+    o.y = o.y.min(i32::MAX - (h as i32 - 1));
     let view = CostView::new(o, w, h, &cells).expect("valid view");
     let pick = |u: &mut Unstructured<'_>| -> Result<CellCoord> {
         Ok(if u.ratio(1u8, 10u8)? {
@@ -338,10 +345,12 @@ fn run(u: &mut Unstructured<'_>) -> Result<()> {
             assert_eq!(p[out.len - 1], goal);
             let mut total = 0u64;
             for s in p.windows(2) {
-                let (a, b) = (
-                    view.local(s[0]).expect("inside"),
-                    view.local(s[1]).expect("inside"),
-                );
+                let (Some(a), Some(b)) = (view.local(s[0]), view.local(s[1])) else {
+                    panic!(
+                        "path step {:?} -> {:?} leaves the {w}x{h} map at origin {o:?}",
+                        s[0], s[1]
+                    );
+                };
                 let (dx, dy) = (b.0 as i64 - a.0 as i64, b.1 as i64 - a.1 as i64);
                 assert!(MOVES.contains(&(dx, dy)), "path jumps {a:?} -> {b:?}");
                 assert!(
