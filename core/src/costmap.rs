@@ -99,9 +99,9 @@ impl core::fmt::Display for CostmapError {
                 f,
                 "kernel radius {radius} exceeds the maximum {MAX_KERNEL_RADIUS}"
             ),
-            CostmapError::BadDimensions => {
-                f.write_str("buffer length does not match width x height")
-            }
+            CostmapError::BadDimensions => f.write_str(
+                "window empty, not width x height cells, or extending past i32 cell coordinates",
+            ),
             CostmapError::ScratchTooSmall { needed } => {
                 write!(f, "scratch buffer too small: {needed} elements needed")
             }
@@ -444,7 +444,8 @@ pub struct CostView<'a> {
 }
 
 impl<'a> CostView<'a> {
-    /// `cells.len()` must equal `width × height` (both ≥ 1 and ≤ `i32::MAX`).
+    /// `cells.len()` must equal `width × height` (both ≥ 1), and every cell of the window
+    /// must have a global coordinate in `i32` (a window past `i32::MAX` would wrap).
     pub fn new(
         origin: CellCoord,
         width: usize,
@@ -456,6 +457,8 @@ impl<'a> CostView<'a> {
             || width > i32::MAX as usize
             || height > i32::MAX as usize
             || width.checked_mul(height) != Some(cells.len())
+            || i64::from(origin.x) + (width as i64 - 1) > i64::from(i32::MAX)
+            || i64::from(origin.y) + (height as i64 - 1) > i64::from(i32::MAX)
         {
             return Err(CostmapError::BadDimensions);
         }
@@ -490,7 +493,8 @@ impl<'a> CostView<'a> {
         Some((dx as usize, dy as usize))
     }
 
-    /// Global cell of a local (x, y) (no range check beyond `i32`).
+    /// Global cell of a local (x, y); in range for every local cell of the window, which
+    /// `new` guarantees fits in `i32`.
     pub fn global(&self, x: usize, y: usize) -> CellCoord {
         CellCoord::new(
             self.origin.x.wrapping_add(x as i32),
