@@ -50,9 +50,18 @@ fn write_valid(root: &Path) {
     w.camera_times(&[0.0, 0.2]).expect("camera times");
     w.lidar_times(&[0.0, 0.1]).expect("lidar times");
     let poses = PoseTrack::new(vec![
-        StampedPose { t: 0.0, pose: Isometry3::identity() },
-        StampedPose { t: 0.5, pose: Isometry3::translation(0.5, 0.0, 0.0) },
-        StampedPose { t: 1.0, pose: Isometry3::translation(1.0, 0.0, 0.0) },
+        StampedPose {
+            t: 0.0,
+            pose: Isometry3::identity(),
+        },
+        StampedPose {
+            t: 0.5,
+            pose: Isometry3::translation(0.5, 0.0, 0.0),
+        },
+        StampedPose {
+            t: 1.0,
+            pose: Isometry3::translation(1.0, 0.0, 0.0),
+        },
     ])
     .expect("track");
     w.poses(&poses).expect("poses");
@@ -60,7 +69,12 @@ fn write_valid(root: &Path) {
     w.image(0, &img).expect("image 0");
     w.image(1, &img).expect("image 1");
     let pts: Vec<LidarPoint> = (0..10)
-        .map(|i| LidarPoint { x: i as f32, y: 1.0, z: -1.5, intensity: 0.5 })
+        .map(|i| LidarPoint {
+            x: i as f32,
+            y: 1.0,
+            z: -1.5,
+            intensity: 0.5,
+        })
         .collect();
     w.scan(0, &pts).expect("scan 0");
     w.scan(1, &pts).expect("scan 1");
@@ -99,7 +113,10 @@ fn case<T: std::fmt::Debug>(
         Err(m) => m,
     };
     for needle in must_name {
-        assert!(msg.contains(needle), "case {name}: error {msg:?} does not name {needle:?}");
+        assert!(
+            msg.contains(needle),
+            "case {name}: error {msg:?} does not name {needle:?}"
+        );
     }
 }
 
@@ -171,50 +188,125 @@ fn the_valid_recording_reads() {
 #[test]
 fn truncated_and_corrupt_pngs() {
     for keep in [0usize, 8, 20, 33, 60] {
-        case(&format!("png truncated to {keep} bytes"), |r| edit_bytes(r, IMG, |b| b[..keep.min(b.len())].to_vec()), image0, &[IMG]);
+        case(
+            &format!("png truncated to {keep} bytes"),
+            |r| edit_bytes(r, IMG, |b| b[..keep.min(b.len())].to_vec()),
+            image0,
+            &[IMG],
+        );
     }
-    case("png truncated in half", |r| edit_bytes(r, IMG, |b| b[..b.len() / 2].to_vec()), image0, &[IMG]);
-    case("png with flipped IDAT bytes", |r| edit_bytes(r, IMG, |mut b| {
-        let n = b.len();
-        for i in (n / 2)..(n / 2 + 8).min(n - 12) {
-            b[i] ^= 0x5A;
-        }
-        b
-    }), image0, &[IMG, "PNG"]);
-    case("not a png at all", |r| fs::write(r.join(IMG), b"GIF89a this is not a png").expect("w"), image0, &[IMG]);
-    case("png of the wrong size", |r| {
-        let img = image::RgbImage::new(W + 1, H);
-        img.save_with_format(r.join(IMG), image::ImageFormat::Png).expect("save");
-    }, image0, &[IMG, "size"]);
-    case("grayscale png where RGB is expected", |r| {
-        let img = image::GrayImage::new(W, H);
-        img.save_with_format(r.join(IMG), image::ImageFormat::Png).expect("save");
-    }, image0, &[IMG, "colour"]);
-    case("png claiming 100000 x 100000 pixels", |r| edit_bytes(r, IMG, |mut b| {
-        // IHDR: bytes 16..24 width/height, CRC over bytes 12..29 at 29..33.
-        b[16..20].copy_from_slice(&100_000u32.to_be_bytes());
-        b[20..24].copy_from_slice(&100_000u32.to_be_bytes());
-        let crc = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC).checksum(&b[12..29]);
-        b[29..33].copy_from_slice(&crc.to_be_bytes());
-        b
-    }), image0, &[IMG]);
-    case("missing image", |r| fs::remove_file(r.join(IMG)).expect("rm"), image0, &[IMG]);
+    case(
+        "png truncated in half",
+        |r| edit_bytes(r, IMG, |b| b[..b.len() / 2].to_vec()),
+        image0,
+        &[IMG],
+    );
+    case(
+        "png with flipped IDAT bytes",
+        |r| {
+            edit_bytes(r, IMG, |mut b| {
+                let n = b.len();
+                for i in (n / 2)..(n / 2 + 8).min(n - 12) {
+                    b[i] ^= 0x5A;
+                }
+                b
+            })
+        },
+        image0,
+        &[IMG, "PNG"],
+    );
+    case(
+        "not a png at all",
+        |r| fs::write(r.join(IMG), b"GIF89a this is not a png").expect("w"),
+        image0,
+        &[IMG],
+    );
+    case(
+        "png of the wrong size",
+        |r| {
+            let img = image::RgbImage::new(W + 1, H);
+            img.save_with_format(r.join(IMG), image::ImageFormat::Png)
+                .expect("save");
+        },
+        image0,
+        &[IMG, "size"],
+    );
+    case(
+        "grayscale png where RGB is expected",
+        |r| {
+            let img = image::GrayImage::new(W, H);
+            img.save_with_format(r.join(IMG), image::ImageFormat::Png)
+                .expect("save");
+        },
+        image0,
+        &[IMG, "colour"],
+    );
+    case(
+        "png claiming 100000 x 100000 pixels",
+        |r| {
+            edit_bytes(r, IMG, |mut b| {
+                // IHDR: bytes 16..24 width/height, CRC over bytes 12..29 at 29..33.
+                b[16..20].copy_from_slice(&100_000u32.to_be_bytes());
+                b[20..24].copy_from_slice(&100_000u32.to_be_bytes());
+                let crc = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC).checksum(&b[12..29]);
+                b[29..33].copy_from_slice(&crc.to_be_bytes());
+                b
+            })
+        },
+        image0,
+        &[IMG],
+    );
+    case(
+        "missing image",
+        |r| fs::remove_file(r.join(IMG)).expect("rm"),
+        image0,
+        &[IMG],
+    );
 }
 
 #[test]
 fn lidar_scans_of_the_wrong_size_or_with_nan() {
     for cut in [1usize, 4, 15, 17] {
-        case(&format!("scan {cut} bytes short"), |r| edit_bytes(r, SCAN, |b| b[..b.len() - cut].to_vec()), scan0, &[SCAN, "byte", "16"]);
+        case(
+            &format!("scan {cut} bytes short"),
+            |r| edit_bytes(r, SCAN, |b| b[..b.len() - cut].to_vec()),
+            scan0,
+            &[SCAN, "byte", "16"],
+        );
     }
-    case("scan with 3 extra bytes", |r| edit_bytes(r, SCAN, |mut b| { b.extend_from_slice(&[1, 2, 3]); b }), scan0, &[SCAN, "byte"]);
-    case("scan with a NaN coordinate", |r| edit_bytes(r, SCAN, |mut b| {
-        b[16 * 3 + 4..16 * 3 + 8].copy_from_slice(&f32::NAN.to_le_bytes());
-        b
-    }), scan0, &[SCAN, "point 3"]);
-    case("scan with an infinite intensity", |r| edit_bytes(r, SCAN, |mut b| {
-        b[12..16].copy_from_slice(&f32::INFINITY.to_le_bytes());
-        b
-    }), scan0, &[SCAN, "point 0"]);
+    case(
+        "scan with 3 extra bytes",
+        |r| {
+            edit_bytes(r, SCAN, |mut b| {
+                b.extend_from_slice(&[1, 2, 3]);
+                b
+            })
+        },
+        scan0,
+        &[SCAN, "byte"],
+    );
+    case(
+        "scan with a NaN coordinate",
+        |r| {
+            edit_bytes(r, SCAN, |mut b| {
+                b[16 * 3 + 4..16 * 3 + 8].copy_from_slice(&f32::NAN.to_le_bytes());
+                b
+            })
+        },
+        scan0,
+        &[SCAN, "point 3"],
+    );
+    case(
+        "scan with an infinite intensity",
+        |r| {
+            edit_bytes(r, SCAN, |mut b| {
+                b[12..16].copy_from_slice(&f32::INFINITY.to_le_bytes());
+                b
+            })
+        },
+        scan0,
+        &[SCAN, "point 0"],
+    );
 }
 
 #[test]
@@ -229,10 +321,15 @@ fn nan_and_inf_poses() {
         ("7 fields", "0.5 0 0 0 0 0 1"),
     ] {
         let mut line = 0;
-        case(&format!("pose with {what}"), |r| {
-            line = data_line(r, POSES, 1);
-            edit(r, POSES, |t| replace_line(t, line, bad));
-        }, open, &[POSES, "line "]);
+        case(
+            &format!("pose with {what}"),
+            |r| {
+                line = data_line(r, POSES, 1);
+                edit(r, POSES, |t| replace_line(t, line, bad));
+            },
+            open,
+            &[POSES, "line "],
+        );
         // And the exact line number.
         let dir = tempfile::tempdir().expect("tmp");
         write_valid(dir.path());
@@ -246,55 +343,138 @@ fn nan_and_inf_poses() {
 #[test]
 fn non_monotonic_timestamps() {
     for rel in [CAM_T, LIDAR_T] {
-        case(&format!("{rel} going backwards"), |r| {
-            let l = data_line(r, rel, 1);
-            edit(r, rel, |t| replace_line(t, l, "-0.5"));
-        }, open, &[rel, "line ", "greater than"]);
-        case(&format!("{rel} repeating a timestamp"), |r| {
-            let l = data_line(r, rel, 1);
-            edit(r, rel, |t| replace_line(t, l, "0"));
-        }, open, &[rel, "line "]);
-        case(&format!("{rel} with nan"), |r| {
-            let l = data_line(r, rel, 1);
-            edit(r, rel, |t| replace_line(t, l, "nan"));
-        }, open, &[rel, "line "]);
-        case(&format!("{rel} with inf"), |r| {
-            let l = data_line(r, rel, 0);
-            edit(r, rel, |t| replace_line(t, l, "inf"));
-        }, open, &[rel, "line "]);
+        case(
+            &format!("{rel} going backwards"),
+            |r| {
+                let l = data_line(r, rel, 1);
+                edit(r, rel, |t| replace_line(t, l, "-0.5"));
+            },
+            open,
+            &[rel, "line ", "greater than"],
+        );
+        case(
+            &format!("{rel} repeating a timestamp"),
+            |r| {
+                let l = data_line(r, rel, 1);
+                edit(r, rel, |t| replace_line(t, l, "0"));
+            },
+            open,
+            &[rel, "line "],
+        );
+        case(
+            &format!("{rel} with nan"),
+            |r| {
+                let l = data_line(r, rel, 1);
+                edit(r, rel, |t| replace_line(t, l, "nan"));
+            },
+            open,
+            &[rel, "line "],
+        );
+        case(
+            &format!("{rel} with inf"),
+            |r| {
+                let l = data_line(r, rel, 0);
+                edit(r, rel, |t| replace_line(t, l, "inf"));
+            },
+            open,
+            &[rel, "line "],
+        );
     }
-    case("poses going backwards", |r| {
-        let l = data_line(r, POSES, 2);
-        edit(r, POSES, |t| replace_line(t, l, "0.25 1 0 0 0 0 0 1"));
-    }, open, &[POSES, "line ", "greater than"]);
+    case(
+        "poses going backwards",
+        |r| {
+            let l = data_line(r, POSES, 2);
+            edit(r, POSES, |t| replace_line(t, l, "0.25 1 0 0 0 0 0 1"));
+        },
+        open,
+        &[POSES, "line ", "greater than"],
+    );
 }
 
 #[test]
 fn missing_or_bad_calibration_keys() {
-    for key in ["fx", "width", "robot_base_width_m", "base_from_camera", "rotation_xyzw", "format_version"] {
-        case(&format!("calibration without {key}"), |r| edit(r, CALIB, |t| {
-            let mut skip_table = false;
-            t.lines()
-                .filter(|l| {
-                    let s = l.trim();
-                    if s.starts_with('[') {
-                        skip_table = s.trim_matches(|c| c == '[' || c == ']') == key;
-                        return !skip_table;
-                    }
-                    !skip_table && !(s.starts_with(key) && s[key.len()..].trim_start().starts_with('='))
+    for key in [
+        "fx",
+        "width",
+        "robot_base_width_m",
+        "base_from_camera",
+        "rotation_xyzw",
+        "format_version",
+    ] {
+        case(
+            &format!("calibration without {key}"),
+            |r| {
+                edit(r, CALIB, |t| {
+                    let mut skip_table = false;
+                    t.lines()
+                        .filter(|l| {
+                            let s = l.trim();
+                            if s.starts_with('[') {
+                                skip_table = s.trim_matches(|c| c == '[' || c == ']') == key;
+                                return !skip_table;
+                            }
+                            !skip_table
+                                && !(s.starts_with(key)
+                                    && s[key.len()..].trim_start().starts_with('='))
+                        })
+                        .collect::<Vec<_>>()
+                        .join("\n")
                 })
-                .collect::<Vec<_>>()
-                .join("\n")
-        }), open, &[CALIB, key]);
+            },
+            open,
+            &[CALIB, key],
+        );
     }
-    case("calibration with fx = -1", |r| edit(r, CALIB, |t| {
-        t.lines().map(|l| if l.trim_start().starts_with("fx ") || l.trim_start().starts_with("fx=") { "fx = -1.0".to_string() } else { l.to_string() }).collect::<Vec<_>>().join("\n")
-    }), open, &[CALIB, "camera.fx"]);
-    case("calibration with nan cx", |r| edit(r, CALIB, |t| {
-        t.lines().map(|l| if l.trim_start().starts_with("cx ") || l.trim_start().starts_with("cx=") { "cx = nan".to_string() } else { l.to_string() }).collect::<Vec<_>>().join("\n")
-    }), open, &[CALIB, "camera.cx"]);
-    case("calibration that is not TOML", |r| fs::write(r.join(CALIB), "fx: 30\n[[[").expect("w"), open, &[CALIB, "line "]);
-    case("empty calibration", |r| fs::write(r.join(CALIB), "").expect("w"), open, &[CALIB]);
+    case(
+        "calibration with fx = -1",
+        |r| {
+            edit(r, CALIB, |t| {
+                t.lines()
+                    .map(|l| {
+                        if l.trim_start().starts_with("fx ") || l.trim_start().starts_with("fx=") {
+                            "fx = -1.0".to_string()
+                        } else {
+                            l.to_string()
+                        }
+                    })
+                    .collect::<Vec<_>>()
+                    .join("\n")
+            })
+        },
+        open,
+        &[CALIB, "camera.fx"],
+    );
+    case(
+        "calibration with nan cx",
+        |r| {
+            edit(r, CALIB, |t| {
+                t.lines()
+                    .map(|l| {
+                        if l.trim_start().starts_with("cx ") || l.trim_start().starts_with("cx=") {
+                            "cx = nan".to_string()
+                        } else {
+                            l.to_string()
+                        }
+                    })
+                    .collect::<Vec<_>>()
+                    .join("\n")
+            })
+        },
+        open,
+        &[CALIB, "camera.cx"],
+    );
+    case(
+        "calibration that is not TOML",
+        |r| fs::write(r.join(CALIB), "fx: 30\n[[[").expect("w"),
+        open,
+        &[CALIB, "line "],
+    );
+    case(
+        "empty calibration",
+        |r| fs::write(r.join(CALIB), "").expect("w"),
+        open,
+        &[CALIB],
+    );
 }
 
 #[test]
@@ -308,10 +488,15 @@ fn detection_lines_with_the_wrong_column_count() {
         ("negative height", "1,-1,3,4,5,-9,0.9,1"),
         ("text class", "1,-1,3,4,5,9,0.9,car"),
     ] {
-        case(&format!("det.txt line with {what}"), |r| {
-            let l = data_line(r, DET, 1);
-            edit(r, DET, |t| replace_line(t, l, bad));
-        }, detections, &[DET, "line "]);
+        case(
+            &format!("det.txt line with {what}"),
+            |r| {
+                let l = data_line(r, DET, 1);
+                edit(r, DET, |t| replace_line(t, l, bad));
+            },
+            detections,
+            &[DET, "line "],
+        );
     }
 }
 
@@ -319,20 +504,56 @@ fn detection_lines_with_the_wrong_column_count() {
 fn empty_recordings() {
     // An empty directory: the first file the reader needs is named.
     let dir = tempfile::tempdir().expect("tmp");
-    let e = catch_unwind(|| Recording::open(dir.path()).map(|_| ()).map_err(|e| e.to_string()))
-        .expect("no panic")
-        .expect_err("empty dir accepted");
+    let e = catch_unwind(|| {
+        Recording::open(dir.path())
+            .map(|_| ())
+            .map_err(|e| e.to_string())
+    })
+    .expect("no panic")
+    .expect_err("empty dir accepted");
     assert!(e.contains(CALIB), "{e}");
     // Empty data files: opening works (zero frames) but reading a frame names the file.
-    case("empty scan file reads as zero points, missing scan names the file", |r| {
-        fs::remove_file(r.join(SCAN)).expect("rm");
-    }, scan0, &[SCAN]);
-    case("empty image file", |r| fs::write(r.join(IMG), b"").expect("w"), image0, &[IMG]);
-    case("missing det.txt", |r| fs::remove_file(r.join(DET)).expect("rm"), detections, &[DET]);
-    case("missing poses", |r| fs::remove_file(r.join(POSES)).expect("rm"), open, &[POSES]);
-    case("missing camera timestamps", |r| fs::remove_file(r.join(CAM_T)).expect("rm"), open, &[CAM_T]);
+    case(
+        "empty scan file reads as zero points, missing scan names the file",
+        |r| {
+            fs::remove_file(r.join(SCAN)).expect("rm");
+        },
+        scan0,
+        &[SCAN],
+    );
+    case(
+        "empty image file",
+        |r| fs::write(r.join(IMG), b"").expect("w"),
+        image0,
+        &[IMG],
+    );
+    case(
+        "missing det.txt",
+        |r| fs::remove_file(r.join(DET)).expect("rm"),
+        detections,
+        &[DET],
+    );
+    case(
+        "missing poses",
+        |r| fs::remove_file(r.join(POSES)).expect("rm"),
+        open,
+        &[POSES],
+    );
+    case(
+        "missing camera timestamps",
+        |r| fs::remove_file(r.join(CAM_T)).expect("rm"),
+        open,
+        &[CAM_T],
+    );
     let dir = tempfile::tempdir().expect("tmp");
     write_valid(dir.path());
     fs::write(dir.path().join(SCAN), b"").expect("w");
-    assert_eq!(Recording::open(dir.path()).expect("open").scan(0).expect("empty scan").len(), 0);
+    assert_eq!(
+        Recording::open(dir.path())
+            .expect("open")
+            .scan(0)
+            .expect("empty scan")
+            .len(),
+        0
+    );
 }

@@ -15,8 +15,8 @@ use trackletmapper_core::plan::{plan, OpenEntry, PlanConfig, PlanError, ScratchM
 fn plan_on_a_window_past_i32_max_returns_wrapped_cells() {
     let (w, h) = (19usize, 13usize);
     let origin = CellCoord::new(i32::MAX - 13, -32); // local x = 13 is i32::MAX
-    // A lethal wall across row 6 except at local x >= 15: the only way from the start to
-    // the goal (both inside i32) runs through the cells past i32::MAX.
+                                                     // A lethal wall across row 6 except at local x >= 15: the only way from the start to
+                                                     // the goal (both inside i32) runs through the cells past i32::MAX.
     let mut cells = vec![0u8; w * h];
     for x in 0..15 {
         cells[6 * w + x] = 254;
@@ -30,10 +30,20 @@ fn plan_on_a_window_past_i32_max_returns_wrapped_cells() {
     let mut open = vec![OpenEntry::EMPTY; w * h + 8];
     let mut path = vec![CellCoord::default(); w * h];
     let mut scratch = ScratchMut::new(&mut g, &mut open);
-    match plan(&view, start, goal, &PlanConfig::DEFAULT, &mut scratch, &mut path) {
+    match plan(
+        &view,
+        start,
+        goal,
+        &PlanConfig::DEFAULT,
+        &mut scratch,
+        &mut path,
+    ) {
         Ok(out) => {
             for c in &path[..out.len] {
-                assert!(view.local(*c).is_some(), "path cell {c:?} is not in the map");
+                assert!(
+                    view.local(*c).is_some(),
+                    "path cell {c:?} is not in the map"
+                );
             }
         }
         Err(PlanError::NoPath) => {} // a fix: cells past i32::MAX do not exist
