@@ -80,7 +80,8 @@ pub enum CostmapError {
     InvalidKernel,
     /// `int(truncate·σ + 0.5)` exceeds [`MAX_KERNEL_RADIUS`].
     KernelTooWide { radius: usize },
-    /// Buffer length does not match `width × height`, or a dimension is 0.
+    /// Buffer length does not match `width × height`, a dimension is 0, or the window
+    /// extends past `i32` cell coordinates.
     BadDimensions,
     /// A scratch buffer is shorter than required.
     ScratchTooSmall { needed: usize },

@@ -74,7 +74,13 @@ proptest! {
             prop_assert!(ok);
         }
         let origin = CellCoord::new(ox, oy);
-        let view = CostView::new(origin, w, h, &cells).unwrap();
+        let past_i32 = i64::from(ox) + w as i64 - 1 > i64::from(i32::MAX)
+            || i64::from(oy) + h as i64 - 1 > i64::from(i32::MAX);
+        let Ok(view) = CostView::new(origin, w, h, &cells) else {
+            prop_assert!(past_i32, "only windows past i32 coordinates are rejected");
+            return Ok(());
+        };
+        prop_assert!(!past_i32, "a window past i32 coordinates must be rejected");
         let cfg = PlanConfig::new(base).unwrap_or(PlanConfig::DEFAULT);
         let mut g = vec![0u32; w * h];
         let mut open = vec![OpenEntry::EMPTY; open_cap];
