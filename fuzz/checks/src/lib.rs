@@ -22,8 +22,11 @@ pub mod raster;
 pub mod wire_frame;
 pub mod wire_message;
 
+/// A property check over raw fuzzer bytes (panics on a violation).
+pub type Check = fn(&[u8]);
+
 /// Every target: name and check function.
-pub const TARGETS: [(&str, fn(&[u8])); 7] = [
+pub const TARGETS: [(&str, Check); 7] = [
     ("raster", raster::check),
     ("footprint", footprint::check),
     ("grid", grid::check),
