@@ -8,7 +8,7 @@ use std::collections::BTreeMap;
 use std::fs;
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 const BIN: &str = env!("CARGO_BIN_EXE_trackletmapper");
 
@@ -139,5 +139,4 @@ fn synth_killed_at_random_points_resumes_to_identical_output() {
             temps.len()
         );
     }
-    let _ = Duration::ZERO;
 }

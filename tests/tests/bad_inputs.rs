@@ -8,6 +8,7 @@
 //! calibration keys, detection lines with the wrong column count, an empty recording), and
 //! checks the reader's error text. Every read runs under `catch_unwind`, so a panic is
 //! reported as such, with the case name.
+use std::f64::consts::FRAC_PI_2;
 use std::fs;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::Path;
@@ -35,7 +36,7 @@ fn calibration() -> Calibration {
         },
         base_from_camera: Isometry3::from_parts(
             Translation3::new(0.2, 0.0, 1.4),
-            UnitQuaternion::from_euler_angles(-1.5707963, 0.0, -1.5707963),
+            UnitQuaternion::from_euler_angles(-FRAC_PI_2, 0.0, -FRAC_PI_2),
         ),
         base_from_lidar: Isometry3::translation(0.0, 0.0, 1.8),
         robot_base_width_m: 0.6,
@@ -206,8 +207,9 @@ fn truncated_and_corrupt_pngs() {
         |r| {
             edit_bytes(r, IMG, |mut b| {
                 let n = b.len();
-                for i in (n / 2)..(n / 2 + 8).min(n - 12) {
-                    b[i] ^= 0x5A;
+                let end = (n / 2 + 8).min(n - 12);
+                for v in &mut b[n / 2..end] {
+                    *v ^= 0x5A;
                 }
                 b
             })
@@ -413,9 +415,9 @@ fn missing_or_bad_calibration_keys() {
                                 skip_table = s.trim_matches(|c| c == '[' || c == ']') == key;
                                 return !skip_table;
                             }
-                            !skip_table
-                                && !(s.starts_with(key)
-                                    && s[key.len()..].trim_start().starts_with('='))
+                            let is_key =
+                                s.starts_with(key) && s[key.len()..].trim_start().starts_with('=');
+                            !skip_table && !is_key
                         })
                         .collect::<Vec<_>>()
                         .join("\n")
