@@ -20,6 +20,8 @@ CM4_TARGET="$(realpath -m "${CARGO_TARGET_DIR:-target}")/cortex_m4"
   cargo build --release --quiet --target-dir "$CM4_TARGET")
 step "tests (workspace)"
 cargo test --workspace --quiet
+step "fuzz targets build and lint on stable (fuzz/ is its own workspace; smoke runs in tests/fuzz_smoke.rs)"
+cargo clippy --manifest-path fuzz/Cargo.toml --workspace --all-targets --quiet -- -D warnings
 step "segmentation training tests (host, --features train: burn + burn-onnx)"
 cargo clippy -p trackletmapper --features train --all-targets --quiet -- -D warnings
 cargo test -p trackletmapper --features train --quiet --lib --test segment_train
