@@ -325,6 +325,12 @@ impl<'r> SparseLabeler<'r> {
                         let pc =
                             camera_from_lidar * Point3::new(pt.x as f64, pt.y as f64, pt.z as f64);
                         if let Some((u, v)) = cam.project(&Vector3::new(pc.x, pc.y, pc.z)) {
+                            // Points far outside the image (grazing rays) would not fit i64.
+                            if !(-2.0..w as f64 + 2.0).contains(&u)
+                                || !(-2.0..h as f64 + 2.0).contains(&v)
+                            {
+                                continue;
+                            }
                             let (u, v) = (u.round() as i64, v.round() as i64);
                             for dv in -1..=1 {
                                 for du in -1..=1 {
