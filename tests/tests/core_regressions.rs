@@ -1,6 +1,4 @@
-//! Regression tests for core bugs found by fuzzing (`fuzz/`). A test marked `#[ignore]`
-//! documents a bug that is not fixed yet: run with `cargo test -- --ignored`; remove the
-//! `ignore` once the core is fixed.
+//! Regression tests for core bugs found by fuzzing (`fuzz/`).
 use trackletmapper_core::costmap::CostView;
 use trackletmapper_core::grid::CellCoord;
 use trackletmapper_core::plan::{plan, OpenEntry, PlanConfig, PlanError, ScratchMut};
@@ -8,11 +6,10 @@ use trackletmapper_core::plan::{plan, OpenEntry, PlanConfig, PlanError, ScratchM
 /// Found by the `plan` fuzz target: a 19 × 13 costmap at origin (2147483634, −32) extends
 /// past `i32::MAX` in x. `CostView::new` accepts it, and A* returns a path whose cells wrap
 /// from x = 2147483647 to x = −2147483648 (`CostView::global` uses `wrapping_add`): the path
-/// leaves the map. Expected: such a window is rejected (`CostView::new` →
-/// `BadDimensions`), or the planner never steps onto cells past `i32::MAX`.
+/// leaves the map. Fixed in a5b3e61: such a window is rejected (`CostView::new` →
+/// `BadDimensions`); a planner that never steps past `i32::MAX` would pass too.
 #[test]
-#[ignore = "core bug: costmap windows past i32::MAX give wrapped path cells (see doc comment)"]
-fn plan_on_a_window_past_i32_max_returns_wrapped_cells() {
+fn costmap_window_past_i32_max_never_yields_wrapped_path_cells() {
     let (w, h) = (19usize, 13usize);
     let origin = CellCoord::new(i32::MAX - 13, -32); // local x = 13 is i32::MAX
                                                      // A lethal wall across row 6 except at local x >= 15: the only way from the start to

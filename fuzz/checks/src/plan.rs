@@ -245,15 +245,21 @@ fn run(u: &mut Unstructured<'_>) -> Result<()> {
     }
 
     // --- planning ---
-    let mut o = origin(u)?;
-    // KNOWN CORE BUG (tests/tests/core_regressions.rs,
-    // `plan_on_a_window_past_i32_max_returns_wrapped_cells`): a window whose far edge lies
-    // past `i32::MAX` yields paths with wrapped coordinates (`CostView::global` wraps).
-    // Keep the window inside `i32` here so the smoke stays a regression signal for
-    // everything else; remove this clamp once the core rejects or handles such windows.
-    o.x = o.x.min(i32::MAX - (w as i32 - 1));
-    o.y = o.y.min(i32::MAX - (h as i32 - 1));
-    let view = CostView::new(o, w, h, &cells).expect("valid view");
+    let o = origin(u)?;
+    // A window whose cells extend past the i32 coordinate range is refused (it once gave
+    // A* paths with wrapped coordinates: tests/tests/core_regressions.rs).
+    let past = i64::from(o.x) + w as i64 - 1 > i64::from(i32::MAX)
+        || i64::from(o.y) + h as i64 - 1 > i64::from(i32::MAX);
+    let view = match CostView::new(o, w, h, &cells) {
+        Ok(v) => {
+            assert!(!past, "window past i32::MAX accepted at {o:?} ({w}x{h})");
+            v
+        }
+        Err(e) => {
+            assert!(past, "valid {w}x{h} view at {o:?} refused: {e:?}");
+            return Ok(());
+        }
+    };
     let pick = |u: &mut Unstructured<'_>| -> Result<CellCoord> {
         Ok(if u.ratio(1u8, 10u8)? {
             CellCoord::new(u.arbitrary()?, u.arbitrary()?)
