@@ -7,23 +7,24 @@ bash scripts/setup.sh
 export ORT_DYLIB_PATH="${ORT_DYLIB_PATH:-$(ls "$PWD"/.ort/onnxruntime/capi/libonnxruntime.so.* | head -n1)}"
 export TRACKLETMAPPER_PYTHON="$PWD/.venv/bin/python"
 
-step() { printf '\n== %s\n' "$*"; }
+step() { printf '\n== [%4ds] %s\n' "$SECONDS" "$*"; }
+# Training (burn) is behind the host's `train` feature; CI checks and tests it together
+# with everything else, so the host is compiled once, not once per feature set.
+FEATURES=(--features trackletmapper/train)
 
 step "format"
 cargo fmt --all --check
 step "clippy"
-cargo clippy --workspace --all-targets --quiet -- -D warnings
+cargo clippy --workspace --all-targets "${FEATURES[@]}" --quiet -- -D warnings
 step "Cortex-M4 coprocessor firmware (own workspace: fmt, clippy, build; the e2e tests run it in QEMU)"
 CM4_TARGET="$(realpath -m "${CARGO_TARGET_DIR:-target}")/cortex_m4"
 (cd firmware_sim/cortex_m4 && cargo fmt --check && \
   cargo clippy --release --quiet --target-dir "$CM4_TARGET" -- -D warnings && \
   cargo build --release --quiet --target-dir "$CM4_TARGET")
 step "tests (workspace)"
-cargo test --workspace --quiet
+cargo test --workspace "${FEATURES[@]}" --quiet
 step "fuzz targets build and lint on stable (fuzz/ is its own workspace; smoke runs in tests/fuzz_smoke.rs)"
 cargo clippy --manifest-path fuzz/Cargo.toml --workspace --all-targets --quiet -- -D warnings
-step "segmentation training tests (host, --features train: burn + burn-onnx)"
-cargo clippy -p trackletmapper --features train --all-targets --quiet -- -D warnings
-cargo test -p trackletmapper --features train --quiet --lib --test segment_train
 step "no_std / no-alloc proof"
 bash scripts/check-nostd.sh
+step "all checks passed"
