@@ -44,6 +44,15 @@ where
         write(&mut buffered).map_err(|e| PathError::new(path, e))?;
         buffered.flush().map_err(|e| PathError::new(path, e))?;
     }
+    // Temp files are created 0600; outputs are for people and later stages to read, so
+    // give them the mode an ordinary file gets under the usual umask 022.
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        tmp.as_file()
+            .set_permissions(fs::Permissions::from_mode(0o644))
+            .map_err(|e| PathError::new(path, e))?;
+    }
     tmp.as_file()
         .sync_all()
         .map_err(|e| PathError::new(path, e))?;
@@ -60,6 +69,17 @@ pub fn write_bytes_atomic(path: &Path, bytes: &[u8]) -> Result<(), PathError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[cfg(unix)]
+    #[test]
+    fn written_files_are_readable_by_others() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("out.txt");
+        write_bytes_atomic(&path, b"x").expect("write");
+        let mode = fs::metadata(&path).expect("metadata").permissions().mode();
+        assert_eq!(mode & 0o777, 0o644);
+    }
 
     #[test]
     fn failed_write_leaves_previous_file_intact() {
