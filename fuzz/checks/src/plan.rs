@@ -375,13 +375,14 @@ fn run(u: &mut Unstructured<'_>) -> Result<()> {
             assert!(needed > path_cap && want.is_some());
         }
         Err(PlanError::CostOverflow) => {
-            // Some g + h must approach u32::MAX: the largest finite distance plus the
-            // largest heuristic bounds every value A* computes.
+            // Every tentative g is an expanded cell's distance plus one step, so it is at
+            // most the largest finite distance plus the largest step; the top bit of g is
+            // the closed flag, so g must stay below 2^31 - 1, and f = g + h below 2^32.
             let maxd = dist.iter().flatten().max().copied().unwrap_or(0);
             let maxh = u64::from(base) * 1414 * (w.max(h) as u64);
-            let maxstep = step_cost(base, 255, true);
+            let maxg = maxd + step_cost(base, 255, true);
             assert!(
-                maxd + maxh + maxstep >= u64::from(u32::MAX),
+                maxg >= (1 << 31) - 1 || maxg + maxh >= u64::from(u32::MAX),
                 "spurious CostOverflow"
             );
         }
