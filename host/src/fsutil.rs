@@ -66,9 +66,54 @@ pub fn write_bytes_atomic(path: &Path, bytes: &[u8]) -> Result<(), PathError> {
     write_atomic(path, |w| w.write_all(bytes))
 }
 
+/// Removes the temp files (`.tmp-*`, see [`write_atomic`]) that a killed writer left
+/// anywhere under `root`, and returns how many. A stage calls this on the directory it
+/// owns before it (re)writes it, so a rerun after SIGKILL leaves nothing behind. A
+/// missing `root` is not an error.
+pub fn remove_stale_temps(root: &Path) -> Result<usize, PathError> {
+    let mut removed = 0;
+    let mut stack = vec![root.to_path_buf()];
+    while let Some(dir) = stack.pop() {
+        let entries = match fs::read_dir(&dir) {
+            Ok(entries) => entries,
+            Err(e) if e.kind() == io::ErrorKind::NotFound => continue,
+            Err(e) => return Err(PathError::new(dir, e)),
+        };
+        for entry in entries {
+            let entry = entry.map_err(|e| PathError::new(&dir, e))?;
+            let path = entry.path();
+            let kind = entry.file_type().map_err(|e| PathError::new(&path, e))?;
+            if kind.is_dir() {
+                stack.push(path);
+            } else if kind.is_file() && entry.file_name().to_string_lossy().starts_with(".tmp-") {
+                fs::remove_file(&path).map_err(|e| PathError::new(&path, e))?;
+                removed += 1;
+            }
+        }
+    }
+    Ok(removed)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn stale_temps_are_removed_and_outputs_kept() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let sub = dir.path().join("a/b");
+        fs::create_dir_all(&sub).expect("mkdir");
+        write_bytes_atomic(&sub.join("keep.png"), b"x").expect("write");
+        fs::write(sub.join(".tmp-abc"), b"partial").expect("write temp");
+        fs::write(dir.path().join(".tmp-def"), b"partial").expect("write temp");
+        assert_eq!(remove_stale_temps(dir.path()).expect("clean"), 2);
+        assert!(sub.join("keep.png").is_file());
+        assert!(!sub.join(".tmp-abc").exists());
+        assert_eq!(
+            remove_stale_temps(&dir.path().join("missing")).expect("clean"),
+            0
+        );
+    }
 
     #[cfg(unix)]
     #[test]

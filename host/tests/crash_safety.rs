@@ -1,9 +1,12 @@
-//! Crash safety of `trackletmapper synth`: SIGKILL the stage at seeded random points, check
-//! that no partially written file is left under its final name (every file present under
-//! its final name is byte-identical to the uninterrupted run's), rerun it, and check the
-//! finished output is byte-identical to an uninterrupted run.
+//! Crash safety of the stages under SIGKILL at seeded random points:
 //!
-//! The world is `worlds/small.toml` cut down to a few frames so the test stays quick.
+//! * `trackletmapper synth` (deterministic): no partially written file is left under its
+//!   final name (every file present is byte-identical to the uninterrupted run's), and the
+//!   rerun finishes byte-identical to an uninterrupted run, with no temp files left.
+//! * `trackletmapper train --resume` (feature `train`): the rerun continues from the last
+//!   checkpoint and exports the same ONNX model, byte for byte, as an uninterrupted run.
+//!
+//! The world is `worlds/small.toml` cut down to a few frames so the tests stay quick.
 use std::collections::BTreeMap;
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -131,12 +134,85 @@ fn synth_killed_at_random_points_resumes_to_identical_output() {
                 rel.display()
             );
         }
-        // Leftover temp files from the killed process are allowed (never under a final
-        // name) but must not pile up beyond one per killed writer.
         assert!(
-            temps.len() <= kills * 64,
-            "round {round}: {} temp files left",
-            temps.len()
+            temps.is_empty(),
+            "round {round}: the rerun left the killed run's temp files: {temps:?}"
         );
     }
+}
+
+/// Training killed (SIGKILL) at seeded random points and rerun with `--resume` continues
+/// from its last checkpoint and exports the same model, byte for byte, as an uninterrupted
+/// run; no partial model is ever left under its final name. The kill points are a seeded
+/// epoch plus a random fraction of an epoch, so every kill lands mid-training.
+#[cfg(feature = "train")]
+#[test]
+fn training_killed_at_random_points_resumes_to_identical_model() {
+    const EPOCHS: u64 = 12;
+    let dir = tempfile::tempdir().expect("tempdir");
+    let world = tiny_world(dir.path());
+    let rec = dir.path().join("rec");
+    assert!(synth(&world, &rec).status().expect("synth").success());
+    let train = |out: &Path| {
+        let mut c = Command::new(BIN);
+        c.arg("train")
+            .arg(rec.join("train"))
+            .arg("--val")
+            .arg(rec.join("eval"))
+            .args(["--labels", "d0", "--batch-size", "2", "--seed", "5"])
+            .args(["--epochs", &EPOCHS.to_string()])
+            .args(["--size", "32x24", "--width", "4", "--depth", "1"])
+            .arg("--resume")
+            .arg("--out")
+            .arg(out);
+        c.stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null());
+        c
+    };
+    let epochs_done = |state: &Path| -> Option<u64> {
+        let text = fs::read_to_string(state).ok()?;
+        let v: serde_json::Value = serde_json::from_str(&text).expect("state.json is whole");
+        v["epochs_done"].as_u64()
+    };
+
+    let reference = dir.path().join("reference/model.onnx");
+    let t0 = Instant::now();
+    assert!(train(&reference).status().expect("train").success());
+    let per_epoch = t0.elapsed() / EPOCHS as u32;
+    let want = fs::read(&reference).expect("reference model");
+
+    let mut rng = SplitMix64(0x7EA1_0001);
+    let out = dir.path().join("killed/model.onnx");
+    let state = dir.path().join("killed/model.ckpt/state.json");
+    let mut resumed_from = Vec::new();
+    for target in [2, 5, 9] {
+        let mut child = train(&out).spawn().expect("spawn train");
+        while epochs_done(&state).unwrap_or(0) < target {
+            if child.try_wait().expect("wait").is_some() {
+                panic!("training finished before epoch {target} was checkpointed");
+            }
+            std::thread::sleep(std::time::Duration::from_millis(2));
+        }
+        std::thread::sleep(per_epoch.mul_f64(rng.next_f64()));
+        let _ = child.kill();
+        let _ = child.wait();
+        if let Ok(bytes) = fs::read(&out) {
+            assert!(
+                bytes == want,
+                "a partial or different model under its final name"
+            );
+        }
+        resumed_from.push(epochs_done(&state).expect("a checkpoint"));
+    }
+    assert!(
+        resumed_from.iter().all(|&e| e < EPOCHS),
+        "kills must land mid-training: {resumed_from:?}"
+    );
+    assert!(train(&out).status().expect("rerun train").success());
+    assert!(
+        fs::read(&out).expect("model") == want,
+        "the resumed training (killed after epochs {resumed_from:?}) exported a different model"
+    );
+    let (_, temps) = tree(&dir.path().join("killed/model.ckpt"));
+    assert!(temps.is_empty(), "checkpoint temp files left: {temps:?}");
 }

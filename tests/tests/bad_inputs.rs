@@ -5,8 +5,9 @@
 //! follows the format as it evolves), breaks one file the way real data breaks (truncated
 //! or corrupt PNGs, a PNG that claims a gigantic size, LiDAR scans whose size is not a
 //! multiple of 16 bytes or that hold NaN, NaN/inf poses, non-monotonic timestamps, missing
-//! calibration keys, detection lines with the wrong column count, an empty recording), and
-//! checks the reader's error text. Every read runs under `catch_unwind`, so a panic is
+//! calibration keys, detection lines with the wrong column count, an empty recording; a
+//! segmentation model with the wrong output or input channels, truncated, or with a corrupt
+//! sidecar), and checks the reader's error text. Every read runs under `catch_unwind`, so a panic is
 //! reported as such, with the case name.
 use std::f64::consts::FRAC_PI_2;
 use std::fs;
@@ -558,4 +559,50 @@ fn empty_recordings() {
             .len(),
         0
     );
+}
+
+/// A model the user brings: wrong output channel count (without a class map), wrong input
+/// channels, a truncated file, a corrupt sidecar. Each error names the file and what was
+/// expected. Needs the ONNX Runtime library (`scripts/setup.sh`); fails if it is missing.
+#[test]
+fn models_with_the_wrong_shape_or_corrupt_files() {
+    use trackletmapper::segment::infer::Segmenter;
+    let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("../host/tests/fixtures/segment");
+    let load = |model: &Path, class_map: Option<Vec<u8>>| {
+        catch_unwind(AssertUnwindSafe(|| {
+            Segmenter::load(model, None, class_map, 1)
+                .map(|_| ())
+                .map_err(|e| e.to_string())
+        }))
+        .unwrap_or_else(|_| panic!("loading {} panicked", model.display()))
+    };
+    let dir = tempfile::tempdir().expect("tmp");
+    // 5 output channels, no class map from its classes to ours.
+    let five = dir.path().join("five.onnx");
+    fs::copy(fixtures.join("model.onnx"), &five).expect("copy");
+    let e = load(&five, None).expect_err("K = 5 without a class map accepted");
+    assert!(
+        e.contains("five.onnx") && e.contains("5 channels") && e.contains("--class-map"),
+        "{e}"
+    );
+    let e = load(&five, Some(vec![0, 1, 2, 3, 9])).expect_err("class id 9 accepted");
+    assert!(e.contains("five.onnx") && e.contains("0..=3 or 255"), "{e}");
+    // 1 input channel where RGB is expected.
+    let e = load(&fixtures.join("bad_channels.onnx"), None).expect_err("1-channel input");
+    assert!(
+        e.contains("bad_channels.onnx") && e.contains("3 channels"),
+        "{e}"
+    );
+    // Truncated model file.
+    let bytes = fs::read(fixtures.join("model.onnx")).expect("fixture");
+    let cut = dir.path().join("cut.onnx");
+    fs::write(&cut, &bytes[..bytes.len() / 2]).expect("w");
+    let e = load(&cut, None).expect_err("truncated model accepted");
+    assert!(e.contains("cut.onnx"), "{e}");
+    // A sidecar that is not JSON.
+    let side = dir.path().join("side.onnx");
+    fs::copy(fixtures.join("model.onnx"), &side).expect("copy");
+    fs::write(dir.path().join("side.json"), b"{ \"classes\": [").expect("w");
+    let e = load(&side, Some(vec![0, 1, 2, 3, 3])).expect_err("corrupt sidecar accepted");
+    assert!(e.contains("side.json"), "{e}");
 }

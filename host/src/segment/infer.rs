@@ -158,6 +158,12 @@ impl Segmenter {
                 self.model_path.display(),
                 map.len()
             ))),
+            Some(map) if map.iter().any(|&c| c as usize >= NUM_CLASSES && c != UNKNOWN_ID) => {
+                Err(SegmentError::ClassMap(format!(
+                    "class map for {}: expected train ids 0..=3 or 255, found {map:?}",
+                    self.model_path.display()
+                )))
+            }
             Some(map) if map.iter().all(|&c| c == UNKNOWN_ID) => Err(SegmentError::ClassMap(
                 "the class map drops every channel".into(),
             )),

@@ -191,6 +191,10 @@ pub fn train(
             s.origin, s.width, s.height
         )));
     }
+    if let Some(dir) = checkpoint {
+        // Temp files of a training run killed while checkpointing.
+        crate::fsutil::remove_stale_temps(dir)?;
+    }
     let norm = Normalisation::default();
     let device = train_device();
     device.seed(cfg.seed);

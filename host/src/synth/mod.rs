@@ -73,7 +73,8 @@ pub fn total_work(world: &World) -> u64 {
         .sum()
 }
 
-/// Synthesises every run of `world` into `out/<run name>/`.
+/// Synthesises every run of `world` into `out/<run name>/`. Rerunning after an
+/// interruption rewrites every file byte-identically and removes the killed run's temp files.
 pub fn synthesize(
     world: &World,
     out: &Path,
@@ -84,6 +85,9 @@ pub fn synthesize(
     let bev = run::bev_map(&city, BEV_CELL_M);
     let mut out_runs = Vec::new();
     for r in &world.runs {
+        // A killed earlier run may have left temp files; every output is rewritten anyway
+        // (synthesis is deterministic), so a rerun is the resume.
+        crate::fsutil::remove_stale_temps(&out.join(&r.name))?;
         out_runs.push(run::record_run(
             world,
             &city,
