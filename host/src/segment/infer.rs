@@ -270,26 +270,13 @@ fn postprocess(
         }
     }
     let mut data = vec![0u8; w * h * NUM_CLASSES];
-    let sx = ow as f32 / w as f32;
-    let sy = oh as f32 / h as f32;
-    for y in 0..h {
-        let fy = ((y as f32 + 0.5) * sy - 0.5).max(0.0);
-        let y0 = (fy as usize).min(oh - 1);
-        let y1 = (y0 + 1).min(oh - 1);
-        let ty = fy - y0 as f32;
-        for x in 0..w {
-            let fx = ((x as f32 + 0.5) * sx - 0.5).max(0.0);
-            let x0 = (fx as usize).min(ow - 1);
-            let x1 = (x0 + 1).min(ow - 1);
-            let tx = fx - x0 as f32;
-            for c in 0..NUM_CLASSES {
-                let q = |xx: usize, yy: usize| probs[(yy * ow + xx) * NUM_CLASSES + c];
-                let v = (q(x0, y0) * (1.0 - tx) + q(x1, y0) * tx) * (1.0 - ty)
-                    + (q(x0, y1) * (1.0 - tx) + q(x1, y1) * tx) * ty;
-                data[(y * w + x) * NUM_CLASSES + c] = (v * 255.0).round().clamp(0.0, 255.0) as u8;
-            }
-        }
-    }
+    super::resize_bilinear(
+        [ow, oh],
+        [w, h],
+        NUM_CLASSES,
+        |i| probs[i],
+        |i, v| data[i] = (v * 255.0).round().clamp(0.0, 255.0) as u8,
+    );
     Probabilities {
         width: w,
         height: h,

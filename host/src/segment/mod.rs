@@ -203,6 +203,26 @@ pub fn resize_rgb(src: &[u8], sw: usize, sh: usize, dw: usize, dh: usize) -> Vec
         return src.to_vec();
     }
     let mut out = vec![0u8; dw * dh * 3];
+    resize_bilinear(
+        [sw, sh],
+        [dw, dh],
+        3,
+        |i| src[i] as f32,
+        |i, v| out[i] = v.round().clamp(0.0, 255.0) as u8,
+    );
+    out
+}
+
+/// Bilinear resampling of an interleaved `channels`-channel `sw×sh` image to `dw×dh`
+/// (half-pixel centres, as OpenCV `INTER_LINEAR`): `store(dst_index, value)` receives every
+/// output sample, interpolated from `sample(src_index)`.
+pub(crate) fn resize_bilinear(
+    [sw, sh]: [usize; 2],
+    [dw, dh]: [usize; 2],
+    channels: usize,
+    sample: impl Fn(usize) -> f32,
+    mut store: impl FnMut(usize, f32),
+) {
     let sx = sw as f32 / dw as f32;
     let sy = sh as f32 / dh as f32;
     for y in 0..dh {
@@ -215,16 +235,14 @@ pub fn resize_rgb(src: &[u8], sw: usize, sh: usize, dw: usize, dh: usize) -> Vec
             let x0 = (fx as usize).min(sw - 1);
             let x1 = (x0 + 1).min(sw - 1);
             let tx = fx - x0 as f32;
-            for c in 0..3 {
-                let p = |xx: usize, yy: usize| src[(yy * sw + xx) * 3 + c] as f32;
+            for c in 0..channels {
+                let p = |xx: usize, yy: usize| sample((yy * sw + xx) * channels + c);
                 let top = p(x0, y0) * (1.0 - tx) + p(x1, y0) * tx;
                 let bot = p(x0, y1) * (1.0 - tx) + p(x1, y1) * tx;
-                out[(y * dw + x) * 3 + c] =
-                    (top * (1.0 - ty) + bot * ty).round().clamp(0.0, 255.0) as u8;
+                store((y * dw + x) * channels + c, top * (1.0 - ty) + bot * ty);
             }
         }
     }
-    out
 }
 
 /// Resizes a label image by nearest neighbour (pixel-centre sampling).
@@ -241,4 +259,60 @@ pub fn resize_labels(src: &[u8], sw: usize, sh: usize, dw: usize, dh: usize) -> 
         }
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn numbers(v: &serde_json::Value) -> Vec<f64> {
+        v.as_array()
+            .expect("array")
+            .iter()
+            .map(|x| x.as_f64().expect("number"))
+            .collect()
+    }
+
+    fn size(v: &serde_json::Value) -> [usize; 2] {
+        let s = numbers(v);
+        [s[0] as usize, s[1] as usize]
+    }
+
+    /// Against `cv2.resize(INTER_LINEAR)` (fixture: `scripts/reference/resize_opencv.py`).
+    /// OpenCV interpolates u8 images in 11-bit fixed point, so RGB may differ by one level.
+    #[test]
+    fn bilinear_resize_equals_opencv_inter_linear() {
+        let f: serde_json::Value = serde_json::from_str(include_str!(
+            "../../tests/fixtures/segment/resize_opencv.json"
+        ))
+        .expect("fixture");
+        let [sw, sh] = size(&f["rgb_size"]);
+        let src: Vec<u8> = numbers(&f["rgb"]).iter().map(|&v| v as u8).collect();
+        for case in f["rgb_cases"].as_array().expect("cases") {
+            let [dw, dh] = size(&case["size"]);
+            let got = resize_rgb(&src, sw, sh, dw, dh);
+            let want = numbers(&case["rgb"]);
+            assert_eq!(got.len(), want.len());
+            let worst = got
+                .iter()
+                .zip(&want)
+                .map(|(&g, &w)| (g as f64 - w).abs())
+                .fold(0.0, f64::max);
+            assert!(worst <= 1.0, "{dw}×{dh}: max |rust − OpenCV| = {worst}");
+        }
+        let [pw, ph] = size(&f["probs_size"]);
+        let probs: Vec<f32> = numbers(&f["probs"]).iter().map(|&v| v as f32).collect();
+        for case in f["probs_cases"].as_array().expect("cases") {
+            let [dw, dh] = size(&case["size"]);
+            let want = numbers(&case["probs"]);
+            let mut got = vec![0f32; dw * dh * 4];
+            resize_bilinear([pw, ph], [dw, dh], 4, |i| probs[i], |i, v| got[i] = v);
+            let worst = got
+                .iter()
+                .zip(&want)
+                .map(|(&g, &w)| (g as f64 - w).abs())
+                .fold(0.0, f64::max);
+            assert!(worst <= 1e-5, "{dw}×{dh}: max |rust − OpenCV| = {worst}");
+        }
+    }
 }
