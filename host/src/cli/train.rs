@@ -24,7 +24,9 @@ pub struct TrainArgs {
     /// Output model; MODEL.json (sidecar) is written beside it.
     #[arg(long)]
     pub out: PathBuf,
-    #[arg(long, default_value_t = 8)]
+    /// Epochs (the default reaches the 70 % mIoU target on the default world in < 10 min on
+    /// 2 cores at 160×120, see docs/BENCHMARKS.md).
+    #[arg(long, default_value_t = 20)]
     pub epochs: usize,
     #[arg(long, default_value_t = 8)]
     pub batch_size: usize,

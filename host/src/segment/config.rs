@@ -73,7 +73,8 @@ impl AugmentConfig {
     }
 }
 
-/// Optimisation settings (defaults: the paper's).
+/// Optimisation settings. Optimiser, schedule and class weights are the paper's; 20 epochs at
+/// 160×120 fit the 10-minute budget on 2 cores (docs/BENCHMARKS.md).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TrainConfig {
@@ -98,7 +99,7 @@ pub struct TrainConfig {
 impl Default for TrainConfig {
     fn default() -> Self {
         TrainConfig {
-            epochs: 8,
+            epochs: 20,
             batch_size: 8,
             max_steps: 0,
             learning_rate: 1e-3,
