@@ -3,6 +3,8 @@
 //! * `trackletmapper synth` (deterministic): no partially written file is left under its
 //!   final name (every file present is byte-identical to the uninterrupted run's), and the
 //!   rerun finishes byte-identical to an uninterrupted run, with no temp files left.
+//! * `trackletmapper segment` (deterministic inference): the same for a run killed while it
+//!   writes probabilities, labels and overlays (needs the ONNX Runtime library).
 //! * `trackletmapper train --resume` (feature `train`): the rerun continues from the last
 //!   checkpoint and exports the same ONNX model, byte for byte, as an uninterrupted run.
 //!
@@ -16,12 +18,17 @@ use std::time::Instant;
 const BIN: &str = env!("CARGO_BIN_EXE_trackletmapper");
 
 fn tiny_world(dir: &Path) -> PathBuf {
+    world_with_frames(dir, 6, 3)
+}
+
+/// `worlds/small.toml` with `train` / `eval` camera frames per run.
+fn world_with_frames(dir: &Path, train: u32, eval: u32) -> PathBuf {
     let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("../worlds/small.toml");
     let text = fs::read_to_string(&src).expect("worlds/small.toml");
     let text = text
-        .replace("camera_frames = 24", "camera_frames = 6")
-        .replace("camera_frames = 12", "camera_frames = 3");
-    let p = dir.join("tiny.toml");
+        .replace("camera_frames = 24", &format!("camera_frames = {train}"))
+        .replace("camera_frames = 12", &format!("camera_frames = {eval}"));
+    let p = dir.join(format!("small-{train}-{eval}.toml"));
     fs::write(&p, text).expect("write world");
     p
 }
@@ -215,4 +222,92 @@ fn training_killed_at_random_points_resumes_to_identical_model() {
     );
     let (_, temps) = tree(&dir.path().join("killed/model.ckpt"));
     assert!(temps.is_empty(), "checkpoint temp files left: {temps:?}");
+}
+
+/// `segment` killed while writing (after a seeded number of frames) and rerun: every file
+/// present after a kill is whole, the rerun's outputs equal an uninterrupted run's (the
+/// timing fields of `segment.json` aside), and no temp file is left.
+#[test]
+fn segment_killed_mid_run_reruns_to_identical_output() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let world = world_with_frames(dir.path(), 24, 2);
+    let rec = dir.path().join("rec");
+    assert!(synth(&world, &rec).status().expect("synth").success());
+    let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/segment/model.onnx");
+    let segment = |out: &Path| {
+        let mut c = Command::new(BIN);
+        c.arg("segment")
+            .arg(rec.join("train"))
+            .arg("--model")
+            .arg(&model)
+            .args([
+                "--class-map",
+                "0,1,2,3,255",
+                "--batch",
+                "1",
+                "--overlay-every",
+                "1",
+            ])
+            .arg("--out")
+            .arg(out);
+        c.current_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join(".."));
+        c.stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null());
+        c
+    };
+    // segment.json minus its timing.
+    let summary = |files: &mut BTreeMap<PathBuf, Vec<u8>>| {
+        let bytes = files.remove(Path::new("segment.json"))?;
+        let mut v: serde_json::Value = serde_json::from_slice(&bytes).expect("segment.json whole");
+        let obj = v.as_object_mut().expect("object");
+        obj.remove("seconds");
+        obj.remove("frames_per_second");
+        Some(v)
+    };
+
+    let reference = dir.path().join("reference");
+    assert!(segment(&reference).status().expect("segment").success());
+    let (mut want, _) = tree(&reference);
+    let want_summary = summary(&mut want).expect("summary written");
+    assert!(
+        want.len() >= 3 * 24,
+        "probabilities, labels and overlays per frame"
+    );
+
+    let mut rng = SplitMix64(0x5E6_0001);
+    let out = dir.path().join("killed");
+    let written = || fs::read_dir(out.join("probs")).map_or(0, |d| d.count());
+    let mut killed_at = Vec::new();
+    for target in [4, 11, 18] {
+        let mut child = segment(&out).spawn().expect("spawn segment");
+        while written() < target && child.try_wait().expect("wait").is_none() {
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
+        std::thread::sleep(std::time::Duration::from_micros(
+            (rng.next_f64() * 3000.0) as u64,
+        ));
+        let _ = child.kill();
+        let _ = child.wait();
+        killed_at.push(written());
+        let (mut got, _) = tree(&out);
+        if let Some(s) = summary(&mut got) {
+            assert_eq!(s, want_summary, "segment.json after a kill");
+        }
+        for (rel, bytes) in &got {
+            assert!(
+                want.get(rel) == Some(bytes),
+                "{} partial or foreign after SIGKILL",
+                rel.display()
+            );
+        }
+    }
+    eprintln!("segment killed with {killed_at:?} of 24 probability maps written");
+    assert!(segment(&out).status().expect("rerun").success());
+    let (mut got, temps) = tree(&out);
+    assert_eq!(summary(&mut got), Some(want_summary));
+    assert!(
+        got == want,
+        "the rerun's outputs differ from the uninterrupted run's"
+    );
+    assert!(temps.is_empty(), "temp files left: {temps:?}");
 }

@@ -316,6 +316,9 @@ pub fn segment_recording(
     opts: &SegmentOptions,
     progress: &indicatif::ProgressBar,
 ) -> Result<SegmentSummary, SegmentError> {
+    // A killed earlier run's temp files; every output is rewritten (inference is
+    // deterministic), so rerunning is resuming.
+    crate::fsutil::remove_stale_temps(&opts.out_dir)?;
     let cam = &rec.calibration.camera;
     let (w, h) = (cam.width as usize, cam.height as usize);
     let frames: Vec<usize> = (0..rec.camera_times.len())
