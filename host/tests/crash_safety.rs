@@ -15,6 +15,8 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Instant;
 
+use trackletmapper::segment::config::SplitMix64;
+
 const BIN: &str = env!("CARGO_BIN_EXE_trackletmapper");
 
 fn tiny_world(dir: &Path) -> PathBuf {
@@ -33,16 +35,19 @@ fn world_with_frames(dir: &Path, train: u32, eval: u32) -> PathBuf {
     p
 }
 
-fn synth(world: &Path, out: &Path) -> Command {
+/// `trackletmapper SUBCOMMAND`, run from the repository root (where `.ort/` is), quiet.
+fn stage(subcommand: &str) -> Command {
     let mut c = Command::new(BIN);
-    c.arg("synth")
-        .arg("--world")
-        .arg(world)
-        .arg("--out")
-        .arg(out);
-    c.current_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join(".."));
-    c.stdout(std::process::Stdio::null())
+    c.arg(subcommand)
+        .current_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join(".."))
+        .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::null());
+    c
+}
+
+fn synth(world: &Path, out: &Path) -> Command {
+    let mut c = stage("synth");
+    c.arg("--world").arg(world).arg("--out").arg(out);
     c
 }
 
@@ -72,17 +77,6 @@ fn tree(root: &Path) -> (BTreeMap<PathBuf, Vec<u8>>, Vec<PathBuf>) {
     (files, temps)
 }
 
-struct SplitMix64(u64);
-impl SplitMix64 {
-    fn next_f64(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
-
 #[test]
 fn synth_killed_at_random_points_resumes_to_identical_output() {
     let dir = tempfile::tempdir().expect("tempdir");
@@ -100,14 +94,14 @@ fn synth_killed_at_random_points_resumes_to_identical_output() {
         "uninterrupted run left temp files: {temps:?}"
     );
 
-    let mut rng = SplitMix64(0x0C4A_5E00);
+    let mut rng = SplitMix64::new(0x0C4A_5E00);
     for round in 0..3 {
         let out = dir.path().join(format!("killed-{round}"));
         // Kill points spread over the whole run (a previous kill point may be reused as
         // the starting state: kill twice in round 2).
         let kills = if round == 2 { 2 } else { 1 };
         for _ in 0..kills {
-            let at = full.mul_f64(0.05 + 0.9 * rng.next_f64());
+            let at = full.mul_f64(0.05 + 0.9 * f64::from(rng.next_f32()));
             let mut child = synth(&world, &out).spawn().expect("spawn synth");
             std::thread::sleep(at);
             let _ = child.kill(); // SIGKILL on Unix
@@ -161,9 +155,8 @@ fn training_killed_at_random_points_resumes_to_identical_model() {
     let rec = dir.path().join("rec");
     assert!(synth(&world, &rec).status().expect("synth").success());
     let train = |out: &Path| {
-        let mut c = Command::new(BIN);
-        c.arg("train")
-            .arg(rec.join("train"))
+        let mut c = stage("train");
+        c.arg(rec.join("train"))
             .arg("--val")
             .arg(rec.join("eval"))
             .args(["--labels", "d0", "--batch-size", "2", "--seed", "5"])
@@ -172,8 +165,6 @@ fn training_killed_at_random_points_resumes_to_identical_model() {
             .arg("--resume")
             .arg("--out")
             .arg(out);
-        c.stdout(std::process::Stdio::null())
-            .stderr(std::process::Stdio::null());
         c
     };
     let epochs_done = |state: &Path| -> Option<u64> {
@@ -188,7 +179,7 @@ fn training_killed_at_random_points_resumes_to_identical_model() {
     let per_epoch = t0.elapsed() / EPOCHS as u32;
     let want = fs::read(&reference).expect("reference model");
 
-    let mut rng = SplitMix64(0x7EA1_0001);
+    let mut rng = SplitMix64::new(0x7EA1_0001);
     let out = dir.path().join("killed/model.onnx");
     let state = dir.path().join("killed/model.ckpt/state.json");
     let mut resumed_from = Vec::new();
@@ -200,7 +191,7 @@ fn training_killed_at_random_points_resumes_to_identical_model() {
             }
             std::thread::sleep(std::time::Duration::from_millis(2));
         }
-        std::thread::sleep(per_epoch.mul_f64(rng.next_f64()));
+        std::thread::sleep(per_epoch.mul_f64(f64::from(rng.next_f32())));
         let _ = child.kill();
         let _ = child.wait();
         if let Ok(bytes) = fs::read(&out) {
@@ -235,9 +226,8 @@ fn segment_killed_mid_run_reruns_to_identical_output() {
     assert!(synth(&world, &rec).status().expect("synth").success());
     let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/segment/model.onnx");
     let segment = |out: &Path| {
-        let mut c = Command::new(BIN);
-        c.arg("segment")
-            .arg(rec.join("train"))
+        let mut c = stage("segment");
+        c.arg(rec.join("train"))
             .arg("--model")
             .arg(&model)
             .args([
@@ -250,9 +240,6 @@ fn segment_killed_mid_run_reruns_to_identical_output() {
             ])
             .arg("--out")
             .arg(out);
-        c.current_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join(".."));
-        c.stdout(std::process::Stdio::null())
-            .stderr(std::process::Stdio::null());
         c
     };
     // segment.json minus its timing.
@@ -274,7 +261,7 @@ fn segment_killed_mid_run_reruns_to_identical_output() {
         "probabilities, labels and overlays per frame"
     );
 
-    let mut rng = SplitMix64(0x5E6_0001);
+    let mut rng = SplitMix64::new(0x5E6_0001);
     let out = dir.path().join("killed");
     let written = || fs::read_dir(out.join("probs")).map_or(0, |d| d.count());
     let mut killed_at = Vec::new();
@@ -284,7 +271,7 @@ fn segment_killed_mid_run_reruns_to_identical_output() {
             std::thread::sleep(std::time::Duration::from_millis(1));
         }
         std::thread::sleep(std::time::Duration::from_micros(
-            (rng.next_f64() * 3000.0) as u64,
+            (f64::from(rng.next_f32()) * 3000.0) as u64,
         ));
         let _ = child.kill();
         let _ = child.wait();

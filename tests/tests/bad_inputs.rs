@@ -158,6 +158,20 @@ fn replace_line(text: String, n: usize, with: &str) -> String {
 }
 
 /// Line number (1-based) of the `k`-th data line (skipping blanks and `#` comments).
+/// Whether the TOML line `l` assigns `key`.
+fn assigns(l: &str, key: &str) -> bool {
+    let s = l.trim_start();
+    s.starts_with(key) && s[key.len()..].trim_start().starts_with('=')
+}
+
+/// `text` with every `key = …` line replaced by `line`.
+fn set_key(text: &str, key: &str, line: &str) -> String {
+    text.lines()
+        .map(|l| if assigns(l, key) { line } else { l })
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
 fn data_line(root: &Path, rel: &str, k: usize) -> usize {
     let text = fs::read_to_string(root.join(rel)).expect("read");
     text.lines()
@@ -416,9 +430,7 @@ fn missing_or_bad_calibration_keys() {
                                 skip_table = s.trim_matches(|c| c == '[' || c == ']') == key;
                                 return !skip_table;
                             }
-                            let is_key =
-                                s.starts_with(key) && s[key.len()..].trim_start().starts_with('=');
-                            !skip_table && !is_key
+                            !skip_table && !assigns(l, key)
                         })
                         .collect::<Vec<_>>()
                         .join("\n")
@@ -430,39 +442,13 @@ fn missing_or_bad_calibration_keys() {
     }
     case(
         "calibration with fx = -1",
-        |r| {
-            edit(r, CALIB, |t| {
-                t.lines()
-                    .map(|l| {
-                        if l.trim_start().starts_with("fx ") || l.trim_start().starts_with("fx=") {
-                            "fx = -1.0".to_string()
-                        } else {
-                            l.to_string()
-                        }
-                    })
-                    .collect::<Vec<_>>()
-                    .join("\n")
-            })
-        },
+        |r| edit(r, CALIB, |t| set_key(&t, "fx", "fx = -1.0")),
         open,
         &[CALIB, "camera.fx"],
     );
     case(
         "calibration with nan cx",
-        |r| {
-            edit(r, CALIB, |t| {
-                t.lines()
-                    .map(|l| {
-                        if l.trim_start().starts_with("cx ") || l.trim_start().starts_with("cx=") {
-                            "cx = nan".to_string()
-                        } else {
-                            l.to_string()
-                        }
-                    })
-                    .collect::<Vec<_>>()
-                    .join("\n")
-            })
-        },
+        |r| edit(r, CALIB, |t| set_key(&t, "cx", "cx = nan")),
         open,
         &[CALIB, "camera.cx"],
     );
