@@ -9,9 +9,11 @@
 //! footprints, log-odds fusion, costmap, A*) lives in [`trackletmapper_core`]; this crate
 //! re-centres georeferenced data in f64 before handing f32 to it.
 
+pub mod annotate;
 pub mod coproc;
 pub mod fsutil;
 pub mod kitti;
 pub mod recording;
 pub mod segment;
 pub mod synth;
+pub mod track;

@@ -1,0 +1,54 @@
+//! # Annotation: the paper's Step I, from what the robot recorded to the sparse labels D0
+//!
+//! `trackletmapper annotate REC` reads only sensor data (calibration, images, LiDAR scans,
+//! SLAM poses, `det.txt`) — never `gt/` — and writes, under `REC/annotation/` by default:
+//!
+//! ```text
+//! tracks.txt              ByteTrack tracks, MOTChallenge (crate::track::bytetrack)
+//! tracklets3d.txt         tracks lifted to 3D on the ground, world frame ([`tracklets`])
+//! ground.toml, ground.png the LiDAR ground height map, georeferenced ([`ground`])
+//! d0/ ego/                one label dataset per variant ([`labels`]):
+//!   labels/000000.png       8-bit train ids, 255 = unknown (Cityscapes labelTrainIds)
+//!   color/000000.png        the same in class colours
+//!   overlays/000000.png     camera image blended with the colours
+//!   stats.json              labelled share per class and source, skips, timings
+//! ```
+//!
+//! The pieces, each one module:
+//! * [`lidar`] — the LiDAR scan nearest a camera frame, moved through the world to the
+//!   camera pose and projected into the image (shared by ground, obstacles and tracklets).
+//! * [`ground`] — a ground height map from all LiDAR scans that follows curbs and slopes.
+//! * [`obstacles`] — dense obstacle masks and a dense LiDAR depth image per camera frame.
+//! * [`tracklets`] — 3D tracklets (paper Eq. 2): robust LiDAR depth per tracked box, the
+//!   box's bottom centre dropped onto the ground, outliers rejected, smoothed per track.
+//! * [`labels`] — footprints of the ego path and the tracklets painted with the core's
+//!   annotator (occlusion-tested against the LiDAR depth), obstacles on top.
+
+pub mod ground;
+pub mod labels;
+pub mod lidar;
+pub mod obstacles;
+pub mod tracklets;
+
+use std::path::PathBuf;
+
+/// What can go wrong in the annotation stage. Every variant names the file or recording.
+#[derive(Debug, thiserror::Error)]
+pub enum AnnotateError {
+    #[error(transparent)]
+    Recording(#[from] crate::recording::RecordingError),
+    #[error(transparent)]
+    Io(#[from] crate::fsutil::PathError),
+    /// Input that cannot be annotated (`path` names the file or recording).
+    #[error("{path}: {reason}")]
+    Invalid { path: PathBuf, reason: String },
+}
+
+impl AnnotateError {
+    pub fn invalid(path: impl Into<PathBuf>, reason: impl Into<String>) -> Self {
+        AnnotateError::Invalid {
+            path: path.into(),
+            reason: reason.into(),
+        }
+    }
+}

@@ -1,0 +1,1 @@
+//! ByteTrack. (Contract: see `track/mod.rs`; implementation in progress.)

@@ -1,0 +1,1 @@
+//! Tracking metrics. (Contract: see `track/mod.rs`; implementation in progress.)
