@@ -7,6 +7,8 @@
 //!   writes probabilities, labels and overlays (needs the ONNX Runtime library).
 //! * `trackletmapper train --resume` (feature `train`): the rerun continues from the last
 //!   checkpoint and exports the same ONNX model, byte for byte, as an uninterrupted run.
+//! * `trackletmapper annotate`: the same as segment, for a run killed while it writes label
+//!   images.
 //!
 //! The world is `worlds/small.toml` cut down to a few frames so the tests stay quick.
 use std::collections::BTreeMap;
@@ -159,7 +161,7 @@ fn training_killed_at_random_points_resumes_to_identical_model() {
         c.arg(rec.join("train"))
             .arg("--val")
             .arg(rec.join("eval"))
-            .args(["--labels", "d0", "--batch-size", "2", "--seed", "5"])
+            .args(["--labels", "oracle-d0", "--batch-size", "2", "--seed", "5"])
             .args(["--epochs", &EPOCHS.to_string()])
             .args(["--size", "32x24", "--width", "4", "--depth", "1"])
             .arg("--resume")
@@ -292,6 +294,94 @@ fn segment_killed_mid_run_reruns_to_identical_output() {
     assert!(segment(&out).status().expect("rerun").success());
     let (mut got, temps) = tree(&out);
     assert_eq!(summary(&mut got), Some(want_summary));
+    assert!(
+        got == want,
+        "the rerun's outputs differ from the uninterrupted run's"
+    );
+    assert!(temps.is_empty(), "temp files left: {temps:?}");
+}
+
+/// `stats.json` of an annotation variant minus what legitimately differs between runs.
+fn annotation_stats(
+    files: &mut BTreeMap<PathBuf, Vec<u8>>,
+    variant: &str,
+) -> Option<serde_json::Value> {
+    let bytes = files.remove(&Path::new(variant).join("stats.json"))?;
+    let mut v: serde_json::Value = serde_json::from_slice(&bytes).expect("stats.json whole");
+    let obj = v.as_object_mut().expect("object");
+    obj.remove("timings_s");
+    obj.remove("frames_per_second");
+    Some(v)
+}
+
+#[test]
+fn annotate_killed_mid_run_reruns_to_identical_output() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let world = world_with_frames(dir.path(), 24, 2);
+    let rec = dir.path().join("rec");
+    assert!(synth(&world, &rec).status().expect("synth").success());
+    let annotate = |out: &Path| {
+        let mut c = stage("annotate");
+        c.arg(rec.join("train"))
+            .args([
+                "--variant",
+                "d0,ego",
+                "--overlay-every",
+                "1",
+                "--threads",
+                "1",
+            ])
+            .arg("--out")
+            .arg(out);
+        c
+    };
+    let reference = dir.path().join("reference");
+    assert!(annotate(&reference).status().expect("annotate").success());
+    let (mut want, _) = tree(&reference);
+    let want_stats: Vec<_> = ["d0", "ego"]
+        .iter()
+        .map(|v| annotation_stats(&mut want, v).expect("stats written"))
+        .collect();
+    assert!(
+        want.len() >= 2 * 4 * 24,
+        "labels, sources, colours, overlays per frame and variant"
+    );
+
+    let mut rng = SplitMix64::new(0xA77_0001);
+    let out = dir.path().join("killed");
+    let written = || fs::read_dir(out.join("d0/labels")).map_or(0, |d| d.count());
+    let mut killed_at = Vec::new();
+    for target in [3, 9, 17] {
+        let mut child = annotate(&out).spawn().expect("spawn annotate");
+        while written() < target && child.try_wait().expect("wait").is_none() {
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
+        std::thread::sleep(std::time::Duration::from_micros(
+            (f64::from(rng.next_f32()) * 3000.0) as u64,
+        ));
+        let _ = child.kill();
+        let _ = child.wait();
+        killed_at.push(written());
+        let (mut got, _) = tree(&out);
+        for v in ["d0", "ego"] {
+            if let Some(s) = annotation_stats(&mut got, v) {
+                assert!(want_stats.contains(&s), "{v}/stats.json after a kill");
+            }
+        }
+        for (rel, bytes) in &got {
+            assert!(
+                want.get(rel) == Some(bytes),
+                "{} partial or foreign after SIGKILL",
+                rel.display()
+            );
+        }
+    }
+    eprintln!("annotate killed with {killed_at:?} of 24 d0 label images written");
+    assert!(annotate(&out).status().expect("rerun").success());
+    let (mut got, temps) = tree(&out);
+    for (v, s) in ["d0", "ego"].iter().zip(&want_stats) {
+        assert_eq!(annotation_stats(&mut got, v).as_ref(), Some(s));
+    }
     assert!(
         got == want,
         "the rerun's outputs differ from the uninterrupted run's"

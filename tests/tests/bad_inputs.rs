@@ -7,8 +7,9 @@
 //! multiple of 16 bytes or that hold NaN, NaN/inf poses, non-monotonic timestamps, missing
 //! calibration keys, detection lines with the wrong column count, an empty recording; a
 //! segmentation model with the wrong output or input channels, truncated, or with a corrupt
-//! sidecar), and checks the reader's error text. Every read runs under `catch_unwind`, so a panic is
-//! reported as such, with the case name.
+//! sidecar; recordings the annotation stage must refuse or skip), and checks the reader's
+//! error text. Every read runs under `catch_unwind`, so a panic is reported as such, with
+//! the case name.
 use std::f64::consts::FRAC_PI_2;
 use std::fs;
 use std::panic::{catch_unwind, AssertUnwindSafe};
@@ -591,4 +592,125 @@ fn models_with_the_wrong_shape_or_corrupt_files() {
     fs::write(dir.path().join("side.json"), b"{ \"classes\": [").expect("w");
     let e = load(&side, Some(vec![0, 1, 2, 3, 3])).expect_err("corrupt sidecar accepted");
     assert!(e.contains("side.json"), "{e}");
+}
+
+/// Annotates the broken recording into `root/annotation` (both variants); the error text.
+fn annotate_into(
+    root: &Path,
+) -> Result<Vec<trackletmapper::annotate::stage::VariantStats>, String> {
+    use trackletmapper::annotate::{labels::Variant, stage};
+    let rec = open(root)?;
+    let cfg = stage::AnnotateConfig {
+        variants: Variant::ALL.to_vec(),
+        ..stage::AnnotateConfig::default()
+    };
+    stage::annotate(&rec, &root.join("annotation"), &cfg, &stage::NoProgress)
+        .map_err(|e| e.to_string())
+}
+
+/// No temp file is left anywhere under `root` (an error leaves no partial output).
+fn assert_no_temps(root: &Path, name: &str) {
+    let mut stack = vec![root.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in fs::read_dir(&d).expect("read dir").flatten() {
+            let p = e.path();
+            assert!(
+                !e.file_name().to_string_lossy().starts_with(".tmp-"),
+                "case {name}: temp file {} left",
+                p.display()
+            );
+            if p.is_dir() {
+                stack.push(p);
+            }
+        }
+    }
+}
+
+#[test]
+fn annotation_of_broken_recordings() {
+    // The valid recording annotates.
+    let dir = tempfile::tempdir().expect("tempdir");
+    write_valid(dir.path());
+    let stats = annotate_into(dir.path()).expect("valid recording annotates");
+    assert_eq!(stats.len(), 2);
+    assert!(stats
+        .iter()
+        .all(|s| s.frames == 2 && s.frames_without_pose == 0));
+
+    let scan1 = "lidar/scans/000001.bin";
+    let broken: Vec<(&str, Box<dyn Fn(&Path)>, Vec<&str>)> = vec![
+        (
+            "missing scan",
+            Box::new(move |r: &Path| fs::remove_file(r.join(scan1)).expect("rm")),
+            vec![scan1],
+        ),
+        (
+            "truncated scan",
+            Box::new(|r: &Path| edit_bytes(r, SCAN, |b| b[..b.len() - 5].to_vec())),
+            vec![SCAN, "byte"],
+        ),
+        (
+            "det.txt line with 5 columns",
+            Box::new(|r: &Path| {
+                let n = data_line(r, DET, 1);
+                edit(r, DET, |t| replace_line(t, n, "2,-1,3,4,5"))
+            }),
+            vec![DET, "line 2"],
+        ),
+        (
+            "det.txt NaN box",
+            Box::new(|r: &Path| {
+                let n = data_line(r, DET, 0);
+                edit(r, DET, |t| replace_line(t, n, "1,-1,nan,4,5,9,0.9,1,1"))
+            }),
+            vec![DET, "line 1", "bb_left"],
+        ),
+        (
+            "det.txt negative width",
+            Box::new(|r: &Path| {
+                let n = data_line(r, DET, 1);
+                edit(r, DET, |t| replace_line(t, n, "2,-1,3,4,-5,9,0.9,1,1"))
+            }),
+            vec![DET, "line 2", "bb_width"],
+        ),
+        (
+            "det.txt missing (d0 needs it)",
+            Box::new(|r: &Path| fs::remove_file(r.join(DET)).expect("rm")),
+            vec![DET, "missing"],
+        ),
+        (
+            "recording without LiDAR",
+            Box::new(|r: &Path| fs::remove_dir_all(r.join("lidar")).expect("rm")),
+            vec![LIDAR_T],
+        ),
+    ];
+    for (name, corrupt, must_name) in broken {
+        case(name, &*corrupt, annotate_into, &must_name);
+        let dir = tempfile::tempdir().expect("tempdir");
+        write_valid(dir.path());
+        corrupt(dir.path());
+        let _ = annotate_into(dir.path());
+        assert_no_temps(dir.path(), name);
+    }
+
+    // Documented skips: an empty det.txt means no tracks; a camera frame outside the SLAM
+    // poses is written all unknown and counted.
+    let dir = tempfile::tempdir().expect("tempdir");
+    write_valid(dir.path());
+    fs::write(dir.path().join(DET), "").expect("empty det.txt");
+    let stats = annotate_into(dir.path()).expect("empty det.txt annotates");
+    assert!(stats.iter().all(|s| s.tracks.tracks == 0));
+
+    let dir = tempfile::tempdir().expect("tempdir");
+    write_valid(dir.path());
+    edit(dir.path(), CAM_T, |_| "0.0\n1.5\n".to_string());
+    let stats = annotate_into(dir.path()).expect("frame past the poses annotates");
+    assert!(stats.iter().all(|s| s.frames_without_pose == 1));
+    let last = image::open(dir.path().join("annotation/d0/labels/000001.png"))
+        .expect("label png")
+        .into_luma8();
+    assert!(
+        last.iter().all(|&id| id == 255),
+        "a frame without pose is all unknown"
+    );
 }

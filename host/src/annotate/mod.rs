@@ -28,6 +28,7 @@ pub mod ground;
 pub mod labels;
 pub mod lidar;
 pub mod obstacles;
+pub mod stage;
 pub mod tracklets;
 
 use std::path::PathBuf;

@@ -3,9 +3,11 @@
 
 use clap::{Parser, Subcommand};
 
+mod annotate;
 mod classes;
 mod coproc;
 mod demo;
+mod eval;
 mod segment;
 mod synth;
 mod train;
@@ -25,6 +27,8 @@ pub struct Cli {
 enum Command {
     /// Print the surface classes: train ids, colours, loss weights.
     Classes,
+    /// Track detections, lift them to 3D and write the sparse label datasets (D0, ego).
+    Annotate(annotate::AnnotateArgs),
     /// Stream observations to a map coprocessor (board or QEMU), request plans, check them.
     Coproc(coproc::CoprocArgs),
     /// Train the surface segmentation model (CPU, burn) and export MODEL.onnx + MODEL.json.
@@ -33,6 +37,8 @@ enum Command {
     Segment(segment::SegmentArgs),
     /// Synthesise recordings (camera, LiDAR, poses, detections, ground truth) of a world file.
     Synth(synth::SynthArgs),
+    /// Grade stage outputs against a recording's ground truth (labels: precision, recall).
+    Eval(eval::EvalArgs),
     /// Run the pipeline on the built-in synthetic city and write a Markdown report.
     Demo(demo::DemoArgs),
 }
@@ -41,10 +47,12 @@ impl Cli {
     pub fn run(self) -> anyhow::Result<()> {
         match self.command {
             Command::Classes => classes::run(),
+            Command::Annotate(args) => annotate::run(args),
             Command::Coproc(args) => coproc::run(args),
             Command::Train(args) => train::run(args),
             Command::Segment(args) => segment::run(args),
             Command::Synth(args) => synth::run(args),
+            Command::Eval(args) => eval::run(args),
             Command::Demo(args) => demo::run(args),
         }
     }

@@ -1,4 +1,4 @@
-//! `trackletmapper train RECORDING… --labels d0|d1|ego --out MODEL.onnx`: train the surface
+//! `trackletmapper train RECORDING… --labels annotation/d0 --out MODEL.onnx`: train the surface
 //! model on the CPU (burn), export it to ONNX with a JSON sidecar.
 
 use std::path::PathBuf;
@@ -14,13 +14,12 @@ pub struct TrainArgs {
     /// 10 % of the frames of each training recording).
     #[arg(long, num_args = 1..)]
     pub val: Vec<PathBuf>,
-    /// Label source: d0 (sparse trajectory labels), d1 (map reprojection), ego (ego
-    /// trajectory only), gt (dense ground truth, synthetic recordings).
-    #[arg(long, default_value = "d0")]
+    /// Labels: a label dataset directory, relative to each recording (annotation/d0 and
+    /// annotation/ego from `trackletmapper annotate`, D1 from reprojection, or a user's
+    /// labelTrainIds PNGs named {frame:06}.png); or gt (dense ground truth) or the
+    /// ablations oracle-d0 / oracle-ego (D0-shaped labels with ground-truth classes).
+    #[arg(long, default_value = "annotation/d0")]
     pub labels: String,
-    /// Directory of {frame:06}.png train-id labels, relative to each recording (needed for d1).
-    #[arg(long)]
-    pub label_dir: Option<PathBuf>,
     /// Output model; MODEL.json (sidecar) is written beside it.
     #[arg(long)]
     pub out: PathBuf,
@@ -156,8 +155,7 @@ mod imp {
             ..TrainConfig::default()
         };
         let opts = LoadOptions {
-            source,
-            label_dir: args.label_dir.clone(),
+            source: source.clone(),
             size,
             stride: args.stride,
         };
@@ -182,7 +180,6 @@ mod imp {
         }
         let val_opts = LoadOptions {
             source: LabelSource::Gt,
-            label_dir: None,
             ..opts.clone()
         };
         for path in &args.val {
@@ -239,7 +236,6 @@ mod imp {
             "recordings": args.recordings,
             "validation_recordings": args.val,
             "labels": source.to_string(),
-            "label_dir": args.label_dir,
             "label_stats": stats,
             "frames": train_set.len(),
             "validation_frames": val_set.len(),

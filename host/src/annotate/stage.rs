@@ -1,0 +1,413 @@
+//! The `annotate` stage: runs tracking, ground, tracklets and labels over one recording
+//! and writes the label datasets (layout in the module doc of [`crate::annotate`]).
+//!
+//! Order: ByteTrack on `det.txt` → ground map from every scan → 3D tracklets → per frame
+//! (in parallel) the LiDAR geometry and the labels of every variant. Every file is written
+//! atomically, and each step's output is a pure function of the recording and the
+//! configuration, so a rerun after an interruption (or a crash) rewrites the same bytes:
+//! rerunning is resuming. `stats.json`, written last, marks a variant as complete.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use trackletmapper_core::classes::{SurfaceClass, NUM_CLASSES};
+
+use super::ground::{GroundConfig, GroundMap};
+use super::labels::{FrameInputs, FrameLabels, LabelConfig, Painter, SourcePixels, Variant};
+use super::lidar::{frame_lidar, world_from_camera};
+use super::obstacles::{frame_geometry, ObstacleConfig};
+use super::tracklets::{lift_tracks, write_tracklets, LiftStats, TrackletConfig};
+use super::AnnotateError;
+use crate::recording::{layout, write_png_gray8, Detection, Recording};
+use crate::track::bytetrack::{track, ByteTrackConfig};
+
+/// Output file names, relative to the annotation directory.
+pub mod files {
+    pub const TRACKS: &str = "tracks.txt";
+    pub const TRACKLETS: &str = "tracklets3d.txt";
+    pub const STATS: &str = "stats.json";
+
+    /// `VARIANT/labels/{i:06}.png` etc.
+    pub fn frame(variant: &str, kind: &str, i: usize) -> String {
+        format!("{variant}/{kind}/{i:06}.png")
+    }
+}
+
+/// Default annotation directory of a recording.
+pub const DEFAULT_DIR: &str = "annotation";
+
+/// Everything the stage can be told.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct AnnotateConfig {
+    pub variants: Vec<Variant>,
+    pub bytetrack: ByteTrackConfig,
+    pub ground: GroundConfig,
+    pub obstacles: ObstacleConfig,
+    pub tracklets: TrackletConfig,
+    pub labels: LabelConfig,
+    /// Write a colour overlay for every n-th frame (0 = none).
+    pub overlay_every: usize,
+}
+
+impl Default for AnnotateConfig {
+    fn default() -> Self {
+        AnnotateConfig {
+            variants: vec![Variant::D0],
+            bytetrack: ByteTrackConfig::default(),
+            ground: GroundConfig::default(),
+            obstacles: ObstacleConfig::default(),
+            tracklets: TrackletConfig::default(),
+            labels: LabelConfig::default(),
+            overlay_every: 10,
+        }
+    }
+}
+
+/// Labelled share of pixels per class (train-id order) and per source.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Shares {
+    pub labelled: f64,
+    pub obstacle: f64,
+    pub road: f64,
+    pub pedestrian: f64,
+    pub crossing: f64,
+    pub source_ego: f64,
+    pub source_pedestrian: f64,
+    pub source_vehicle: f64,
+    pub source_lidar_obstacle: f64,
+    pub source_box_obstacle: f64,
+}
+
+/// `stats.json` of one variant.
+#[derive(Clone, Debug, Serialize)]
+pub struct VariantStats {
+    pub variant: Variant,
+    pub recording: PathBuf,
+    pub frames: usize,
+    /// Frames with no SLAM pose at their time: written all unknown.
+    pub frames_without_pose: usize,
+    /// Frames with no LiDAR scan within 0.2 s: no obstacles, footprints not occlusion-tested.
+    pub frames_without_lidar: usize,
+    pub pixels: u64,
+    pub labelled_pixels: u64,
+    pub class_pixels: [u64; NUM_CLASSES],
+    pub source_pixels: SourcePixels,
+    /// Footprint pixels hidden by a nearer LiDAR surface.
+    pub occluded_footprint_pixels: u64,
+    pub shares: Shares,
+    pub tracks: TrackSummary,
+    pub tracklets: LiftStats,
+    pub timings_s: Timings,
+    pub frames_per_second: f64,
+    pub config: AnnotateConfig,
+}
+
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct TrackSummary {
+    pub detections: usize,
+    pub tracked_boxes: usize,
+    pub tracks: usize,
+}
+
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct Timings {
+    pub tracking: f64,
+    pub ground: f64,
+    pub tracklets: f64,
+    pub labels: f64,
+    pub total: f64,
+}
+
+/// How the stage reports progress (the CLI shows a bar; tests pass [`NoProgress`]).
+pub trait Progress: Sync {
+    /// A new step with `len` units of work.
+    fn step(&self, name: &str, len: u64);
+    fn inc(&self);
+}
+
+pub struct NoProgress;
+impl Progress for NoProgress {
+    fn step(&self, _: &str, _: u64) {}
+    fn inc(&self) {}
+}
+
+impl Progress for indicatif::ProgressBar {
+    fn step(&self, name: &str, len: u64) {
+        self.set_message(name.to_string());
+        self.set_length(len);
+        self.set_position(0);
+    }
+    fn inc(&self) {
+        indicatif::ProgressBar::inc(self, 1);
+    }
+}
+
+/// Per-frame tallies, summed over frames.
+#[derive(Default)]
+struct Tally {
+    pixels: u64,
+    labelled: u64,
+    classes: [u64; NUM_CLASSES],
+    sources: SourcePixels,
+    occluded: u64,
+    without_pose: usize,
+    without_lidar: usize,
+}
+
+impl Tally {
+    fn add_frame(&mut self, l: &FrameLabels) {
+        self.pixels += l.train_ids.len() as u64;
+        for &id in &l.train_ids {
+            if let Some(c) = self.classes.get_mut(id as usize) {
+                *c += 1;
+                self.labelled += 1;
+            }
+        }
+        self.sources.add(&l.sources);
+        self.occluded += l.occluded;
+    }
+}
+
+/// Annotates `rec` into `out` (see the module doc of [`crate::annotate`]); returns the
+/// stats of each variant, also written as `out/VARIANT/stats.json`.
+pub fn annotate(
+    rec: &Recording,
+    out: &Path,
+    cfg: &AnnotateConfig,
+    progress: &dyn Progress,
+) -> Result<Vec<VariantStats>, AnnotateError> {
+    let started = Instant::now();
+    crate::fsutil::remove_stale_temps(out)?;
+    let mut timings = Timings::default();
+
+    // 1. Tracking.
+    progress.step("tracking", 1);
+    let t = Instant::now();
+    let det_path = rec.path(layout::DETECTIONS);
+    let detections: Vec<Detection> = if det_path.is_file() {
+        rec.detections()?
+    } else if cfg.variants.contains(&Variant::D0) {
+        return Err(AnnotateError::invalid(
+            det_path,
+            "missing: the d0 labels need detections (MOTChallenge det.txt); run `trackletmapper detect` or use --variant ego",
+        ));
+    } else {
+        Vec::new()
+    };
+    let tracks = track(&detections, &cfg.bytetrack)
+        .map_err(|e| AnnotateError::invalid(&det_path, e.to_string()))?;
+    crate::recording::write_mot(&out.join(files::TRACKS), &tracks)?;
+    let track_summary = TrackSummary {
+        detections: detections.len(),
+        tracked_boxes: tracks.len(),
+        tracks: {
+            let mut ids: Vec<i64> = tracks.iter().map(|d| d.id).collect();
+            ids.sort_unstable();
+            ids.dedup();
+            ids.len()
+        },
+    };
+    progress.inc();
+    timings.tracking = t.elapsed().as_secs_f64();
+
+    // 2. Ground.
+    progress.step("ground", rec.lidar_times.len() as u64);
+    let t = Instant::now();
+    let ground = GroundMap::estimate(rec, &cfg.ground, &|| progress.inc())?;
+    ground.write(out)?;
+    timings.ground = t.elapsed().as_secs_f64();
+
+    // 3. 3D tracklets.
+    progress.step("tracklets", rec.camera_times.len() as u64);
+    let t = Instant::now();
+    let ground_at = |x: f64, y: f64| ground.height_at(x, y);
+    let (tracklets, lift_stats) =
+        lift_tracks(rec, &tracks, &ground_at, &cfg.tracklets, &|| progress.inc())?;
+    write_tracklets(&out.join(files::TRACKLETS), &tracklets)?;
+    timings.tracklets = t.elapsed().as_secs_f64();
+
+    // 4. Labels, per frame in parallel.
+    progress.step("labels", rec.camera_times.len() as u64);
+    let t = Instant::now();
+    let painter = Painter::new(rec, &tracklets, &cfg.labels)?;
+    let mut boxes_by_frame: Vec<Vec<[f64; 4]>> = vec![Vec::new(); rec.camera_times.len()];
+    for d in &tracks {
+        if let Some(b) = (d.frame as usize)
+            .checked_sub(1)
+            .and_then(|i| boxes_by_frame.get_mut(i))
+        {
+            b.push([d.left, d.top, d.left + d.width, d.top + d.height]);
+        }
+    }
+    let frames: Vec<Result<Vec<Tally>, AnnotateError>> = (0..rec.camera_times.len())
+        .into_par_iter()
+        .map(|i| {
+            let r = label_frame(rec, out, cfg, &ground, &painter, &boxes_by_frame[i], i);
+            progress.inc();
+            r
+        })
+        .collect();
+    let mut tallies: Vec<Tally> = cfg.variants.iter().map(|_| Tally::default()).collect();
+    for frame in frames {
+        for (total, f) in tallies.iter_mut().zip(frame?) {
+            total.pixels += f.pixels;
+            total.labelled += f.labelled;
+            for (a, b) in total.classes.iter_mut().zip(f.classes) {
+                *a += b;
+            }
+            total.sources.add(&f.sources);
+            total.occluded += f.occluded;
+            total.without_pose += f.without_pose;
+            total.without_lidar += f.without_lidar;
+        }
+    }
+    timings.labels = t.elapsed().as_secs_f64();
+    timings.total = started.elapsed().as_secs_f64();
+
+    let frames = rec.camera_times.len();
+    let mut all = Vec::new();
+    for (&variant, tally) in cfg.variants.iter().zip(tallies) {
+        let share = |n: u64| n as f64 / tally.pixels.max(1) as f64;
+        let class = |c: SurfaceClass| share(tally.classes[c.train_id() as usize]);
+        let stats = VariantStats {
+            variant,
+            recording: rec.root.clone(),
+            frames,
+            frames_without_pose: tally.without_pose,
+            frames_without_lidar: tally.without_lidar,
+            pixels: tally.pixels,
+            labelled_pixels: tally.labelled,
+            class_pixels: tally.classes,
+            source_pixels: tally.sources,
+            occluded_footprint_pixels: tally.occluded,
+            shares: Shares {
+                labelled: share(tally.labelled),
+                obstacle: class(SurfaceClass::Obstacle),
+                road: class(SurfaceClass::Road),
+                pedestrian: class(SurfaceClass::Pedestrian),
+                crossing: class(SurfaceClass::Crossing),
+                source_ego: share(tally.sources.ego),
+                source_pedestrian: share(tally.sources.pedestrian),
+                source_vehicle: share(tally.sources.vehicle),
+                source_lidar_obstacle: share(tally.sources.lidar_obstacle),
+                source_box_obstacle: share(tally.sources.box_obstacle),
+            },
+            tracks: track_summary.clone(),
+            tracklets: lift_stats.clone(),
+            timings_s: timings.clone(),
+            frames_per_second: frames as f64 / timings.total.max(1e-9),
+            config: cfg.clone(),
+        };
+        let json = serde_json::to_string_pretty(&stats)
+            .map_err(|e| AnnotateError::invalid(out, format!("stats.json: {e}")))?;
+        crate::fsutil::write_bytes_atomic(
+            &out.join(variant.name()).join(files::STATS),
+            json.as_bytes(),
+        )?;
+        all.push(stats);
+    }
+    Ok(all)
+}
+
+/// Labels camera frame `i` for every variant and writes its PNGs; one tally per variant.
+fn label_frame(
+    rec: &Recording,
+    out: &Path,
+    cfg: &AnnotateConfig,
+    ground: &GroundMap,
+    painter: &Painter,
+    boxes: &[[f64; 4]],
+    i: usize,
+) -> Result<Vec<Tally>, AnnotateError> {
+    let cam = &rec.calibration.camera;
+    let (w, h) = (cam.width as usize, cam.height as usize);
+    let t = rec.camera_times[i];
+    let mut tallies: Vec<Tally> = cfg.variants.iter().map(|_| Tally::default()).collect();
+    let labels: Vec<FrameLabels> = match world_from_camera(rec, t) {
+        None => {
+            for tally in &mut tallies {
+                tally.without_pose += 1;
+            }
+            let unknown = FrameLabels {
+                train_ids: vec![trackletmapper_core::classes::UNKNOWN_ID; w * h],
+                flags: vec![0; w * h],
+                sources: SourcePixels::default(),
+                occluded: 0,
+            };
+            vec![unknown; cfg.variants.len()]
+        }
+        Some(world_from_camera) => {
+            let geometry = match frame_lidar(rec, i)? {
+                Some(lidar) => Some(frame_geometry(rec, &lidar, ground, &cfg.obstacles)?),
+                None => {
+                    for tally in &mut tallies {
+                        tally.without_lidar += 1;
+                    }
+                    None
+                }
+            };
+            let no_depth = vec![f32::NAN; w * h];
+            let no_obstacle = vec![false; w * h];
+            let input = FrameInputs {
+                t,
+                world_from_camera,
+                depth: geometry.as_ref().map_or(&no_depth, |g| &g.depth),
+                obstacle: geometry.as_ref().map_or(&no_obstacle, |g| &g.obstacle),
+                boxes,
+            };
+            cfg.variants
+                .iter()
+                .map(|&v| painter.paint(&input, v))
+                .collect::<Result<_, _>>()?
+        }
+    };
+    let needs_image = cfg.overlay_every > 0 && i % cfg.overlay_every == 0;
+    let rgb = if needs_image {
+        Some(rec.image(i)?)
+    } else {
+        None
+    };
+    for ((&variant, l), tally) in cfg.variants.iter().zip(&labels).zip(&mut tallies) {
+        let v = variant.name();
+        write_png_gray8(
+            &out.join(files::frame(v, "labels", i)),
+            &gray(w, h, l.train_ids.clone())?,
+        )?;
+        write_png_gray8(
+            &out.join(files::frame(v, "sources", i)),
+            &gray(w, h, l.flags.clone())?,
+        )?;
+        let colour: Vec<u8> = l
+            .train_ids
+            .iter()
+            .flat_map(|&id| trackletmapper_core::classes::train_id_colour(id))
+            .collect();
+        crate::recording::write_png(
+            &out.join(files::frame(v, "color", i)),
+            &rgb_image(w, h, colour)?,
+        )?;
+        if let Some(img) = &rgb {
+            let blended = crate::segment::infer::overlay(img.as_raw(), &l.train_ids);
+            crate::recording::write_png(
+                &out.join(files::frame(v, "overlays", i)),
+                &rgb_image(w, h, blended)?,
+            )?;
+        }
+        tally.add_frame(l);
+    }
+    Ok(tallies)
+}
+
+fn gray(w: usize, h: usize, data: Vec<u8>) -> Result<image::GrayImage, AnnotateError> {
+    image::GrayImage::from_raw(w as u32, h as u32, data)
+        .ok_or_else(|| AnnotateError::invalid("annotate", "label image of the wrong size"))
+}
+
+fn rgb_image(w: usize, h: usize, data: Vec<u8>) -> Result<image::RgbImage, AnnotateError> {
+    image::RgbImage::from_raw(w as u32, h as u32, data)
+        .ok_or_else(|| AnnotateError::invalid("annotate", "colour image of the wrong size"))
+}

@@ -1,0 +1,151 @@
+//! The annotation stage end to end on the small synthetic world:
+//!
+//! * **sensor-only rule** — annotating a copy of the recording with `gt/` (and the
+//!   pictures made from it) deleted gives byte-identical outputs;
+//! * determinism — two runs write the same bytes;
+//! * the layout of `docs/FORMAT.md` — every frame has labels, sources and colour PNGs of
+//!   the camera's size, with train ids in {0, 1, 2, 3, 255}, and `stats.json` adds up.
+use std::collections::BTreeMap;
+use std::fs;
+use std::path::{Path, PathBuf};
+
+use trackletmapper::annotate::labels::Variant;
+use trackletmapper::annotate::stage::{annotate, AnnotateConfig, NoProgress};
+use trackletmapper::recording::Recording;
+
+/// Every file under `root`, relative path → bytes.
+fn tree(root: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
+    let mut files = BTreeMap::new();
+    let mut stack = vec![root.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in fs::read_dir(&d).expect("read dir").flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                let rel = p.strip_prefix(root).expect("under root").to_path_buf();
+                files.insert(rel, fs::read(&p).expect("read"));
+            }
+        }
+    }
+    files
+}
+
+/// `stats.json` minus the timings and the recording's path.
+fn stats_without_run_details(bytes: &[u8]) -> serde_json::Value {
+    let mut v: serde_json::Value = serde_json::from_slice(bytes).expect("stats.json");
+    let o = v.as_object_mut().expect("object");
+    for k in ["timings_s", "frames_per_second", "recording"] {
+        o.remove(k);
+    }
+    v
+}
+
+fn copy_dir(from: &Path, to: &Path, skip: &[&str]) {
+    fs::create_dir_all(to).expect("mkdir");
+    for e in fs::read_dir(from).expect("read dir").flatten() {
+        let name = e.file_name();
+        if skip.iter().any(|s| name == *s) {
+            continue;
+        }
+        let (src, dst) = (e.path(), to.join(&name));
+        if src.is_dir() {
+            copy_dir(&src, &dst, &[]);
+        } else {
+            fs::copy(&src, &dst).expect("copy");
+        }
+    }
+}
+
+#[test]
+fn annotation_reads_no_ground_truth_and_is_deterministic() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let world = trackletmapper::synth::world::World::parse(
+        Path::new("worlds/small.toml"),
+        trackletmapper::synth::world::SMALL_WORLD,
+    )
+    .expect("small world");
+    trackletmapper::synth::synthesize(&world, &dir.path().join("data"), &|| {}).expect("synth");
+    let with_gt = dir.path().join("data/train");
+    let without_gt = dir.path().join("no-gt");
+    copy_dir(&with_gt, &without_gt, &["gt", "pictures"]);
+    assert!(!without_gt.join("gt").exists());
+
+    let cfg = AnnotateConfig {
+        variants: Variant::ALL.to_vec(),
+        overlay_every: 5,
+        ..AnnotateConfig::default()
+    };
+    let run = |rec: &Path, out: &Path| {
+        let rec = Recording::open(rec).expect("recording");
+        annotate(&rec, out, &cfg, &NoProgress).expect("annotate")
+    };
+    let stats = run(&with_gt, &dir.path().join("a"));
+    run(&without_gt, &dir.path().join("b"));
+    run(&with_gt, &dir.path().join("c"));
+    let (mut a, mut b, mut c) = (
+        tree(&dir.path().join("a")),
+        tree(&dir.path().join("b")),
+        tree(&dir.path().join("c")),
+    );
+    for v in ["d0", "ego"] {
+        let k = Path::new(v).join("stats.json");
+        let sa = stats_without_run_details(&a.remove(&k).expect("stats"));
+        assert_eq!(sa, stats_without_run_details(&b.remove(&k).expect("stats")));
+        assert_eq!(sa, stats_without_run_details(&c.remove(&k).expect("stats")));
+    }
+    assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());
+    for (rel, bytes) in &a {
+        assert!(
+            b.get(rel) == Some(bytes),
+            "{} differs without gt/",
+            rel.display()
+        );
+        assert!(
+            c.get(rel) == Some(bytes),
+            "{} differs between two runs",
+            rel.display()
+        );
+    }
+
+    // Layout and stats.
+    let rec = Recording::open(&with_gt).expect("recording");
+    let cam = &rec.calibration.camera;
+    let frames = rec.camera_times.len();
+    for s in &stats {
+        assert_eq!(s.frames, frames);
+        let v = s.variant.name();
+        let mut labelled = 0u64;
+        for i in 0..frames {
+            for kind in ["labels", "sources", "color"] {
+                let p = Path::new(v).join(kind).join(format!("{i:06}.png"));
+                assert!(a.contains_key(&p), "{} missing", p.display());
+            }
+            let img = image::open(
+                dir.path()
+                    .join("a")
+                    .join(v)
+                    .join("labels")
+                    .join(format!("{i:06}.png")),
+            )
+            .expect("label png")
+            .into_luma8();
+            assert_eq!((img.width(), img.height()), (cam.width, cam.height));
+            assert!(img.iter().all(|&id| id <= 3 || id == 255));
+            labelled += img.iter().filter(|&&id| id != 255).count() as u64;
+        }
+        assert_eq!(
+            labelled, s.labelled_pixels,
+            "{v}: stats.json counts the PNGs"
+        );
+        assert_eq!(s.class_pixels.iter().sum::<u64>(), s.labelled_pixels);
+        assert!(s.shares.labelled > 0.02, "{v}: something is labelled");
+    }
+    let (d0, ego) = (&stats[1], &stats[0]);
+    assert_eq!((ego.variant, d0.variant), (Variant::Ego, Variant::D0));
+    assert!(
+        d0.labelled_pixels >= ego.labelled_pixels,
+        "d0 adds tracklets to ego"
+    );
+    assert_eq!(ego.source_pixels.pedestrian + ego.source_pixels.vehicle, 0);
+}
