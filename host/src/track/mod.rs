@@ -16,4 +16,5 @@
 
 pub mod assign;
 pub mod bytetrack;
+pub mod kalman;
 pub mod metrics;
