@@ -72,6 +72,19 @@ pub struct ByteTrackConfig {
     pub fuse_score: bool,
     /// Output rows with `width · height ≤ min_box_area` (px²) are dropped.
     pub min_box_area: f64,
+    /// Which box an output row carries (the reference: the filtered one).
+    pub box_output: BoxOutput,
+}
+
+/// The box written for a track in a frame where it was updated.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BoxOutput {
+    /// The Kalman state after the update (ByteTrack's `STrack.tlwh`).
+    Filtered,
+    /// The detection the track was matched to (Roboflow `trackers` and SORT report
+    /// this). The filter's aspect ratio is deliberately stiff (process noise 1e-2), so at
+    /// a low frame rate the filtered box lags shape changes the detector sees.
+    Detection,
 }
 
 impl Default for ByteTrackConfig {
@@ -87,6 +100,7 @@ impl Default for ByteTrackConfig {
             frame_rate: 30.0,
             fuse_score: true,
             min_box_area: 10.0,
+            box_output: BoxOutput::Filtered,
         }
     }
 }
@@ -326,6 +340,10 @@ struct Track {
     /// Last frame in which the track was updated (the reference's `frame_id`/`end_frame`).
     frame_id: u32,
     start_frame: u32,
+    /// The detection of the last update.
+    last_det: [f64; 4],
+    /// In the reference's `removed_stracks`: see [`ClassTracker::step`]'s removal.
+    ever_removed: bool,
 }
 
 impl Track {
@@ -343,6 +361,7 @@ impl Track {
         self.activated = true;
         self.frame_id = frame;
         self.score = det.score;
+        self.last_det = det.tlwh;
     }
 }
 
@@ -494,17 +513,25 @@ impl<'a> ClassTracker<'a> {
                     score: det.score,
                     frame_id: frame,
                     start_frame: frame,
+                    last_det: det.tlwh,
+                    ever_removed: false,
                 },
             );
             activated.push(id);
         }
 
-        // Lost tracks past the buffer.
+        // Lost tracks past the buffer. As in the reference, the removal takes effect a
+        // frame late: the lists below drop only tracks removed in *earlier* frames
+        // (`sub_stracks(lost, removed_stracks)` runs before this frame's removals are
+        // appended), so a track removed now is still matchable next frame. The same
+        // step also drops a once-removed, re-found track as soon as it is lost again.
         let buffer = cfg.buffer_size();
+        let mut removed_now: Vec<u64> = Vec::new();
         for &id in &self.lost {
             if let Some(t) = self.tracks.get_mut(&id) {
                 if frame.saturating_sub(t.frame_id) > buffer {
                     t.state = TrackState::Removed;
+                    removed_now.push(id);
                 }
             }
         }
@@ -527,8 +554,13 @@ impl<'a> ClassTracker<'a> {
             .copied()
             .filter(|id| !tracked.contains(id))
             .chain(newly_lost)
-            .filter(|&id| self.state(id) != Some(TrackState::Removed))
+            .filter(|id| self.tracks.get(id).is_some_and(|t| !t.ever_removed))
             .collect();
+        for id in removed_now {
+            if let Some(t) = self.tracks.get_mut(&id) {
+                t.ever_removed = true;
+            }
+        }
         self.remove_duplicates(&mut tracked, &mut lost);
         self.tracked = tracked;
         self.lost = lost;
@@ -545,7 +577,10 @@ impl<'a> ClassTracker<'a> {
                 (
                     id,
                     Scored {
-                        tlwh: t.tlwh(),
+                        tlwh: match self.cfg.box_output {
+                            BoxOutput::Filtered => t.tlwh(),
+                            BoxOutput::Detection => t.last_det,
+                        },
                         score: t.score,
                     },
                 )
