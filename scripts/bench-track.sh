@@ -1,0 +1,22 @@
+#!/usr/bin/env bash
+# Tracker speed: our ByteTrack (release build of host/examples/track_mot.rs) against the
+# Python reference (Roboflow `trackers` ByteTrackTracker) on the same det.txt.
+# Both time the tracking only (no file I/O, no interpreter start-up), best of N runs.
+#   scripts/bench-track.sh [REC] [OURS_REPEATS] [REF_REPEATS]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+REC=${1:-/work/data/default/train}
+NO=${2:-50}
+NR=${3:-5}
+PY=${PYTHON:-/work/main/.venv/bin/python}
+export CARGO_TARGET_DIR=${CARGO_TARGET_DIR:-/work/main/target}
+cargo build --quiet --release -p trackletmapper --example track_mot
+TMP=$(mktemp -d)
+trap 'rm -rf "$TMP"' EXIT
+ours=$("$CARGO_TARGET_DIR/release/examples/track_mot" "$REC" "$TMP/ours.txt" "$NO")
+ref=$("$PY" scripts/reference/bytetrack_reference.py "$REC" --out "$TMP/ref.txt" --repeats "$NR")
+echo "$ours"
+echo "$ref"
+fo=$(sed -E 's/.* ([0-9.]+) frames\/s/\1/' <<<"$ours")
+fr=$(sed -E 's/.* ([0-9.]+) frames\/s/\1/' <<<"$ref")
+awk -v a="$fo" -v b="$fr" 'BEGIN { printf "ratio ours/reference: %.1fx\n", a / b }'
