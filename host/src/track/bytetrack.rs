@@ -219,7 +219,7 @@ pub fn track(
             frame += 1;
         }
     }
-    rows.sort_by(|a, b| (a.0, a.1, a.2).cmp(&(b.0, b.1, b.2)));
+    rows.sort_by_key(|r| (r.0, r.1, r.2));
     let mut public_id: HashMap<(i32, u64), i64> = HashMap::new();
     let mut out = Vec::with_capacity(rows.len());
     for (frame, class, internal, b) in rows {
