@@ -198,7 +198,12 @@ pub fn annotate(
     } else {
         Vec::new()
     };
-    let tracks = track(&detections, &cfg.bytetrack)
+    // ByteTrack's lost-track buffer is in frames at 30 fps: scale it to this camera.
+    let bytetrack = ByteTrackConfig {
+        frame_rate: camera_rate(&rec.camera_times).unwrap_or(cfg.bytetrack.frame_rate),
+        ..cfg.bytetrack.clone()
+    };
+    let tracks = track(&detections, &bytetrack)
         .map_err(|e| AnnotateError::invalid(&det_path, e.to_string()))?;
     crate::recording::write_mot(&out.join(files::TRACKS), &tracks)?;
     let track_summary = TrackSummary {
@@ -400,6 +405,14 @@ fn label_frame(
         tally.add_frame(l);
     }
     Ok(tallies)
+}
+
+/// Frames per second from the median interval of the camera timestamps.
+fn camera_rate(times: &[f64]) -> Option<f64> {
+    let mut dt: Vec<f64> = times.windows(2).map(|w| w[1] - w[0]).collect();
+    dt.sort_by(f64::total_cmp);
+    let median = *dt.get(dt.len() / 2)?;
+    (median > 0.0).then(|| 1.0 / median)
 }
 
 fn gray(w: usize, h: usize, data: Vec<u8>) -> Result<image::GrayImage, AnnotateError> {

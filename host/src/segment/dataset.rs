@@ -362,4 +362,27 @@ mod tests {
         assert!(a.1.iter().all(|&l| l <= 1));
         assert_eq!(a.0.len(), s.rgb.len());
     }
+
+    #[test]
+    fn label_sources_parse_and_resolve_frames() {
+        assert_eq!("gt".parse::<LabelSource>(), Ok(LabelSource::Gt));
+        assert_eq!("oracle-d0".parse::<LabelSource>(), Ok(LabelSource::OracleD0));
+        assert_eq!(
+            "annotation/d0".parse::<LabelSource>(),
+            Ok(LabelSource::Dir(PathBuf::from("annotation/d0")))
+        );
+        assert!("".parse::<LabelSource>().is_err());
+        let dir = tempfile::tempdir().expect("tmp");
+        // A flat directory of PNGs (a user's labelTrainIds) ...
+        assert_eq!(
+            LabelSource::frame_path(dir.path(), 7),
+            dir.path().join("000007.png")
+        );
+        // ... or our layout with labels/.
+        std::fs::create_dir(dir.path().join("labels")).expect("mkdir");
+        assert_eq!(
+            LabelSource::frame_path(dir.path(), 7),
+            dir.path().join("labels/000007.png")
+        );
+    }
 }
