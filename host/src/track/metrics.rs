@@ -1,1 +1,0 @@
-//! Tracking metrics. (Contract: see `track/mod.rs`; implementation in progress.)
