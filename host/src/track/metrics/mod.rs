@@ -28,10 +28,10 @@
 //! below differ only in how they treat degenerate (zero-area) boxes, as the references do.
 //!
 //! Every matching goes through [`crate::track::assign::linear_sum_assignment`] (scipy's
-//! algorithm and tie-breaking), so ties resolve as in TrackEval and in motmetrics run with
-//! its scipy solver. (motmetrics picks the first solver installed; with the `lap` package
-//! present it would use `lap.lapjv`, whose ties may resolve differently — the reference
-//! script pins `scipy`.) Where motmetrics forbids a pair (NaN) its scipy wrapper replaces
+//! algorithm and tie-breaking), so ties resolve as in TrackEval and in motmetrics with its
+//! scipy solver (the one it picks in our venv; it would prefer `lapsolver` or `lap` if
+//! installed, whose ties may resolve differently — the reference script pins `scipy`).
+//! Where motmetrics forbids a pair (NaN) its scipy wrapper replaces
 //! the entry by a large finite constant and drops such pairs afterwards
 //! ([`assign_with_gaps`] does the same, as the constant changes which ties win).
 //!
@@ -140,7 +140,7 @@ pub struct Frame<'a> {
 }
 
 /// Groups rows by `frame`, frames ascending, input order kept within a frame.
-fn frames<'a>(gt: &'a [Detection], pred: &'a [Detection]) -> Vec<Frame<'a>> {
+pub fn frames<'a>(gt: &'a [Detection], pred: &'a [Detection]) -> Vec<Frame<'a>> {
     let mut by_frame: BTreeMap<u32, Frame<'a>> = BTreeMap::new();
     let empty = || Frame {
         gt: Vec::new(),
