@@ -71,23 +71,55 @@ fn check_case(case: &Value) -> TrackingMetrics {
 
     let counts: [(&str, u64, f64); 18] = [
         ("num_switches", m.id_switches, num(mm, "num_switches")),
-        ("num_fragmentations", m.fragmentations, num(mm, "num_fragmentations")),
+        (
+            "num_fragmentations",
+            m.fragmentations,
+            num(mm, "num_fragmentations"),
+        ),
         ("num_matches", m.matches, num(mm, "num_matches")),
-        ("num_false_positives", m.false_positives, num(mm, "num_false_positives")),
+        (
+            "num_false_positives",
+            m.false_positives,
+            num(mm, "num_false_positives"),
+        ),
         ("num_misses", m.misses, num(mm, "num_misses")),
         ("num_objects", m.num_gt_dets, num(mm, "num_objects")),
-        ("num_predictions", m.num_pred_dets, num(mm, "num_predictions")),
-        ("num_unique_objects", m.num_gt_ids, num(mm, "num_unique_objects")),
-        ("mostly_tracked", m.mostly_tracked, num(mm, "mostly_tracked")),
-        ("partially_tracked", m.partially_tracked, num(mm, "partially_tracked")),
+        (
+            "num_predictions",
+            m.num_pred_dets,
+            num(mm, "num_predictions"),
+        ),
+        (
+            "num_unique_objects",
+            m.num_gt_ids,
+            num(mm, "num_unique_objects"),
+        ),
+        (
+            "mostly_tracked",
+            m.mostly_tracked,
+            num(mm, "mostly_tracked"),
+        ),
+        (
+            "partially_tracked",
+            m.partially_tracked,
+            num(mm, "partially_tracked"),
+        ),
         ("mostly_lost", m.mostly_lost, num(mm, "mostly_lost")),
         ("num_frames", m.num_frames, num(mm, "num_frames")),
         ("idtp", m.id_true_positives, num(mm, "idtp")),
         ("idfp", m.id_false_positives, num(mm, "idfp")),
         ("idfn", m.id_false_negatives, num(mm, "idfn")),
         ("trackeval num_gt_ids", m.num_gt_ids, num(te, "num_gt_ids")),
-        ("trackeval num_tracker_ids", m.num_pred_ids, num(te, "num_tracker_ids")),
-        ("trackeval num_tracker_dets", m.num_pred_dets, num(te, "num_tracker_dets")),
+        (
+            "trackeval num_tracker_ids",
+            m.num_pred_ids,
+            num(te, "num_tracker_ids"),
+        ),
+        (
+            "trackeval num_tracker_dets",
+            m.num_pred_dets,
+            num(te, "num_tracker_dets"),
+        ),
     ];
     for (key, ours, reference) in counts {
         assert_eq!(ours as f64, reference, "{name}: {key}");
@@ -168,7 +200,11 @@ fn hota_curve_equals_trackeval_at_every_alpha() {
         assert_eq!(reference.len(), ours.len());
         for (a, (o, r)) in ours.iter().zip(reference).enumerate() {
             let r = r.as_f64().unwrap();
-            assert!((o - r).abs() <= 1e-6, "{}: alpha #{a}: {o} vs {r}", c["name"]);
+            assert!(
+                (o - r).abs() <= 1e-6,
+                "{}: alpha #{a}: {o} vs {r}",
+                c["name"]
+            );
         }
     }
 }

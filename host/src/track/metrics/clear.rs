@@ -65,7 +65,10 @@ pub fn accumulate(frames: &[Frame<'_>], max_distance: f64) -> ClearCounts {
         let hid = |j: usize| frame.pred[j].id;
 
         count_frames(&mut out.overlaps.gt_frames, frame.gt.iter().map(|d| d.id));
-        count_frames(&mut out.overlaps.pred_frames, frame.pred.iter().map(|d| d.id));
+        count_frames(
+            &mut out.overlaps.pred_frames,
+            frame.pred.iter().map(|d| d.id),
+        );
 
         // Distances, NaN where the pair is too far apart (motmetrics' `iou_matrix`).
         let mut dist = CostMatrix::from_fn(no, nh, |i, j| {
@@ -89,7 +92,7 @@ pub fn accumulate(frames: &[Frame<'_>], max_distance: f64) -> ClearCounts {
         let mut events: Vec<(i64, bool)> = Vec::with_capacity(no);
         if no > 0 && nh > 0 {
             // 1. Keep last frame's partners that are still close enough.
-            for i in 0..no {
+            for (i, done) in gt_done.iter_mut().enumerate() {
                 let Some(&previous) = last_match.get(&oid(i)) else {
                     continue;
                 };
@@ -98,7 +101,7 @@ pub fn accumulate(frames: &[Frame<'_>], max_distance: f64) -> ClearCounts {
                 };
                 let d = dist.get(i, j);
                 if d.is_finite() {
-                    gt_done[i] = true;
+                    *done = true;
                     pred_done[j] = true;
                     out.matches += 1;
                     out.distance_sum += d;
@@ -106,9 +109,9 @@ pub fn accumulate(frames: &[Frame<'_>], max_distance: f64) -> ClearCounts {
                 }
             }
             // 2. Hungarian on the rest.
-            for i in 0..no {
-                for j in 0..nh {
-                    if gt_done[i] || pred_done[j] {
+            for (i, &row_done) in gt_done.iter().enumerate() {
+                for (j, &col_done) in pred_done.iter().enumerate() {
+                    if row_done || col_done {
                         dist.set(i, j, f64::NAN);
                     }
                 }

@@ -108,10 +108,10 @@ pub fn hota(frames: &[Frame<'_>]) -> HotaResult {
             .map(|i| (0..np).fold(0.0, |s, j| s + sim.get(i, j)))
             .collect();
         let mut updates = Vec::with_capacity(ng * np);
-        for i in 0..ng {
-            for j in 0..np {
+        for (i, &row) in row_sum.iter().enumerate() {
+            for (j, &col) in col_sum.iter().enumerate() {
                 let s = sim.get(i, j);
-                let denom = col_sum[j] + row_sum[i] - s;
+                let denom = col + row - s;
                 let sim_iou = if denom > eps { s / denom } else { 0.0 };
                 updates.push(((f.gt[i].id, f.pred[j].id), sim_iou));
             }

@@ -279,10 +279,7 @@ pub(crate) fn assign_with_gaps(cost: &CostMatrix) -> Vec<(usize, usize)> {
     let pairs = if all_finite {
         linear_sum_assignment(cost)
     } else {
-        let fill = match largest {
-            None => None,
-            Some(m) => Some((2 * rows.min(cols)) as f64 * (m + 1.0) + 1.0),
-        };
+        let fill = largest.map(|m| (2 * rows.min(cols)) as f64 * (m + 1.0) + 1.0);
         let finite = CostMatrix::from_fn(rows, cols, |r, c| {
             let v = cost.get(r, c);
             match fill {
@@ -350,7 +347,10 @@ mod tests {
         assert_eq!(m.motp, 0.0);
         assert_eq!((m.idf1, m.idp, m.idr), (1.0, 1.0, 1.0));
         assert_eq!((m.hota, m.deta, m.assa, m.loca), (1.0, 1.0, 1.0, 1.0));
-        assert_eq!((m.matches, m.id_switches, m.misses, m.false_positives), (20, 0, 0, 0));
+        assert_eq!(
+            (m.matches, m.id_switches, m.misses, m.false_positives),
+            (20, 0, 0, 0)
+        );
         assert_eq!((m.num_gt_ids, m.num_pred_ids, m.mostly_tracked), (2, 2, 2));
         assert_eq!((m.fragmentations, m.mostly_lost, m.num_frames), (0, 0, 10));
     }
@@ -370,7 +370,10 @@ mod tests {
         assert_eq!((m.matches, m.misses, m.false_positives), (0, 10, 10));
         // 1 − (10 + 0 + 10) / 10.
         assert_eq!(m.mota, -1.0);
-        assert_eq!((m.motp, m.idf1, m.recall, m.precision), (0.0, 0.0, 0.0, 0.0));
+        assert_eq!(
+            (m.motp, m.idf1, m.recall, m.precision),
+            (0.0, 0.0, 0.0, 0.0)
+        );
         assert_eq!((m.hota, m.deta, m.assa), (0.0, 0.0, 0.0));
         assert_eq!((m.mostly_lost, m.mostly_tracked), (2, 0));
 
@@ -391,7 +394,10 @@ mod tests {
             })
             .collect();
         let m = evaluate(&gt, &pred, &MetricsConfig::default());
-        assert_eq!((m.matches, m.id_switches, m.misses, m.false_positives), (5, 1, 0, 0));
+        assert_eq!(
+            (m.matches, m.id_switches, m.misses, m.false_positives),
+            (5, 1, 0, 0)
+        );
         assert!(close(m.mota, 1.0 - 1.0 / 6.0));
         // Best id pairing keeps 3 of 6 frames: IDF1 = 2·3 / (6 + 6).
         assert!(close(m.idf1, 0.5));
@@ -406,7 +412,10 @@ mod tests {
     fn a_kept_match_beats_a_better_new_one() {
         // Frame 2: the object's previous partner (id 5, IoU 0.6) is kept although id 6
         // overlaps perfectly; id 6 is a false positive, no switch.
-        let gt = vec![row(1, 1, 0.0, 0.0, 10.0, 10.0), row(2, 1, 0.0, 0.0, 10.0, 10.0)];
+        let gt = vec![
+            row(1, 1, 0.0, 0.0, 10.0, 10.0),
+            row(2, 1, 0.0, 0.0, 10.0, 10.0),
+        ];
         let pred = vec![
             row(1, 5, 0.0, 0.0, 10.0, 10.0),
             row(2, 5, 0.0, 0.0, 10.0, 6.0),
@@ -429,7 +438,10 @@ mod tests {
         let m = evaluate(&gt, &pred, &MetricsConfig::default());
         assert_eq!((m.fragmentations, m.misses, m.matches), (2, 4, 3));
         // 3 of 7 tracked: partially tracked.
-        assert_eq!((m.partially_tracked, m.mostly_tracked, m.mostly_lost), (1, 0, 0));
+        assert_eq!(
+            (m.partially_tracked, m.mostly_tracked, m.mostly_lost),
+            (1, 0, 0)
+        );
     }
 
     #[test]
