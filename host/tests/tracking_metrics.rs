@@ -225,3 +225,42 @@ fn every_fixture_case_is_tested() {
         ]
     );
 }
+
+/// Throughput, printed not asserted: `cargo test -p trackletmapper --test tracking_metrics
+/// -- --ignored --nocapture measure_evaluate`.
+#[test]
+#[ignore]
+fn measure_evaluate() {
+    let dir = fixture_dir();
+    let gt = load(&dir.join("TUD-Stadtmitte/gt.txt"), true);
+    let pred = load(&dir.join("TUD-Stadtmitte/test.txt"), false);
+    // Ten copies one after another (frames and ids offset): a 1,790-frame sequence.
+    let repeat = |rows: &[Detection]| -> Vec<Detection> {
+        (0..10u32)
+            .flat_map(|k| {
+                rows.iter().map(move |d| Detection {
+                    frame: d.frame + 179 * k,
+                    id: d.id + 1000 * k as i64,
+                    ..d.clone()
+                })
+            })
+            .collect()
+    };
+    let (gt10, pred10) = (repeat(&gt), repeat(&pred));
+    for (name, g, p, runs) in [
+        ("TUD-Stadtmitte", &gt, &pred, 20),
+        ("TUD-Stadtmitte x10", &gt10, &pred10, 3),
+    ] {
+        let start = std::time::Instant::now();
+        for _ in 0..runs {
+            std::hint::black_box(evaluate(g, p, &MetricsConfig::default()));
+        }
+        let per = start.elapsed().as_secs_f64() / runs as f64;
+        eprintln!(
+            "{name}: {} gt + {} predicted boxes: {:.2} ms per evaluate",
+            g.len(),
+            p.len(),
+            per * 1e3
+        );
+    }
+}
