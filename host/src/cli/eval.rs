@@ -7,7 +7,29 @@ use anyhow::{bail, Context};
 use serde_json::json;
 
 use trackletmapper::eval::labels::label_quality;
-use trackletmapper::recording::Recording;
+use trackletmapper::recording::{read_mot, Detection, MotClass, Recording};
+use trackletmapper::track::metrics::{evaluate, MetricsConfig, TrackingMetrics};
+
+/// Tracking metrics of one class, or of all (`None`) with boxes of different classes never
+/// matched: each class's frames are moved to a range of their own, so the per-frame
+/// matching never sees two classes together while ids and counts pool.
+fn evaluate_per_class(
+    gt: &[Detection],
+    pred: &[Detection],
+    class: Option<MotClass>,
+) -> TrackingMetrics {
+    let span = gt.iter().chain(pred).map(|d| d.frame).max().unwrap_or(0);
+    let select = |rows: &[Detection]| -> Vec<Detection> {
+        rows.iter()
+            .filter(|d| class.is_none_or(|c| d.class == c.id()))
+            .map(|d| Detection {
+                frame: d.frame + span * (d.class.max(0) as u32),
+                ..d.clone()
+            })
+            .collect()
+    };
+    evaluate(&select(gt), &select(pred), &MetricsConfig::default())
+}
 
 #[derive(Debug, clap::Args)]
 pub struct EvalArgs {
@@ -16,6 +38,10 @@ pub struct EvalArgs {
     /// Label datasets to grade (relative to the recording, or absolute), e.g. annotation/d0.
     #[arg(long, num_args = 1..)]
     pub labels: Vec<PathBuf>,
+    /// MOT track files to grade against gt/tracks.txt (relative to the recording, or
+    /// absolute), per class, e.g. annotation/tracks.txt.
+    #[arg(long, num_args = 1..)]
+    pub tracks: Vec<PathBuf>,
     /// Write the figures as JSON (default: print only).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -29,23 +55,54 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
             args.recording.display()
         );
     }
-    if args.labels.is_empty() {
-        bail!("nothing to evaluate: pass --labels DIR");
+    if args.labels.is_empty() && args.tracks.is_empty() {
+        bail!("nothing to evaluate: pass --labels DIR and/or --tracks FILE");
     }
+    let resolve = |p: &PathBuf| {
+        if p.is_absolute() {
+            p.clone()
+        } else {
+            rec.root.join(p)
+        }
+    };
     let mut report = serde_json::Map::new();
     for dir in &args.labels {
-        let path = if dir.is_absolute() {
-            dir.clone()
-        } else {
-            rec.root.join(dir)
-        };
+        let path = resolve(dir);
         let q = label_quality(&rec, &path)
             .with_context(|| format!("grading labels {}", path.display()))?;
         println!("## labels {}\n\n{}", dir.display(), q.markdown());
         report.insert(dir.display().to_string(), json!(q));
     }
+    let mut tracking = serde_json::Map::new();
+    if !args.tracks.is_empty() {
+        let gt = rec.gt_tracks()?;
+        for file in &args.tracks {
+            let pred = read_mot(&resolve(file))?;
+            let mut per_class = serde_json::Map::new();
+            println!("## tracks {}\n\n| class | MOTA % | MOTP (1−IoU) | IDF1 % | ID switches | HOTA % |\n|---|---:|---:|---:|---:|---:|", file.display());
+            for (name, class) in [
+                ("pedestrian", Some(MotClass::Pedestrian)),
+                ("vehicle", Some(MotClass::Car)),
+                ("all", None),
+            ] {
+                let m = evaluate_per_class(&gt, &pred, class);
+                println!(
+                    "| {name} | {:.2} | {:.4} | {:.2} | {} | {:.2} |",
+                    100.0 * m.mota,
+                    m.motp,
+                    100.0 * m.idf1,
+                    m.id_switches,
+                    100.0 * m.hota
+                );
+                per_class.insert(name.to_string(), json!(m));
+            }
+            println!();
+            tracking.insert(file.display().to_string(), json!(per_class));
+        }
+    }
     if let Some(out) = &args.out {
-        let text = serde_json::to_string_pretty(&json!({ "labels": report }))?;
+        let text =
+            serde_json::to_string_pretty(&json!({ "labels": report, "tracking": tracking }))?;
         trackletmapper::fsutil::write_bytes_atomic(out, text.as_bytes())?;
     }
     Ok(())

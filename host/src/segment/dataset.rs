@@ -366,7 +366,10 @@ mod tests {
     #[test]
     fn label_sources_parse_and_resolve_frames() {
         assert_eq!("gt".parse::<LabelSource>(), Ok(LabelSource::Gt));
-        assert_eq!("oracle-d0".parse::<LabelSource>(), Ok(LabelSource::OracleD0));
+        assert_eq!(
+            "oracle-d0".parse::<LabelSource>(),
+            Ok(LabelSource::OracleD0)
+        );
         assert_eq!(
             "annotation/d0".parse::<LabelSource>(),
             Ok(LabelSource::Dir(PathBuf::from("annotation/d0")))
