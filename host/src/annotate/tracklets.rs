@@ -867,3 +867,182 @@ pub fn parse_tracklets(path: &Path, text: &str) -> Result<Vec<Tracklet3d>, Annot
     }
     Ok(out)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn point(frame: u32, x: f64, y: f64) -> TrackletPoint {
+        TrackletPoint {
+            frame,
+            t: frame as f64 * 0.2,
+            x,
+            y,
+            z: 0.12,
+            yaw: 0.5,
+            depth_m: 7.25,
+            lidar_points: 12,
+        }
+    }
+
+    fn sample() -> Vec<Tracklet3d> {
+        vec![
+            Tracklet3d {
+                id: 7,
+                class: MotClass::Pedestrian,
+                points: vec![point(1, 1.23456, -2.5), point(2, 1.5, -2.25), point(5, 2.0, -1.0)],
+            },
+            Tracklet3d {
+                id: 3,
+                class: MotClass::Car,
+                points: vec![TrackletPoint {
+                    lidar_points: 0,
+                    yaw: -3.14159,
+                    ..point(4, -100.0, 55.5)
+                }],
+            },
+        ]
+    }
+
+    #[test]
+    fn file_round_trip() {
+        let dir = tempfile::tempdir().expect("tmp");
+        let path = dir.path().join("annotation/tracklets3d.txt");
+        let tracklets = sample();
+        write_tracklets(&path, &tracklets).expect("write");
+        let text = std::fs::read_to_string(&path).expect("read text");
+        assert!(text.starts_with(TRACKLETS_HEADER));
+        let back = read_tracklets(&path).expect("read");
+        assert_eq!(back.len(), tracklets.len());
+        for (a, b) in tracklets.iter().zip(&back) {
+            assert_eq!((a.id, a.class, a.points.len()), (b.id, b.class, b.points.len()));
+            for (p, q) in a.points.iter().zip(&b.points) {
+                assert_eq!((p.frame, p.lidar_points), (q.frame, q.lidar_points));
+                for (u, v, tol) in [
+                    (p.t, q.t, 5e-7),
+                    (p.x, q.x, 5e-5),
+                    (p.y, q.y, 5e-5),
+                    (p.z, q.z, 5e-5),
+                    (p.yaw, q.yaw, 5e-6),
+                    (p.depth_m, q.depth_m, 5e-4),
+                ] {
+                    assert!((u - v).abs() <= tol, "{u} vs {v}");
+                }
+            }
+        }
+        // What was read writes the same bytes again.
+        assert_eq!(tracklets_to_text(&back), text);
+        // No temp file left beside it.
+        let names: Vec<_> = std::fs::read_dir(path.parent().expect("dir"))
+            .expect("ls")
+            .map(|e| e.expect("entry").file_name())
+            .collect();
+        assert_eq!(names.len(), 1, "{names:?}");
+    }
+
+    #[test]
+    fn malformed_files_name_line_and_field() {
+        let good = "0.2 1 7 1 1.0 2.0 0.1 0.0 5.0 3\n";
+        let cases = [
+            ("0.2 1 7 1 1.0 2.0 0.1 0.0 5.0\n", "line 1: expected 10 fields"),
+            ("0.2 0 7 1 1.0 2.0 0.1 0.0 5.0 3\n", "line 1, column 2 (frame)"),
+            ("0.2 1 7 2 1.0 2.0 0.1 0.0 5.0 3\n", "line 1, column 4 (class)"),
+            ("0.2 1 7 1 nan 2.0 0.1 0.0 5.0 3\n", "line 1, column 5 (x)"),
+            ("0.2 1 7 1 1.0 2.0 0.1 0.0 5.0 -3\n", "line 1, column 10 (lidar_points)"),
+            ("0.2 1 x 1 1.0 2.0 0.1 0.0 5.0 3\n", "line 1, column 3 (id)"),
+            // Frames must increase within a track.
+            ("# c\n0.4 2 7 1 1 2 0 0 5 3\n0.2 1 7 1 1 2 0 0 5 3\n", "line 3, column 2 (frame)"),
+            // One track's lines are consecutive.
+            (
+                "0.2 1 7 1 1 2 0 0 5 3\n0.2 1 8 1 1 2 0 0 5 3\n0.4 2 7 1 1 2 0 0 5 3\n",
+                "line 3, column 3 (id)",
+            ),
+            // One class per track.
+            ("0.2 1 7 1 1 2 0 0 5 3\n0.4 2 7 3 1 2 0 0 5 3\n", "line 2, column 4 (class)"),
+        ];
+        let path = Path::new("/rec/annotation/tracklets3d.txt");
+        assert_eq!(parse_tracklets(path, good).expect("good").len(), 1);
+        for (text, expected) in cases {
+            let err = parse_tracklets(path, text).expect_err(text).to_string();
+            assert!(err.starts_with("/rec/annotation/tracklets3d.txt: "), "{err}");
+            assert!(err.contains(expected), "{err:?} should contain {expected:?}");
+        }
+        let missing = read_tracklets(Path::new("/nonexistent/tracklets3d.txt"))
+            .expect_err("missing file")
+            .to_string();
+        assert!(missing.contains("/nonexistent/tracklets3d.txt"), "{missing}");
+    }
+
+    /// Against scipy.stats.theilslopes(method="joint"):
+    /// scripts/reference/theil_sen_scipy.py made the fixture.
+    #[test]
+    fn theil_sen_matches_scipy() {
+        let text = include_str!("../../tests/fixtures/theil_sen_scipy.json");
+        let fixture: serde_json::Value = serde_json::from_str(text).expect("json");
+        let cases = fixture["cases"].as_array().expect("cases");
+        assert_eq!(cases.len(), 40);
+        let floats = |v: &serde_json::Value| -> Vec<f64> {
+            v.as_array()
+                .expect("array")
+                .iter()
+                .map(|x| x.as_f64().expect("f64"))
+                .collect()
+        };
+        for c in cases {
+            let (t, y) = (floats(&c["t"]), floats(&c["y"]));
+            let (slope, intercept) = theil_sen(&t, &y).expect("a line");
+            let (s, i) = (c["slope"].as_f64().expect("s"), c["intercept"].as_f64().expect("i"));
+            assert!((slope - s).abs() < 1e-9 * (1.0 + s.abs()), "{slope} vs {s}");
+            assert!((intercept - i).abs() < 1e-9 * (1.0 + i.abs()), "{intercept} vs {i}");
+        }
+        assert_eq!(theil_sen(&[1.0, 1.0], &[0.0, 5.0]), None);
+    }
+
+    #[test]
+    fn dominant_cluster_ignores_occluder_and_background() {
+        // A pole at 4 m (3 points), the person at 8 m (6 points), a wall at 12 m (5 points).
+        let mut pts: Vec<(f64, f64)> = [4.0, 4.05, 4.1]
+            .iter()
+            .chain(&[7.9, 8.0, 8.05, 8.1, 8.2, 8.3])
+            .chain(&[12.0, 12.1, 12.2, 12.3, 12.4])
+            .map(|&r| (r, r * 0.98))
+            .collect();
+        let (range, depth, n) = dominant_cluster(&mut pts, 0.6).expect("cluster");
+        assert_eq!(n, 6);
+        assert!((range - 8.075).abs() < 1e-12, "{range}");
+        assert!((depth - 8.075 * 0.98).abs() < 1e-12, "{depth}");
+        // Equal sizes: the nearer wins.
+        let mut tie = vec![(5.0, 5.0), (5.1, 5.1), (9.0, 9.0), (9.1, 9.1)];
+        assert_eq!(dominant_cluster(&mut tie, 0.6).map(|c| c.2), Some(2));
+        assert!((dominant_cluster(&mut tie, 0.6).expect("c").0 - 5.05).abs() < 1e-12);
+        assert_eq!(dominant_cluster(&mut [], 0.6), None);
+    }
+
+    #[test]
+    fn feasible_chain_drops_the_jump_not_the_track() {
+        // A walker at 1 m/s with one point 6 m off: only that point goes.
+        let mut pts: Vec<TrackletPoint> =
+            (1..=10).map(|f| point(f, f as f64 * 0.2, 0.0)).collect();
+        pts[4].y = 6.0;
+        let chain = fastest_feasible_chain(&pts, 3.0);
+        assert_eq!(chain, vec![0, 1, 2, 3, 5, 6, 7, 8, 9]);
+        for w in chain.windows(2) {
+            assert!(step_feasible(&pts[w[0]], &pts[w[1]], 3.0));
+        }
+        // An outlier at the start does not take the rest with it.
+        pts[4].y = 0.0;
+        pts[0].x = -20.0;
+        assert_eq!(fastest_feasible_chain(&pts, 3.0), (1..10).collect::<Vec<_>>());
+    }
+
+    #[test]
+    fn ground_ray_follows_the_curb() {
+        // Camera 1 m above the road, looking 45° down along +x; the ground rises to 0.5 m
+        // beyond x = 0.4, which the ray passes over: it meets the raised plane at x = 0.5.
+        let ground = |x: f64, _y: f64| if x > 0.4 { 0.5 } else { 0.0 };
+        let hit = ray_ground(Vector3::new(0.0, 0.0, 1.0), Vector3::new(1.0, 0.0, -1.0), 0.0, &ground)
+            .expect("hit");
+        assert!((hit.x - 0.5).abs() < 1e-12 && (hit.z - 0.5).abs() < 1e-12, "{hit:?}");
+        assert!(ray_ground(Vector3::new(0.0, 0.0, 1.0), Vector3::new(1.0, 0.0, 0.1), 0.0, &ground).is_none());
+    }
+}
