@@ -111,12 +111,7 @@ impl Errors {
     }
 }
 
-fn measure(
-    lifts: &[BoxLift],
-    tracklets: &[Tracklet3d],
-    truth: &Truth,
-    identity: bool,
-) -> Errors {
+fn measure(lifts: &[BoxLift], tracklets: &[Tracklet3d], truth: &Truth, identity: bool) -> Errors {
     let agent_of = agent_of_tracks(lifts, truth, identity);
     let mut e = Errors::default();
     for l in lifts {
@@ -282,7 +277,10 @@ fn small_world_tracklets_are_accurate_and_never_too_fast() {
     let cfg = TrackletConfig::default();
     let boxes = detectable_gt_boxes(&rec);
     for (name, ground) in [
-        ("true ground", &true_ground as &(dyn Fn(f64, f64) -> Option<f64> + Sync)),
+        (
+            "true ground",
+            &true_ground as &(dyn Fn(f64, f64) -> Option<f64> + Sync),
+        ),
         ("robot ground", &no_ground),
     ] {
         let (lifts, _) = lift_boxes(&rec, &boxes, ground, &cfg, &|| {}).expect("lift");
@@ -295,10 +293,21 @@ fn small_world_tracklets_are_accurate_and_never_too_fast() {
         // Bounds: ~3x the measured medians (0.2x m), loose enough for either ground.
         let mut raw = e.raw_of(MotClass::Pedestrian);
         let mut sm = e.smoothed[&MotClass::Pedestrian.id()].clone();
-        assert!(raw.len() >= 20 && sm.len() >= 20, "{} {}", raw.len(), sm.len());
+        assert!(
+            raw.len() >= 20 && sm.len() >= 20,
+            "{} {}",
+            raw.len(),
+            sm.len()
+        );
         let (raw_med, sm_med) = (percentile(&mut raw, 0.5), percentile(&mut sm, 0.5));
-        assert!(raw_med < 0.6, "{name}: raw pedestrian median {raw_med:.2} m");
-        assert!(sm_med < 0.5, "{name}: smoothed pedestrian median {sm_med:.2} m");
+        assert!(
+            raw_med < 0.6,
+            "{name}: raw pedestrian median {raw_med:.2} m"
+        );
+        assert!(
+            sm_med < 0.5,
+            "{name}: smoothed pedestrian median {sm_med:.2} m"
+        );
     }
 }
 
@@ -321,11 +330,15 @@ fn default_world_accuracy_report() {
         let truth = Truth::new(&rec);
         let gt_boxes = detectable_gt_boxes(&rec);
         let linked = greedy_iou_link(&rec.detections().expect("det.txt"));
-        for (boxes_name, boxes, identity) in
-            [("gt boxes", &gt_boxes, true), ("det+IoU linker", &linked, false)]
-        {
+        for (boxes_name, boxes, identity) in [
+            ("gt boxes", &gt_boxes, true),
+            ("det+IoU linker", &linked, false),
+        ] {
             for (ground_name, ground) in [
-                ("true ground", &true_ground as &(dyn Fn(f64, f64) -> Option<f64> + Sync)),
+                (
+                    "true ground",
+                    &true_ground as &(dyn Fn(f64, f64) -> Option<f64> + Sync),
+                ),
                 ("robot ground", &no_ground),
             ] {
                 let (lifts, _) = lift_boxes(&rec, boxes, ground, &cfg, &|| {}).expect("lift");

@@ -19,7 +19,13 @@
 //!    neighbours are more than [`TrackletConfig::cluster_gap_m`] apart; the cluster with
 //!    the most points wins (ties: the nearer). Its *median* range is the depth: a low
 //!    percentile would follow an occluder, the mean would be dragged by the background, the
-//!    median of the dominant cluster is neither. Horizontal range rather than optical z:
+//!    median of the dominant cluster is neither. A *size prior* arbitrates between
+//!    clusters: an uncut box `h` pixels tall suggests the range `fy · H / h`
+//!    ([`ClassParams::box_height_m`], 1.9 m measured for both classes: 5–95 % of the true
+//!    ratios lie in 1.64–2.46 m on the default world); each cluster's count is weighted by
+//!    a log-normal of its range around that, and clusters off by more than 2× are out —
+//!    this is what keeps a parked car in front of an occluded car from winning.
+//!    Horizontal range rather than optical z:
 //!    with the camera pitched down, optical z of a vertical surface changes with height.
 //! 3. **Eq. 2 on the ground.** The ray through the box's bottom-centre pixel gives the
 //!    bearing (its horizontal direction); the agent's centre lies on it at the cluster range
@@ -31,8 +37,8 @@
 //!    the ground (three fixed-point steps: plane at the robot's ground height, then at
 //!    `ground(x, y)` under the hit). Only when the box's bottom edge is visible: a box cut
 //!    by the image's bottom border does not show the feet, its bottom edge is the border, and
-//!    the ray would land short — such a box is dropped without LiDAR support
-//!    ([`LiftStats::truncated_without_lidar`]). Rays above the horizon or hitting beyond
+//!    the ray would land short; a box cut at a side has its centre outside — such boxes
+//!    are dropped without LiDAR support ([`LiftStats::truncated_without_lidar`]). Rays above the horizon or hitting beyond
 //!    [`TrackletConfig::max_ground_ray_range_m`] (where a pixel spans metres) are dropped too.
 //! 5. **Outliers per track.** In a window of ±[`TrackletConfig::outlier_window_s`] around
 //!    each point a Theil–Sen line (median of pairwise slopes, speed clamped to the class's
@@ -78,6 +84,9 @@ pub struct ClassParams {
     pub outlier_residual_m: f64,
     /// Below this smoothed speed the agent stands still and keeps its last heading (m/s).
     pub stationary_speed_mps: f64,
+    /// The metric height a whole box spans, for the size prior `range ≈ fy · H / h_px`
+    /// (m; the box of an agent's 3D extent: body height plus perspective of its depth).
+    pub box_height_m: f64,
 }
 
 /// How boxes are lifted and tracks cleaned. [`Default`] gives the values used by
@@ -96,6 +105,11 @@ pub struct TrackletConfig {
     pub max_height_above_ground_m: f64,
     /// Neighbours (by horizontal range) farther apart than this start a new cluster (m).
     pub cluster_gap_m: f64,
+    /// Spread of the size prior in log range: a cluster's point count is weighted by
+    /// `exp(−ln²(r / r_prior) / 2σ²)`.
+    pub size_prior_sigma: f64,
+    /// Clusters nearer than `r_prior / k` or farther than `k · r_prior` are never the agent.
+    pub size_prior_max_ratio: f64,
     /// Fewer agent points than this: the box is lifted by the ground-ray fallback.
     pub min_lidar_points: u32,
     /// Ground-ray hits farther than this (horizontal, m) are dropped, not trusted.
@@ -122,6 +136,8 @@ impl Default for TrackletConfig {
             min_height_above_ground_m: 0.2,
             max_height_above_ground_m: 2.5,
             cluster_gap_m: 0.6,
+            size_prior_sigma: 0.25,
+            size_prior_max_ratio: 2.0,
             min_lidar_points: 3,
             max_ground_ray_range_m: 30.0,
             border_margin_px: 1.0,
@@ -133,12 +149,14 @@ impl Default for TrackletConfig {
                 centre_behind_surface_m: 0.15,
                 outlier_residual_m: 1.0,
                 stationary_speed_mps: 0.3,
+                box_height_m: 1.9,
             },
             car: ClassParams {
                 max_speed_mps: 20.0,
                 centre_behind_surface_m: 1.2,
                 outlier_residual_m: 2.5,
                 stationary_speed_mps: 0.5,
+                box_height_m: 1.9,
             },
         }
     }
@@ -219,7 +237,8 @@ pub struct LiftStats {
     pub lifted_lidar: usize,
     /// Too few LiDAR points: lifted by intersecting the bottom-centre ray with the ground.
     pub lifted_ground_ray: usize,
-    /// Too few LiDAR points and the bottom edge cut by the image border: dropped.
+    /// Too few LiDAR points and the box cut by the image's bottom or a side border (its
+    /// bottom centre is not the agent's): dropped.
     pub truncated_without_lidar: usize,
     /// Too few LiDAR points and the ray misses the ground within range: dropped.
     pub no_ground_hit: usize,
@@ -397,12 +416,7 @@ impl Frame<'_> {
                 let above = p.world.z - ground_at(p.world.x, p.world.y);
                 above >= cfg.min_height_above_ground_m && above <= cfg.max_height_above_ground_m
             })
-            .map(|p| {
-                (
-                    (p.world.x - camera.x).hypot(p.world.y - camera.y),
-                    p.depth,
-                )
-            })
+            .map(|p| ((p.world.x - camera.x).hypot(p.world.y - camera.y), p.depth))
             .collect();
         // The bearing: the bottom-centre pixel's ray, horizontal part.
         let (u_c, v_b) = (d.left + d.width * 0.5, d.top + d.height);
@@ -427,12 +441,27 @@ impl Frame<'_> {
                 source,
             })
         };
-        if let Some((range, depth, n)) = dominant_cluster(&mut candidates, cfg.cluster_gap_m) {
+        let margin = cfg.border_margin_px;
+        let (w, h) = (cam.width as f64, cam.height as f64);
+        let cut_bottom = v_b >= h - 0.5 - margin;
+        let cut_top = d.top <= -0.5 + margin;
+        let cut_side = d.left <= -0.5 + margin || d.left + d.width >= w - 0.5 - margin;
+        // The size prior needs the box's whole height; a cut box gets none.
+        let prior = (!cut_bottom && !cut_top && d.height > 0.0).then(|| SizePrior {
+            range: cam.fy * params.box_height_m / d.height,
+            sigma: cfg.size_prior_sigma,
+            max_ratio: cfg.size_prior_max_ratio,
+        });
+        if let Some((range, depth, n)) =
+            dominant_cluster(&mut candidates, cfg.cluster_gap_m, prior.as_ref())
+        {
             if n >= cfg.min_lidar_points as usize {
                 return mk(range, depth, n as u32, LiftSource::Lidar);
             }
         }
-        if v_b >= cam.height as f64 - 0.5 - cfg.border_margin_px {
+        // The ground ray needs the agent's bottom centre: not there when the box is cut at
+        // the bottom (feet outside) or at a side (the centre is outside).
+        if cut_bottom || cut_side {
             return BoxOutcome::Truncated;
         }
         let Some(hit) = ray_ground(camera, ray, self.robot_z, ground_at) else {
@@ -462,7 +491,7 @@ fn ray_ground(
             return None;
         }
         let s = (z - origin.z) / dir.z;
-        if !(s > 0.0) {
+        if s.is_nan() || s <= 0.0 {
             return None;
         }
         let p = origin + s * dir;
@@ -472,23 +501,55 @@ fn ray_ground(
     hit
 }
 
+/// The range a box's pixel height suggests (`fy · H / h_px`) and how much to trust it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SizePrior {
+    pub range: f64,
+    /// Spread in log range.
+    pub sigma: f64,
+    /// Clusters outside `[range / max_ratio, range · max_ratio]` are excluded.
+    pub max_ratio: f64,
+}
+
+impl SizePrior {
+    fn weight(&self, range: f64) -> f64 {
+        let l = (range / self.range).ln();
+        if l.is_nan() || l.abs() > self.max_ratio.ln() {
+            return 0.0;
+        }
+        (-l * l / (2.0 * self.sigma * self.sigma)).exp()
+    }
+}
+
 /// Sorts `points` (horizontal range, optical depth) by range, splits them at gaps wider
-/// than `gap`, and returns the biggest cluster's (median range, median depth, size); ties
-/// go to the nearer cluster.
-pub fn dominant_cluster(points: &mut [(f64, f64)], gap: f64) -> Option<(f64, f64, usize)> {
+/// than `gap`, and returns the winning cluster's (median range, median depth, size): the
+/// one with the most points — weighted by the size prior when there is one — ties to the
+/// nearer. `None` when no cluster has weight.
+pub fn dominant_cluster(
+    points: &mut [(f64, f64)],
+    gap: f64,
+    prior: Option<&SizePrior>,
+) -> Option<(f64, f64, usize)> {
     points.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let mut best: Option<(usize, usize)> = None;
+    let mut best: Option<(usize, usize, f64)> = None;
     let mut start = 0;
     for i in 1..=points.len() {
         if i == points.len() || points[i].0 - points[i - 1].0 > gap {
             let len = i - start;
-            if best.is_none_or(|(_, l)| len > l) {
-                best = Some((start, len));
+            let score = match prior {
+                Some(p) => {
+                    let r = median(points[start..i].iter().map(|p| p.0).collect()).unwrap_or(0.0);
+                    len as f64 * p.weight(r)
+                }
+                None => len as f64,
+            };
+            if score > 0.0 && best.is_none_or(|(_, _, s)| score > s) {
+                best = Some((start, len, score));
             }
             start = i;
         }
     }
-    let (start, len) = best.filter(|&(_, l)| l > 0)?;
+    let (start, len, _) = best?;
     let cluster = &points[start..start + len];
     let range = median(cluster.iter().map(|p| p.0).collect())?;
     let depth = median(cluster.iter().map(|p| p.1).collect())?;
@@ -593,7 +654,11 @@ pub fn smooth_tracks(
 
 /// The raw points whose distance from their window's Theil–Sen line is within the class's
 /// residual. Windows with fewer than three points cannot judge: their point is kept.
-fn reject_outliers<'a>(raw: &[&'a BoxLift], params: &ClassParams, window_s: f64) -> Vec<&'a BoxLift> {
+fn reject_outliers<'a>(
+    raw: &[&'a BoxLift],
+    params: &ClassParams,
+    window_s: f64,
+) -> Vec<&'a BoxLift> {
     let mut kept = Vec::with_capacity(raw.len());
     for (i, p) in raw.iter().enumerate() {
         let window: Vec<&BoxLift> = raw
@@ -750,8 +815,7 @@ pub fn tracklets_to_text(tracklets: &[Tracklet3d]) -> String {
 
 /// Reads `tracklets3d.txt`; errors name the file, the line, the column and what was expected.
 pub fn read_tracklets(path: &Path) -> Result<Vec<Tracklet3d>, AnnotateError> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| crate::fsutil::PathError::new(path, e))?;
+    let text = std::fs::read_to_string(path).map_err(|e| crate::fsutil::PathError::new(path, e))?;
     parse_tracklets(path, &text)
 }
 
@@ -890,14 +954,18 @@ mod tests {
             Tracklet3d {
                 id: 7,
                 class: MotClass::Pedestrian,
-                points: vec![point(1, 1.23456, -2.5), point(2, 1.5, -2.25), point(5, 2.0, -1.0)],
+                points: vec![
+                    point(1, 1.23456, -2.5),
+                    point(2, 1.5, -2.25),
+                    point(5, 2.0, -1.0),
+                ],
             },
             Tracklet3d {
                 id: 3,
                 class: MotClass::Car,
                 points: vec![TrackletPoint {
                     lidar_points: 0,
-                    yaw: -3.14159,
+                    yaw: -3.0,
                     ..point(4, -100.0, 55.5)
                 }],
             },
@@ -915,7 +983,10 @@ mod tests {
         let back = read_tracklets(&path).expect("read");
         assert_eq!(back.len(), tracklets.len());
         for (a, b) in tracklets.iter().zip(&back) {
-            assert_eq!((a.id, a.class, a.points.len()), (b.id, b.class, b.points.len()));
+            assert_eq!(
+                (a.id, a.class, a.points.len()),
+                (b.id, b.class, b.points.len())
+            );
             for (p, q) in a.points.iter().zip(&b.points) {
                 assert_eq!((p.frame, p.lidar_points), (q.frame, q.lidar_points));
                 for (u, v, tol) in [
@@ -944,33 +1015,60 @@ mod tests {
     fn malformed_files_name_line_and_field() {
         let good = "0.2 1 7 1 1.0 2.0 0.1 0.0 5.0 3\n";
         let cases = [
-            ("0.2 1 7 1 1.0 2.0 0.1 0.0 5.0\n", "line 1: expected 10 fields"),
-            ("0.2 0 7 1 1.0 2.0 0.1 0.0 5.0 3\n", "line 1, column 2 (frame)"),
-            ("0.2 1 7 2 1.0 2.0 0.1 0.0 5.0 3\n", "line 1, column 4 (class)"),
+            (
+                "0.2 1 7 1 1.0 2.0 0.1 0.0 5.0\n",
+                "line 1: expected 10 fields",
+            ),
+            (
+                "0.2 0 7 1 1.0 2.0 0.1 0.0 5.0 3\n",
+                "line 1, column 2 (frame)",
+            ),
+            (
+                "0.2 1 7 2 1.0 2.0 0.1 0.0 5.0 3\n",
+                "line 1, column 4 (class)",
+            ),
             ("0.2 1 7 1 nan 2.0 0.1 0.0 5.0 3\n", "line 1, column 5 (x)"),
-            ("0.2 1 7 1 1.0 2.0 0.1 0.0 5.0 -3\n", "line 1, column 10 (lidar_points)"),
+            (
+                "0.2 1 7 1 1.0 2.0 0.1 0.0 5.0 -3\n",
+                "line 1, column 10 (lidar_points)",
+            ),
             ("0.2 1 x 1 1.0 2.0 0.1 0.0 5.0 3\n", "line 1, column 3 (id)"),
             // Frames must increase within a track.
-            ("# c\n0.4 2 7 1 1 2 0 0 5 3\n0.2 1 7 1 1 2 0 0 5 3\n", "line 3, column 2 (frame)"),
+            (
+                "# c\n0.4 2 7 1 1 2 0 0 5 3\n0.2 1 7 1 1 2 0 0 5 3\n",
+                "line 3, column 2 (frame)",
+            ),
             // One track's lines are consecutive.
             (
                 "0.2 1 7 1 1 2 0 0 5 3\n0.2 1 8 1 1 2 0 0 5 3\n0.4 2 7 1 1 2 0 0 5 3\n",
                 "line 3, column 3 (id)",
             ),
             // One class per track.
-            ("0.2 1 7 1 1 2 0 0 5 3\n0.4 2 7 3 1 2 0 0 5 3\n", "line 2, column 4 (class)"),
+            (
+                "0.2 1 7 1 1 2 0 0 5 3\n0.4 2 7 3 1 2 0 0 5 3\n",
+                "line 2, column 4 (class)",
+            ),
         ];
         let path = Path::new("/rec/annotation/tracklets3d.txt");
         assert_eq!(parse_tracklets(path, good).expect("good").len(), 1);
         for (text, expected) in cases {
             let err = parse_tracklets(path, text).expect_err(text).to_string();
-            assert!(err.starts_with("/rec/annotation/tracklets3d.txt: "), "{err}");
-            assert!(err.contains(expected), "{err:?} should contain {expected:?}");
+            assert!(
+                err.starts_with("/rec/annotation/tracklets3d.txt: "),
+                "{err}"
+            );
+            assert!(
+                err.contains(expected),
+                "{err:?} should contain {expected:?}"
+            );
         }
         let missing = read_tracklets(Path::new("/nonexistent/tracklets3d.txt"))
             .expect_err("missing file")
             .to_string();
-        assert!(missing.contains("/nonexistent/tracklets3d.txt"), "{missing}");
+        assert!(
+            missing.contains("/nonexistent/tracklets3d.txt"),
+            "{missing}"
+        );
     }
 
     /// Against scipy.stats.theilslopes(method="joint"):
@@ -991,9 +1089,15 @@ mod tests {
         for c in cases {
             let (t, y) = (floats(&c["t"]), floats(&c["y"]));
             let (slope, intercept) = theil_sen(&t, &y).expect("a line");
-            let (s, i) = (c["slope"].as_f64().expect("s"), c["intercept"].as_f64().expect("i"));
+            let (s, i) = (
+                c["slope"].as_f64().expect("s"),
+                c["intercept"].as_f64().expect("i"),
+            );
             assert!((slope - s).abs() < 1e-9 * (1.0 + s.abs()), "{slope} vs {s}");
-            assert!((intercept - i).abs() < 1e-9 * (1.0 + i.abs()), "{intercept} vs {i}");
+            assert!(
+                (intercept - i).abs() < 1e-9 * (1.0 + i.abs()),
+                "{intercept} vs {i}"
+            );
         }
         assert_eq!(theil_sen(&[1.0, 1.0], &[0.0, 5.0]), None);
     }
@@ -1007,22 +1111,34 @@ mod tests {
             .chain(&[12.0, 12.1, 12.2, 12.3, 12.4])
             .map(|&r| (r, r * 0.98))
             .collect();
-        let (range, depth, n) = dominant_cluster(&mut pts, 0.6).expect("cluster");
+        let (range, depth, n) = dominant_cluster(&mut pts, 0.6, None).expect("cluster");
         assert_eq!(n, 6);
         assert!((range - 8.075).abs() < 1e-12, "{range}");
         assert!((depth - 8.075 * 0.98).abs() < 1e-12, "{depth}");
         // Equal sizes: the nearer wins.
         let mut tie = vec![(5.0, 5.0), (5.1, 5.1), (9.0, 9.0), (9.1, 9.1)];
-        assert_eq!(dominant_cluster(&mut tie, 0.6).map(|c| c.2), Some(2));
-        assert!((dominant_cluster(&mut tie, 0.6).expect("c").0 - 5.05).abs() < 1e-12);
-        assert_eq!(dominant_cluster(&mut [], 0.6), None);
+        assert_eq!(dominant_cluster(&mut tie, 0.6, None).map(|c| c.2), Some(2));
+        assert!((dominant_cluster(&mut tie, 0.6, None).expect("c").0 - 5.05).abs() < 1e-12);
+        assert_eq!(dominant_cluster(&mut [], 0.6, None), None);
+        // A box whose height says ~12 m: the wall wins over the person; nothing near 30 m.
+        let prior = SizePrior {
+            range: 12.0,
+            sigma: 0.25,
+            max_ratio: 2.0,
+        };
+        let c = dominant_cluster(&mut pts, 0.6, Some(&prior)).expect("cluster");
+        assert_eq!(c.2, 5);
+        let far = SizePrior {
+            range: 30.0,
+            ..prior
+        };
+        assert_eq!(dominant_cluster(&mut pts, 0.6, Some(&far)), None);
     }
 
     #[test]
     fn feasible_chain_drops_the_jump_not_the_track() {
         // A walker at 1 m/s with one point 6 m off: only that point goes.
-        let mut pts: Vec<TrackletPoint> =
-            (1..=10).map(|f| point(f, f as f64 * 0.2, 0.0)).collect();
+        let mut pts: Vec<TrackletPoint> = (1..=10).map(|f| point(f, f as f64 * 0.2, 0.0)).collect();
         pts[4].y = 6.0;
         let chain = fastest_feasible_chain(&pts, 3.0);
         assert_eq!(chain, vec![0, 1, 2, 3, 5, 6, 7, 8, 9]);
@@ -1032,7 +1148,10 @@ mod tests {
         // An outlier at the start does not take the rest with it.
         pts[4].y = 0.0;
         pts[0].x = -20.0;
-        assert_eq!(fastest_feasible_chain(&pts, 3.0), (1..10).collect::<Vec<_>>());
+        assert_eq!(
+            fastest_feasible_chain(&pts, 3.0),
+            (1..10).collect::<Vec<_>>()
+        );
     }
 
     #[test]
@@ -1040,9 +1159,23 @@ mod tests {
         // Camera 1 m above the road, looking 45° down along +x; the ground rises to 0.5 m
         // beyond x = 0.4, which the ray passes over: it meets the raised plane at x = 0.5.
         let ground = |x: f64, _y: f64| if x > 0.4 { 0.5 } else { 0.0 };
-        let hit = ray_ground(Vector3::new(0.0, 0.0, 1.0), Vector3::new(1.0, 0.0, -1.0), 0.0, &ground)
-            .expect("hit");
-        assert!((hit.x - 0.5).abs() < 1e-12 && (hit.z - 0.5).abs() < 1e-12, "{hit:?}");
-        assert!(ray_ground(Vector3::new(0.0, 0.0, 1.0), Vector3::new(1.0, 0.0, 0.1), 0.0, &ground).is_none());
+        let hit = ray_ground(
+            Vector3::new(0.0, 0.0, 1.0),
+            Vector3::new(1.0, 0.0, -1.0),
+            0.0,
+            &ground,
+        )
+        .expect("hit");
+        assert!(
+            (hit.x - 0.5).abs() < 1e-12 && (hit.z - 0.5).abs() < 1e-12,
+            "{hit:?}"
+        );
+        assert!(ray_ground(
+            Vector3::new(0.0, 0.0, 1.0),
+            Vector3::new(1.0, 0.0, 0.1),
+            0.0,
+            &ground
+        )
+        .is_none());
     }
 }
