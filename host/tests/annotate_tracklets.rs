@@ -290,7 +290,7 @@ fn small_world_tracklets_are_accurate_and_never_too_fast() {
         assert_never_too_fast(&tracklets, &cfg);
         assert_eq!(stats.boxes_in, boxes.len());
         assert!(stats.lifted_lidar > stats.lifted_ground_ray, "{stats:?}");
-        // Bounds: ~3x the measured medians (0.2x m), loose enough for either ground.
+        // Bounds: ~3x the measured medians (0.11 m raw and smoothed, either ground).
         let mut raw = e.raw_of(MotClass::Pedestrian);
         let mut sm = e.smoothed[&MotClass::Pedestrian.id()].clone();
         assert!(
@@ -301,11 +301,11 @@ fn small_world_tracklets_are_accurate_and_never_too_fast() {
         );
         let (raw_med, sm_med) = (percentile(&mut raw, 0.5), percentile(&mut sm, 0.5));
         assert!(
-            raw_med < 0.6,
+            raw_med < 0.35,
             "{name}: raw pedestrian median {raw_med:.2} m"
         );
         assert!(
-            sm_med < 0.5,
+            sm_med < 0.3,
             "{name}: smoothed pedestrian median {sm_med:.2} m"
         );
     }
