@@ -89,6 +89,12 @@ pub struct LabelConfig {
     /// (seconds) — the agent left the view and came back; bridging would paint a straight
     /// chord across whatever lies between.
     pub max_tracklet_gap_s: f64,
+    /// Vehicle tracklets up to this long before or after the frame's time (seconds) mark
+    /// Crossing where a walker's footprint lies, but nowhere else (0 = off). A crossing is
+    /// where walkers and vehicles both pass, at whatever times; vehicles seen only long
+    /// before or after would otherwise paint Road over crossings that no walker used in the
+    /// narrow window.
+    pub crossing_window_s: f64,
     /// Footprints farther than this from the camera are not painted (metres).
     pub paint_range_m: f64,
     /// Test footprints against the LiDAR depth (off only for the ablation).
@@ -110,6 +116,7 @@ impl Default for LabelConfig {
             pedestrian_half_width_m: 0.25,
             vehicle_half_width_m: 1.0,
             max_tracklet_gap_s: 1.5,
+            crossing_window_s: 0.0,
             paint_range_m: 60.0,
             occlusion_test: true,
             occlusion_absolute_m: occlusion.absolute_m,
@@ -307,40 +314,46 @@ impl Painter {
         let mut sources = SourcePixels::default();
         {
             let mut image = FlagImage::new(w, h, &mut flags).map_err(|e| core_err("image", e))?;
-            let paths: Box<dyn Iterator<Item = &Path>> = match variant {
+            let walkers_and_vehicles: Box<dyn Iterator<Item = &Path>> = match variant {
                 Variant::Ego => Box::new(std::iter::once(&self.ego)),
                 Variant::D0 => Box::new(std::iter::once(&self.ego).chain(&self.tracklets)),
             };
-            let (t0, t1) = (
+            let window = (
                 input.t - self.cfg.window_past_s,
                 input.t + self.cfg.window_future_s,
             );
-            let mut run: Vec<GroundPose> = Vec::new();
-            for path in paths {
-                // Poses inside the time window, split into runs within painting range.
-                let first = path.poses.partition_point(|p| p.t < t0);
-                let window = path.poses[first..].iter().take_while(|p| p.t <= t1);
-                run.clear();
-                for p in window.map(Some).chain(std::iter::once(None)) {
-                    if let Some(p) = p {
-                        let d = Vector3::new(p.x - eye.x, p.y - eye.y, p.z - eye.z);
-                        if d.xy().norm() <= self.cfg.paint_range_m {
-                            run.push(GroundPose::new(
-                                d.x as f32,
-                                d.y as f32,
-                                d.z as f32,
-                                p.yaw as f32,
-                            ));
-                            continue;
-                        }
+            occluded += self.paint_paths(
+                &annotator,
+                walkers_and_vehicles,
+                window,
+                eye,
+                depth_test,
+                &mut image,
+            )?;
+            if variant == Variant::D0 && self.cfg.crossing_window_s > 0.0 {
+                // Vehicles from the wider crossing window mark only where walkers are.
+                let mut vehicles = vec![0u8; n];
+                let mut vimage =
+                    FlagImage::new(w, h, &mut vehicles).map_err(|e| core_err("image", e))?;
+                let wide = (
+                    input.t - self.cfg.crossing_window_s,
+                    input.t + self.cfg.crossing_window_s,
+                );
+                self.paint_paths(
+                    &annotator,
+                    self.tracklets
+                        .iter()
+                        .filter(|p| p.flags == SourceFlags::VEHICLE),
+                    wide,
+                    eye,
+                    depth_test,
+                    &mut vimage,
+                )?;
+                let walker = SourceFlags::EGO.0 | SourceFlags::PEDESTRIAN.0;
+                for (f, v) in image.data_mut().iter_mut().zip(vehicles) {
+                    if *f & walker != 0 {
+                        *f |= v;
                     }
-                    if run.len() >= 2 {
-                        let st = annotator
-                            .paint_track(&run, path.half_width, path.flags, &mut image, depth_test)
-                            .map_err(|e| core_err("footprint", e))?;
-                        occluded += st.occluded as u64;
-                    }
-                    run.clear();
                 }
             }
             for (f, &o) in image.data_mut().iter_mut().zip(input.obstacle) {
@@ -389,6 +402,53 @@ impl Painter {
             sources,
             occluded,
         })
+    }
+}
+
+impl Painter {
+    /// Paints the poses of `paths` inside the time `window` and within painting range of
+    /// the camera at `eye` (world frame); returns the pixels the depth test hid.
+    fn paint_paths<'p>(
+        &self,
+        annotator: &Annotator,
+        paths: impl IntoIterator<Item = &'p Path>,
+        (t0, t1): (f64, f64),
+        eye: Vector3<f64>,
+        depth_test: Option<(&DepthImage<'_>, &Occlusion)>,
+        image: &mut FlagImage<'_>,
+    ) -> Result<u64, AnnotateError> {
+        let mut occluded = 0u64;
+        let mut run: Vec<GroundPose> = Vec::new();
+        for path in paths {
+            let first = path.poses.partition_point(|p| p.t < t0);
+            let window = path.poses[first..].iter().take_while(|p| p.t <= t1);
+            run.clear();
+            // Each maximal run of poses within range is one track (a run of one paints nothing).
+            for p in window.map(Some).chain(std::iter::once(None)) {
+                if let Some(p) = p {
+                    let d = Vector3::new(p.x - eye.x, p.y - eye.y, p.z - eye.z);
+                    if d.xy().norm() <= self.cfg.paint_range_m {
+                        run.push(GroundPose::new(
+                            d.x as f32,
+                            d.y as f32,
+                            d.z as f32,
+                            p.yaw as f32,
+                        ));
+                        continue;
+                    }
+                }
+                if run.len() >= 2 {
+                    let st = annotator
+                        .paint_track(&run, path.half_width, path.flags, image, depth_test)
+                        .map_err(|e| {
+                            AnnotateError::invalid("annotate", format!("footprint: {e:?}"))
+                        })?;
+                    occluded += st.occluded as u64;
+                }
+                run.clear();
+            }
+        }
+        Ok(occluded)
     }
 }
 
