@@ -1,1 +1,410 @@
-//! (in progress; contract in annotate/mod.rs)
+//! # Dense obstacles and dense LiDAR depth per camera frame
+//!
+//! Paper supplement C: "obstacle: pixels whose LiDAR point lies more than 0.20 m above the
+//! estimated ground" (the detection-box part is added in `labels`). A 32-beam LiDAR gives
+//! a few thousand dots per image, the paper's labels are dense, so the dots are spread
+//! into dense images. Per frame ([`frame_geometry`]):
+//!
+//! 1. **Visibility filter.** The LiDAR sits 0.35 m above and 0.25 m behind the camera, so
+//!    it sees over cars and round poles to surfaces the camera cannot see; projected, those
+//!    far points land between the near object's dots and would punch "ground" holes into
+//!    it. A point is dropped when another point within a small pixel window
+//!    ([`ObstacleConfig::occlusion_window_px`]) is nearer by more than
+//!    [`ObstacleConfig::occlusion_margin`] of its depth.
+//! 2. **Height above ground.** Each point's height is `z − ground(x, y)` with the fused
+//!    [`GroundMap`] (bilinear; the nearest known cell within
+//!    [`ObstacleConfig::ground_search_m`] for points over unmapped cells, e.g. a facade
+//!    whose foot cell was rejected as ground). Where no ground is known at all the robot's
+//!    own ground height plus [`ObstacleConfig::unknown_ground_slope`] × distance is used —
+//!    the highest plausible ground, so the height is a lower bound and such a point is an
+//!    obstacle only if it stands out of any ground.
+//! 3. **Splat and densify** with the core's [`obstacle`] functions (the code the
+//!    coprocessor runs): nearest point per pixel, then gaps of at most
+//!    [`DensifyParams::max_gap_x`] pixels along rows and [`DensifyParams::max_gap_y`]
+//!    along columns are bridged (linearly, nearest across depth jumps). The bounds are a
+//!    little above the dot spacing (azimuth step along rows, the 1.33° beam spacing along
+//!    columns), so the sky, which returns nothing, and the image band below the lowest
+//!    beam stay unknown: obstacles are never invented there. The core's `f32` maths gets
+//!    coordinates relative to the camera (a city is kilometres wide; f32 near 1 km has
+//!    60 µm steps, relative coordinates keep them at µm).
+//! 4. **Above the top beam.** The LiDAR's highest beam is at +10.7°, the camera looks up
+//!    to ~+18°: the top band of buildings has no returns. Where the *top beam* still hit a
+//!    structure above the threshold, the LiDAR never saw that structure's top, so it is
+//!    extended upward as a vertical surface at the same depth by
+//!    [`ObstacleConfig::extend_up_m`]; where a lower beam gave the column's highest
+//!    return, the beams above passed over the object's top and nothing is extended.
+//!    The extension is bounded in metres, not to the image top, because a tree crown or a
+//!    lamp post ends somewhere above the top beam and the sky behind must not become an
+//!    obstacle.
+//! 5. **Mask.** The core's [`obstacle::mark_obstacles`] at
+//!    [`ObstacleConfig::height_threshold_m`] (0.20 m, the paper's).
+//!
+//! Sensor-only: calibration, SLAM poses, LiDAR and the ground map (itself from LiDAR).
+
+// `!(a > b)` is written on purpose: it also rejects NaN.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
+use nalgebra::{Isometry3, Point3, Translation3};
+use trackletmapper_core::footprint::{FlagImage, SourceFlags};
+use trackletmapper_core::obstacle::{
+    self, clear_samples, densify, splat_points, DensifyParams, FillMode, HeightFnGround,
+};
+
+use super::ground::GroundMap;
+use super::lidar::{world_from_camera, FrameLidar};
+use super::AnnotateError;
+use crate::recording::{layout, Recording};
+
+/// Parameters of [`frame_geometry`]; [`Default`] suits the project's 320×240 camera
+/// (fx ≈ 208 px) and a 32-beam LiDAR with 0.4–0.8° azimuth steps.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ObstacleConfig {
+    /// The paper's obstacle height above the ground (0.20 m).
+    pub height_threshold_m: f32,
+    /// Gap bridging of the sparse depth and height images (core `densify`).
+    pub densify: DensifyParams,
+    /// Half-widths `(columns, rows)` of the visibility filter's window (pixels).
+    pub occlusion_window_px: (usize, usize),
+    /// A point is hidden when a point in its window is nearer than `(1 − margin) · depth`.
+    pub occlusion_margin: f32,
+    /// Search radius for the nearest known ground cell (metres).
+    pub ground_search_m: f64,
+    /// Slope of the highest plausible ground where the map knows none.
+    pub unknown_ground_slope: f64,
+    /// Upward extension of structures that the LiDAR's top beam still hit (metres).
+    pub extend_up_m: f32,
+}
+
+impl Default for ObstacleConfig {
+    fn default() -> Self {
+        ObstacleConfig {
+            height_threshold_m: obstacle::DEFAULT_OBSTACLE_HEIGHT_M,
+            densify: DensifyParams {
+                max_gap_x: 6,
+                max_gap_y: 8,
+                mode: FillMode::Linear,
+                max_jump_rel: 0.1,
+            },
+            occlusion_window_px: (2, 4),
+            occlusion_margin: 0.15,
+            ground_search_m: 3.0,
+            unknown_ground_slope: 0.1,
+            extend_up_m: 3.0,
+        }
+    }
+}
+
+impl ObstacleConfig {
+    /// [`Default`] with the pixel bounds scaled to a camera's focal length (the defaults
+    /// are for fx ≈ 208 px), so a VGA camera bridges twice the pixels.
+    pub fn for_focal_length(fx: f64, fy: f64) -> ObstacleConfig {
+        let d = ObstacleConfig::default();
+        let sx = (fx / 208.5).max(0.25);
+        let sy = (fy / 208.5).max(0.25);
+        let scale = |v: usize, s: f64| ((v as f64 * s).round() as usize).max(1);
+        ObstacleConfig {
+            densify: DensifyParams {
+                max_gap_x: scale(d.densify.max_gap_x, sx),
+                max_gap_y: scale(d.densify.max_gap_y, sy),
+                ..d.densify
+            },
+            occlusion_window_px: (
+                scale(d.occlusion_window_px.0, sx),
+                scale(d.occlusion_window_px.1, sy),
+            ),
+            ..d
+        }
+    }
+}
+
+/// Per-frame dense geometry.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FrameGeometry {
+    pub width: usize,
+    pub height: usize,
+    /// Dense optical depth in metres, NaN = unknown — used by the lead as the occlusion buffer
+    /// for footprints (core::footprint::DepthImage convention: NaN or ≤ 0 unknown).
+    pub depth: Vec<f32>,
+    /// Height above the ground of the surface seen through each pixel (NaN unknown).
+    pub height_above_ground: Vec<f32>,
+    /// Dense obstacle mask: structure more than the threshold above the ground.
+    pub obstacle: Vec<bool>,
+    /// LiDAR points that landed on the image after the visibility filter.
+    pub lidar_points: usize,
+}
+
+impl FrameGeometry {
+    /// Share of pixels marked obstacle.
+    pub fn obstacle_share(&self) -> f64 {
+        let n = self.obstacle.iter().filter(|&&o| o).count();
+        n as f64 / self.obstacle.len().max(1) as f64
+    }
+}
+
+/// Indices of the points of `depth_at` (pixel col, row, depth) that no other point within
+/// the window hides (module doc, step 1).
+fn visible_points(
+    pixels: &[(usize, usize, f32)],
+    width: usize,
+    height: usize,
+    window: (usize, usize),
+    margin: f32,
+) -> Vec<bool> {
+    let mut nearest = vec![f32::INFINITY; width * height];
+    for &(c, r, d) in pixels {
+        let slot = &mut nearest[r * width + c];
+        *slot = slot.min(d);
+    }
+    // Separable running minimum: rows, then columns.
+    let mut rows_min = vec![f32::INFINITY; width * height];
+    for r in 0..height {
+        for c in 0..width {
+            let lo = c.saturating_sub(window.0);
+            let hi = (c + window.0).min(width - 1);
+            rows_min[r * width + c] = nearest[r * width + lo..=r * width + hi]
+                .iter()
+                .fold(f32::INFINITY, |a, &b| a.min(b));
+        }
+    }
+    let mut win_min = vec![f32::INFINITY; width * height];
+    for c in 0..width {
+        for r in 0..height {
+            let lo = r.saturating_sub(window.1);
+            let hi = (r + window.1).min(height - 1);
+            win_min[r * width + c] = (lo..=hi)
+                .map(|rr| rows_min[rr * width + c])
+                .fold(f32::INFINITY, f32::min);
+        }
+    }
+    pixels
+        .iter()
+        .map(|&(c, r, d)| !(win_min[r * width + c] < d * (1.0 - margin)))
+        .collect()
+}
+
+/// The dense depth, height-above-ground and obstacle images of the camera frame that
+/// `lidar` was projected into (module doc).
+pub fn frame_geometry(
+    rec: &Recording,
+    lidar: &FrameLidar,
+    ground: &GroundMap,
+    cfg: &ObstacleConfig,
+) -> Result<FrameGeometry, AnnotateError> {
+    let calib_path = || rec.path(layout::CALIBRATION);
+    let cam = rec
+        .calibration
+        .pinhole()
+        .map_err(|e| AnnotateError::invalid(calib_path(), format!("camera: {e}")))?;
+    let (w, h) = (cam.width as usize, cam.height as usize);
+    let Some(&t_scan) = rec.lidar_times.get(lidar.scan) else {
+        return Err(AnnotateError::invalid(
+            rec.path(layout::LIDAR_TIMES),
+            format!("no scan {}", lidar.scan),
+        ));
+    };
+    let t_cam = t_scan - lidar.dt;
+    let (Some(world_from_cam), Some(world_from_base_scan), Some(world_from_base_cam)) = (
+        world_from_camera(rec, t_cam),
+        rec.world_from_base(t_scan),
+        rec.world_from_base(t_cam),
+    ) else {
+        return Err(AnnotateError::invalid(
+            rec.path(layout::POSES),
+            format!("poses do not cover the camera time {t_cam} and scan time {t_scan}"),
+        ));
+    };
+
+    // 1. Visibility filter in pixel space.
+    let pixels: Vec<(usize, usize, f32)> = lidar
+        .points
+        .iter()
+        .map(|p| {
+            let c = (p.u.round().max(0.0) as usize).min(w - 1);
+            let r = (p.v.round().max(0.0) as usize).min(h - 1);
+            (c, r, p.depth as f32)
+        })
+        .collect();
+    let visible = visible_points(&pixels, w, h, cfg.occlusion_window_px, cfg.occlusion_margin);
+
+    // 2. Ground under each point, relative to the camera.
+    let origin = world_from_cam.translation.vector;
+    let base_z = world_from_base_cam.translation.vector.z;
+    let ground_rel = |x: f32, y: f32| -> Option<f32> {
+        let (wx, wy) = (f64::from(x) + origin.x, f64::from(y) + origin.y);
+        let z = ground
+            .height_near(wx, wy, cfg.ground_search_m)
+            .unwrap_or_else(|| {
+                base_z + cfg.unknown_ground_slope * f64::from(x).hypot(f64::from(y))
+            });
+        Some((z - origin.z) as f32)
+    };
+    let camera_from_world_rel = Isometry3::from_parts(
+        Translation3::identity(),
+        world_from_cam.rotation.inverse().cast::<f32>(),
+    );
+    let rel = |p: &Point3<f64>| {
+        Point3::new(
+            (p.x - origin.x) as f32,
+            (p.y - origin.y) as f32,
+            (p.z - origin.z) as f32,
+        )
+    };
+
+    // 3. Splat the visible points, densify.
+    let mut depth = vec![f32::NAN; w * h];
+    let mut height = vec![f32::NAN; w * h];
+    clear_samples(&mut depth);
+    clear_samples(&mut height);
+    let visible_world = lidar
+        .points
+        .iter()
+        .zip(&visible)
+        .filter(|(_, &v)| v)
+        .map(|(p, _)| rel(&p.world));
+    let stats = splat_points(
+        &cam,
+        &camera_from_world_rel,
+        visible_world,
+        &HeightFnGround(ground_rel),
+        &mut depth,
+        &mut height,
+    )
+    .map_err(|e| AnnotateError::invalid(calib_path(), format!("splatting LiDAR points: {e:?}")))?;
+    densify(&mut height, w, h, &cfg.densify)
+        .map_err(|e| AnnotateError::invalid(calib_path(), format!("densify: {e:?}")))?;
+    densify(&mut depth, w, h, &cfg.densify)
+        .map_err(|e| AnnotateError::invalid(calib_path(), format!("densify: {e:?}")))?;
+
+    // 4. Extend structures the top beam still hit.
+    if cfg.extend_up_m > 0.0 {
+        let lidar_from_world = (world_from_base_scan * rec.calibration.base_from_lidar).inverse();
+        let elevation = |p: &Point3<f64>| {
+            let q = lidar_from_world * p;
+            q.z.atan2(q.x.hypot(q.y))
+        };
+        let (top_el, spacing) = match &rec.calibration.lidar {
+            Some(l) if l.beams > 1 => (
+                l.max_elevation_deg.to_radians(),
+                (l.max_elevation_deg - l.min_elevation_deg).to_radians() / f64::from(l.beams - 1),
+            ),
+            _ => (
+                lidar
+                    .world
+                    .iter()
+                    .map(elevation)
+                    .fold(f64::NEG_INFINITY, f64::max),
+                1f64.to_radians(),
+            ),
+        };
+        // Per column: the highest top-beam obstacle return (row, depth, height).
+        let mut top: Vec<(f32, f32, f32)> = vec![(f32::NAN, f32::NAN, f32::NAN); w];
+        for ((p, px), &vis) in lidar.points.iter().zip(&pixels).zip(&visible) {
+            if !vis || elevation(&p.world) < top_el - 0.5 * spacing {
+                continue;
+            }
+            let q = rel(&p.world);
+            let Some(g) = ground_rel(q.x, q.y) else {
+                continue;
+            };
+            let hh = q.z - g;
+            if !(hh > cfg.height_threshold_m) {
+                continue;
+            }
+            let slot = &mut top[px.0];
+            if !(slot.0 <= p.v as f32) {
+                *slot = (p.v as f32, px.2, hh);
+            }
+        }
+        // Bridge columns between top-beam returns like the row pass does.
+        let mut rows: Vec<f32> = top.iter().map(|t| t.0).collect();
+        let mut depths: Vec<f32> = top.iter().map(|t| t.1).collect();
+        let mut heights: Vec<f32> = top.iter().map(|t| t.2).collect();
+        let nearest = DensifyParams {
+            max_gap_y: 0,
+            mode: FillMode::Nearest,
+            ..cfg.densify
+        };
+        for line in [&mut rows, &mut depths, &mut heights] {
+            densify(line, w, 1, &nearest)
+                .map_err(|e| AnnotateError::invalid(calib_path(), format!("densify: {e:?}")))?;
+        }
+        let fy = f64::from(cam.fy) as f32;
+        for c in 0..w {
+            let (v, d, hh) = (rows[c], depths[c], heights[c]);
+            if !(v.is_finite() && d > 0.0) {
+                continue;
+            }
+            // A vertical surface at depth d rises fy / d pixels per metre.
+            let rows_up = (cfg.extend_up_m * fy / d).ceil() as i64;
+            let start = v.round() as i64;
+            for k in 0..=rows_up {
+                let r = start - k;
+                if r < 0 {
+                    break;
+                }
+                let i = r as usize * w + c;
+                if depth[i].is_nan() {
+                    depth[i] = d;
+                    height[i] = hh + k as f32 * d / fy;
+                }
+            }
+        }
+    }
+
+    // 5. The obstacle mask, with the core's threshold test.
+    let mut flags = vec![0u8; w * h];
+    let mut flag_image = FlagImage::new(w, h, &mut flags)
+        .map_err(|e| AnnotateError::invalid(calib_path(), format!("flag image: {e:?}")))?;
+    obstacle::mark_obstacles(&height, cfg.height_threshold_m, &mut flag_image)
+        .map_err(|e| AnnotateError::invalid(calib_path(), format!("obstacle mask: {e:?}")))?;
+    let obstacle = flags
+        .iter()
+        .map(|&f| f & SourceFlags::OBSTACLE.0 != 0)
+        .collect();
+    Ok(FrameGeometry {
+        width: w,
+        height: h,
+        depth,
+        height_above_ground: height,
+        obstacle,
+        lidar_points: stats.on_image,
+    })
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn visibility_filter_drops_points_behind_a_near_surface() {
+        // A near surface (2 m) at columns 4..8 and far ground (20 m) dots interleaved.
+        let mut px = Vec::new();
+        for r in (0..20).step_by(2) {
+            for c in 0..12 {
+                if (4..8).contains(&c) {
+                    px.push((c, r, 2.0));
+                }
+            }
+        }
+        px.push((5, 1, 20.0)); // between near dots: hidden
+        px.push((11, 1, 20.0)); // 3 columns from the near edge: visible
+        px.push((9, 10, 2.1)); // beside the surface at a similar depth: visible
+        let vis = visible_points(&px, 12, 20, (2, 2), 0.15);
+        let n = vis.len();
+        assert_eq!(&vis[n - 3..], &[false, true, true]);
+        assert!(vis[..n - 3].iter().all(|&v| v));
+    }
+
+    #[test]
+    fn config_scales_with_the_focal_length() {
+        let c = ObstacleConfig::for_focal_length(417.0, 417.0);
+        assert_eq!(c.densify.max_gap_x, 12);
+        assert_eq!(c.densify.max_gap_y, 16);
+        assert_eq!(c.occlusion_window_px, (4, 8));
+        assert_eq!(
+            ObstacleConfig::for_focal_length(208.5, 208.5),
+            ObstacleConfig::default()
+        );
+    }
+}
