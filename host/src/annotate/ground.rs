@@ -1102,9 +1102,9 @@ mod tests {
         let z = m.cell_height(1, 2).unwrap();
         assert!((z - (0.02 + 0.38 * 0.25)).abs() < 1e-12, "{z}");
         assert_eq!(m.counts[2 * 8 + 1], 0);
-        // Between ix 2 and 5: bridged. Right of 5: never extrapolated.
-        assert!((m.cell_height(5, 2).unwrap() - (0.4 + 0.6 * 2.0 / 3.0)).abs() < 1e-12);
-        assert_eq!(m.cell_height(7, 2), None);
+        // Between ix 2 and 5: bridged. North of ix 5: not bracketed, never extrapolated.
+        assert!((m.cell_height(5, 2).unwrap() - (0.4 + 0.6 / 3.0)).abs() < 1e-12);
+        assert_eq!(m.cell_height(7, 1), None);
         // Column of ix = -2: one unknown between 0.02 and 3.0.
         assert!((m.cell_height(0, 1).unwrap() - 1.51).abs() < 1e-12);
         let mut m2 = GroundMap::fuse(vec![o(0, 0, 0.0, 1.0), o(5, 0, 1.0, 1.0)], 0.5);
