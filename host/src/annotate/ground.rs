@@ -11,16 +11,18 @@
 //! ## Per scan ([`scan_ground`])
 //! 1. Points within [`GroundConfig::max_range_m`] of the sensor are binned into cells of
 //!    the map's global lattice (cell `(i, j)` covers `x ∈ [i·s, (i+1)·s)`, same for `y`).
-//! 2. Each cell's height is a **low quantile** of its points' `z`
-//!    ([`GroundConfig::low_quantile`], 0.2): not the minimum, which one noisy or multipath
-//!    return would decide, and not the median, which a wall or a car side in the same cell
-//!    would lift. Where a cell holds both ground and the foot of an object, the low
-//!    quantile is the ground.
+//! 2. Each cell's height is a **low quantile** ([`GroundConfig::low_quantile`], 0.2) of its
+//!    **lowest layer** of points: those at most [`GroundConfig::ground_band_m`] (0.25 m)
+//!    above the cell's second-lowest point. Not the minimum, which one noisy or multipath
+//!    return would decide; not a quantile of all points, which a wall or a car side in the
+//!    cell lifts far above its foot (a wall cell's points spread evenly from the foot to
+//!    the top beam). Where a cell holds both ground and the foot of an object, the layer's
+//!    low quantile is the ground.
 //! 3. The ground region is **grown** from the robot's own cell at the base height of
 //!    `world_from_base` (the robot stands on the ground) in order of path length
 //!    (Dijkstra over 8-connected cells). A cell is ground when its height is within
 //!    [`GroundConfig::max_step_m`] (0.20 m: a 15 cm curb passes, a car body at 0.95 m, a
-//!    car roof or a wall does not) plus [`GroundConfig::max_slope`] × distance of the
+//!    car roof or a wall does not) plus [`GroundConfig::max_slope`] (6 %) × distance of the
 //!    ground cell it was reached from. Growth crosses cells without points for at most
 //!    [`GroundConfig::max_gap_m`] — the LiDAR's blind circle (its lowest beam meets the
 //!    ground ~3 m out) and shadows behind poles — keeping the last ground height as the
@@ -85,8 +87,10 @@ pub struct GroundConfig {
     /// Points farther than this (horizontally) from the sensor are not used: beyond ~35 m
     /// a 32-beam LiDAR has only a few rings and the pose-yaw lever grows.
     pub max_range_m: f64,
-    /// Quantile of the points' `z` that stands for a cell's height (0 = minimum).
+    /// Quantile of the lowest layer's `z` that stands for a cell's height (0 = minimum).
     pub low_quantile: f64,
+    /// Thickness of a cell's lowest layer of points, above its second-lowest point.
+    pub ground_band_m: f64,
     /// Largest height step between neighbouring ground cells (a curb, not a car body).
     pub max_step_m: f64,
     /// Additional height change allowed per metre between the cells compared (slopes).
@@ -109,8 +113,9 @@ impl Default for GroundConfig {
             cell_size_m: 0.4,
             max_range_m: 35.0,
             low_quantile: 0.2,
+            ground_band_m: 0.25,
             max_step_m: 0.2,
-            max_slope: 0.1,
+            max_slope: 0.06,
             max_gap_m: 4.0,
             spike_radius_cells: 2,
             spike_tolerance_m: 0.15,
@@ -127,6 +132,7 @@ impl GroundConfig {
             ("max_range_m", self.max_range_m),
             ("max_step_m", self.max_step_m),
             ("weight_range_m", self.weight_range_m),
+            ("ground_band_m", self.ground_band_m),
         ];
         for (name, v) in positive {
             if !(v.is_finite() && v > 0.0) {
@@ -247,7 +253,7 @@ pub fn scan_ground(
         .collect();
     binned.sort_unstable_by(|a, b| a.0.cmp(&b.0).then(a.1.total_cmp(&b.1)));
 
-    // 2. Per-cell low quantile and point count.
+    // 2. Per-cell low quantile of the lowest layer, and its point count.
     let n_cells = side * side;
     let mut low = vec![f64::NAN; n_cells];
     let mut count = vec![0u32; n_cells];
@@ -255,10 +261,13 @@ pub fn scan_ground(
     while start < binned.len() {
         let cell = binned[start].0;
         let end = start + binned[start..].partition_point(|b| b.0 == cell);
-        let n = end - start;
-        let k = (cfg.low_quantile * (n - 1) as f64).floor() as usize;
-        low[cell as usize] = binned[start + k.min(n - 1)].1;
-        count[cell as usize] = n as u32;
+        let zs = &binned[start..end];
+        // The second-lowest point (robust to one stray low return) opens the layer.
+        let floor = zs[1.min(zs.len() - 1)].1;
+        let m = zs.partition_point(|b| b.1 <= floor + cfg.ground_band_m);
+        let k = (cfg.low_quantile * (m - 1) as f64).floor() as usize;
+        low[cell as usize] = zs[k.min(m - 1)].1;
+        count[cell as usize] = m as u32;
         start = end;
     }
 

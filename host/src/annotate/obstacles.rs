@@ -270,10 +270,20 @@ pub fn frame_geometry(
         &mut height,
     )
     .map_err(|e| AnnotateError::invalid(calib_path(), format!("splatting LiDAR points: {e:?}")))?;
-    densify(&mut height, w, h, &cfg.densify)
-        .map_err(|e| AnnotateError::invalid(calib_path(), format!("densify: {e:?}")))?;
-    densify(&mut depth, w, h, &cfg.densify)
-        .map_err(|e| AnnotateError::invalid(calib_path(), format!("densify: {e:?}")))?;
+    // Rows, columns, then rows again: near an oblique wall the beams trace steep curves,
+    // so single rows hold isolated dots and the first row pass bridges nothing there; the
+    // column pass fills along the beams' columns and the last row pass closes the
+    // one-pixel columns between them.
+    let rows_only = DensifyParams {
+        max_gap_y: 0,
+        ..cfg.densify
+    };
+    for img in [&mut height, &mut depth] {
+        for params in [&cfg.densify, &rows_only] {
+            densify(img, w, h, params)
+                .map_err(|e| AnnotateError::invalid(calib_path(), format!("densify: {e:?}")))?;
+        }
+    }
 
     // 4. Extend structures the top beam still hit.
     if cfg.extend_up_m > 0.0 {

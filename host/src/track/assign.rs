@@ -115,8 +115,7 @@ pub fn linear_sum_assignment(cost: &CostMatrix) -> Vec<(usize, usize)> {
                     path[j] = i;
                     shortest[j] = r;
                 }
-                if shortest[j] < lowest || (shortest[j] == lowest && row4col[j] == usize::MAX)
-                {
+                if shortest[j] < lowest || (shortest[j] == lowest && row4col[j] == usize::MAX) {
                     lowest = shortest[j];
                     index = it;
                 }
