@@ -697,6 +697,35 @@ impl GroundMap {
         None
     }
 
+    /// The first known ground on the straight line from `(x, y)` towards `(to_x, to_y)`
+    /// (half-cell steps, at most `max_dist_m`): its height and its distance from `(x, y)`.
+    /// For a structure beyond the mapped ground, this is the ground in front of it as seen
+    /// from `(to_x, to_y)`.
+    pub fn height_towards(
+        &self,
+        x: f64,
+        y: f64,
+        to_x: f64,
+        to_y: f64,
+        max_dist_m: f64,
+    ) -> Option<(f64, f64)> {
+        let len = (to_x - x).hypot(to_y - y);
+        if !(len.is_finite() && max_dist_m.is_finite()) {
+            return None;
+        }
+        let step = 0.5 * self.cell_size;
+        let n = (len.min(max_dist_m) / step).ceil() as usize;
+        let (ux, uy) = if len > 0.0 {
+            ((to_x - x) / len, (to_y - y) / len)
+        } else {
+            (0.0, 0.0)
+        };
+        (0..=n).find_map(|k| {
+            let d = (k as f64 * step).min(len);
+            self.height_at(x + ux * d, y + uy * d).map(|z| (z, d))
+        })
+    }
+
     /// Number of known cells.
     pub fn known_cells(&self) -> usize {
         self.heights.iter().filter(|z| z.is_finite()).count()

@@ -14,10 +14,13 @@
 //! 2. **Height above ground.** Each point's height is `z − ground(x, y)` with the fused
 //!    [`GroundMap`] (bilinear; the nearest known cell within
 //!    [`ObstacleConfig::ground_search_m`] for points over unmapped cells, e.g. a facade
-//!    whose foot cell was rejected as ground). Where no ground is known at all the robot's
-//!    own ground height plus [`ObstacleConfig::unknown_ground_slope`] × distance is used —
-//!    the highest plausible ground, so the height is a lower bound and such a point is an
-//!    obstacle only if it stands out of any ground.
+//!    whose foot cell was rejected as ground). Beyond the mapped ground (a facade 60 m
+//!    away; the map reaches ~35 m from the path) the ground is the first known cell on the
+//!    line of sight back towards the camera, raised by
+//!    [`ObstacleConfig::unknown_ground_slope`] (3 %, a street's grade) × the distance from
+//!    it: the highest plausible ground, so the height is a lower bound and such a point is
+//!    an obstacle only if it stands out of any plausible ground. With no map at all, the
+//!    robot's own ground height plays that part.
 //! 3. **Splat and densify** with the core's [`obstacle`] functions (the code the
 //!    coprocessor runs): nearest point per pixel, then gaps of at most
 //!    [`DensifyParams::max_gap_x`] pixels along rows and [`DensifyParams::max_gap_y`]
@@ -69,10 +72,12 @@ pub struct ObstacleConfig {
     pub occlusion_margin: f32,
     /// Search radius for the nearest known ground cell (metres).
     pub ground_search_m: f64,
-    /// Slope of the highest plausible ground where the map knows none.
+    /// Slope of the highest plausible ground beyond the map (rise per metre).
     pub unknown_ground_slope: f64,
     /// Upward extension of structures that the LiDAR's top beam still hit (metres).
     pub extend_up_m: f32,
+    /// Longest column gap closed between two structure samples at a similar depth (pixels).
+    pub structure_gap_px: usize,
 }
 
 impl Default for ObstacleConfig {
@@ -88,8 +93,9 @@ impl Default for ObstacleConfig {
             occlusion_window_px: (2, 4),
             occlusion_margin: 0.15,
             ground_search_m: 3.0,
-            unknown_ground_slope: 0.1,
+            unknown_ground_slope: 0.03,
             extend_up_m: 3.0,
+            structure_gap_px: 40,
         }
     }
 }
@@ -112,6 +118,7 @@ impl ObstacleConfig {
                 scale(d.occlusion_window_px.0, sx),
                 scale(d.occlusion_window_px.1, sy),
             ),
+            structure_gap_px: scale(d.structure_gap_px, sy),
             ..d
         }
     }
@@ -182,6 +189,50 @@ fn visible_points(
         .collect()
 }
 
+/// Fills column gaps of at most [`ObstacleConfig::structure_gap_px`] pixels whose ends are
+/// both structure (height above the threshold) at depths within `max_jump_rel` of each
+/// other: a window or a dark panel in a facade returns nothing, the facade around it does.
+/// Columns only: the sky is never below a structure within one column, while a row can
+/// pass from one building through the sky to the next at a similar depth.
+fn bridge_structure_columns(
+    depth: &mut [f32],
+    height: &mut [f32],
+    w: usize,
+    h: usize,
+    cfg: &ObstacleConfig,
+) {
+    let thr = cfg.height_threshold_m;
+    for c in 0..w {
+        let mut last: Option<usize> = None;
+        for r in 0..h {
+            let i = r * w + c;
+            if depth[i].is_nan() || height[i].is_nan() {
+                continue;
+            }
+            if let Some(rl) = last {
+                let j = rl * w + c;
+                let gap = r - rl - 1;
+                let (da, db) = (depth[j], depth[i]);
+                let similar = (da - db).abs() <= cfg.densify.max_jump_rel * da.min(db);
+                if gap > 0
+                    && gap <= cfg.structure_gap_px
+                    && height[j] > thr
+                    && height[i] > thr
+                    && similar
+                {
+                    let (ha, hb) = (height[j], height[i]);
+                    for k in 1..=gap {
+                        let t = k as f32 / (gap + 1) as f32;
+                        depth[(rl + k) * w + c] = da + (db - da) * t;
+                        height[(rl + k) * w + c] = ha + (hb - ha) * t;
+                    }
+                }
+            }
+            last = Some(r);
+        }
+    }
+}
+
 /// The dense depth, height-above-ground and obstacle images of the camera frame that
 /// `lidar` was projected into (module doc).
 pub fn frame_geometry(
@@ -231,11 +282,15 @@ pub fn frame_geometry(
     let base_z = world_from_base_cam.translation.vector.z;
     let ground_rel = |x: f32, y: f32| -> Option<f32> {
         let (wx, wy) = (f64::from(x) + origin.x, f64::from(y) + origin.y);
+        let slope = cfg.unknown_ground_slope;
         let z = ground
             .height_near(wx, wy, cfg.ground_search_m)
-            .unwrap_or_else(|| {
-                base_z + cfg.unknown_ground_slope * f64::from(x).hypot(f64::from(y))
-            });
+            .or_else(|| {
+                ground
+                    .height_towards(wx, wy, origin.x, origin.y, f64::INFINITY)
+                    .map(|(z, d)| z + slope * d)
+            })
+            .unwrap_or_else(|| base_z + slope * f64::from(x).hypot(f64::from(y)));
         Some((z - origin.z) as f32)
     };
     let camera_from_world_rel = Isometry3::from_parts(
@@ -285,7 +340,9 @@ pub fn frame_geometry(
         }
     }
 
-    // 4. Extend structures the top beam still hit.
+    // 4. Close holes in structures (glass, dark paint), then extend what the top beam hit.
+    bridge_structure_columns(&mut depth, &mut height, w, h, cfg);
+
     if cfg.extend_up_m > 0.0 {
         let lidar_from_world = (world_from_base_scan * rec.calibration.base_from_lidar).inverse();
         let elevation = |p: &Point3<f64>| {
