@@ -135,7 +135,7 @@ where
 }
 
 /// How [`densify`] fills a gap.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum FillMode {
     /// Copy the nearer of the two neighbouring samples (ties: the left / upper one).
     Nearest,
@@ -143,8 +143,8 @@ pub enum FillMode {
     Linear,
 }
 
-/// Parameters of [`densify`].
-#[derive(Clone, Copy, Debug, PartialEq)]
+/// Parameters of [`densify`] (serde: so host configuration files can set them).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct DensifyParams {
     /// Longest run of missing pixels bridged within a row.
     pub max_gap_x: usize,
