@@ -102,8 +102,11 @@ pub struct LabelConfig {
     /// How far behind the measured depth a footprint may lie and still be labelled.
     pub occlusion_absolute_m: f32,
     pub occlusion_relative: f32,
-    /// Paint every tracked box as obstacle (supplement C).
+    /// Paint every tracked box as obstacle (supplement C) ...
     pub box_obstacles: bool,
+    /// ... except its pixels whose LiDAR height above the ground is at most this (m): the
+    /// ground around and under the object that the box also holds.
+    pub box_ground_height_m: f32,
 }
 
 impl Default for LabelConfig {
@@ -116,12 +119,13 @@ impl Default for LabelConfig {
             pedestrian_half_width_m: 0.25,
             vehicle_half_width_m: 1.0,
             max_tracklet_gap_s: 1.5,
-            crossing_window_s: 0.0,
+            crossing_window_s: 60.0,
             paint_range_m: 60.0,
             occlusion_test: true,
             occlusion_absolute_m: occlusion.absolute_m,
             occlusion_relative: occlusion.relative,
             box_obstacles: true,
+            box_ground_height_m: trackletmapper_core::obstacle::DEFAULT_OBSTACLE_HEIGHT_M,
         }
     }
 }
@@ -192,6 +196,8 @@ pub struct FrameInputs<'a> {
     pub depth: &'a [f32],
     /// Dense LiDAR obstacle mask, camera size.
     pub obstacle: &'a [bool],
+    /// Dense height of the seen surface above the ground (metres; NaN = unknown).
+    pub height_above_ground: &'a [f32],
     /// Tracked boxes of this frame: `[left, top, right, bottom]` in pixel-edge coordinates.
     pub boxes: &'a [[f64; 4]],
 }
@@ -283,7 +289,10 @@ impl Painter {
     ) -> Result<FrameLabels, AnnotateError> {
         let (w, h) = (self.width, self.height);
         let n = w * h;
-        if input.depth.len() != n || input.obstacle.len() != n {
+        if input.depth.len() != n
+            || input.obstacle.len() != n
+            || input.height_above_ground.len() != n
+        {
             return Err(AnnotateError::invalid(
                 "annotate",
                 format!(
@@ -374,16 +383,21 @@ impl Painter {
                         y1: b[3] as f32,
                     })
                     .collect();
-                let before: Vec<bool> = image
-                    .data()
-                    .iter()
-                    .map(|&f| f & SourceFlags::OBSTACLE.0 != 0)
-                    .collect();
-                fill_boxes(&boxes, &mut image);
-                // Mark the obstacle pixels only a box gave (for the sources image).
-                for (f, was) in image.data_mut().iter_mut().zip(before) {
-                    if !was && *f & SourceFlags::OBSTACLE.0 != 0 {
-                        *f |= BOX_OBSTACLE_BIT;
+                let mut in_box = vec![0u8; n];
+                let mut box_image =
+                    FlagImage::new(w, h, &mut in_box).map_err(|e| core_err("image", e))?;
+                fill_boxes(&boxes, &mut box_image);
+                // A box also holds the ground around the object: where the LiDAR measured
+                // ground (height known and below the obstacle threshold) it stays ground.
+                for ((f, &b), &z) in image
+                    .data_mut()
+                    .iter_mut()
+                    .zip(&in_box)
+                    .zip(input.height_above_ground)
+                {
+                    let lidar_ground = z <= self.cfg.box_ground_height_m;
+                    if b != 0 && *f & SourceFlags::OBSTACLE.0 == 0 && !lidar_ground {
+                        *f |= SourceFlags::OBSTACLE.0 | BOX_OBSTACLE_BIT;
                         sources.box_obstacle += 1;
                     }
                 }

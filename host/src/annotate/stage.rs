@@ -362,6 +362,9 @@ fn label_frame(
                 world_from_camera,
                 depth: geometry.as_ref().map_or(&no_depth, |g| &g.depth),
                 obstacle: geometry.as_ref().map_or(&no_obstacle, |g| &g.obstacle),
+                height_above_ground: geometry
+                    .as_ref()
+                    .map_or(&no_depth, |g| &g.height_above_ground),
                 boxes,
             };
             cfg.variants
