@@ -373,7 +373,7 @@ fn label_frame(
                 .collect::<Result<_, _>>()?
         }
     };
-    let needs_image = cfg.overlay_every > 0 && i % cfg.overlay_every == 0;
+    let needs_image = cfg.overlay_every > 0 && i.is_multiple_of(cfg.overlay_every);
     let rgb = if needs_image {
         Some(rec.image(i)?)
     } else {
