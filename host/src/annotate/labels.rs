@@ -490,3 +490,204 @@ fn ego_poses(rec: &Recording, step: f64) -> Vec<TimedPose> {
         })
         .collect()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::annotate::tracklets::TrackletPoint;
+    use crate::recording::{Calibration, CameraIntrinsics, PoseTrack, StampedPose};
+    use nalgebra::UnitQuaternion;
+    use trackletmapper_core::classes::{SurfaceClass, UNKNOWN_ID};
+
+    const W: u32 = 64;
+    const H: u32 = 48;
+
+    /// A robot at the origin heading +x, its camera 1.5 m up looking 30° down; it drives
+    /// 1 m/s along +x for 20 s.
+    fn recording() -> Recording {
+        let down = UnitQuaternion::from_euler_angles(0.0, 30f64.to_radians(), 0.0);
+        let optical = UnitQuaternion::from_euler_angles(
+            -std::f64::consts::FRAC_PI_2,
+            0.0,
+            -std::f64::consts::FRAC_PI_2,
+        );
+        let calibration = Calibration {
+            camera: CameraIntrinsics {
+                width: W,
+                height: H,
+                fx: 40.0,
+                fy: 40.0,
+                cx: 31.5,
+                cy: 23.5,
+                distortion: [0.0; 5],
+                rate_hz: 5.0,
+            },
+            base_from_camera: Isometry3::from_parts(
+                Translation3::new(0.0, 0.0, 1.5),
+                down * optical,
+            ),
+            base_from_lidar: Isometry3::translation(0.0, 0.0, 1.8),
+            robot_base_width_m: 0.6,
+            lidar: None,
+        };
+        let poses = PoseTrack::new(
+            (0..=20)
+                .map(|k| StampedPose {
+                    t: k as f64,
+                    pose: Isometry3::translation(k as f64, 0.0, 0.0),
+                })
+                .collect(),
+        )
+        .expect("poses");
+        Recording {
+            root: "test".into(),
+            calibration,
+            camera_times: vec![0.0],
+            lidar_times: vec![],
+            poses,
+        }
+    }
+
+    /// A straight tracklet from `(x0, y0)` to `(x1, y1)` over the times `t0..t1`.
+    fn tracklet(
+        class: MotClass,
+        (x0, y0): (f64, f64),
+        (x1, y1): (f64, f64),
+        (t0, t1): (f64, f64),
+    ) -> Tracklet3d {
+        let yaw = (y1 - y0).atan2(x1 - x0);
+        Tracklet3d {
+            id: 1,
+            class,
+            points: (0..=10)
+                .map(|k| {
+                    let s = k as f64 / 10.0;
+                    TrackletPoint {
+                        frame: 1,
+                        t: t0 + s * (t1 - t0),
+                        x: x0 + s * (x1 - x0),
+                        y: y0 + s * (y1 - y0),
+                        z: 0.0,
+                        yaw,
+                        depth_m: 5.0,
+                        lidar_points: 5,
+                    }
+                })
+                .collect(),
+        }
+    }
+
+    fn paint(
+        rec: &Recording,
+        tracklets: &[Tracklet3d],
+        variant: Variant,
+        obstacle_px: Option<usize>,
+    ) -> FrameLabels {
+        let painter = Painter::new(rec, tracklets, &LabelConfig::default()).expect("painter");
+        let n = (W * H) as usize;
+        let mut obstacle = vec![false; n];
+        if let Some(p) = obstacle_px {
+            obstacle[p] = true;
+        }
+        let input = FrameInputs {
+            t: 0.0,
+            world_from_camera: crate::annotate::lidar::world_from_camera(rec, 0.0).expect("pose"),
+            depth: &vec![f32::NAN; n],
+            obstacle: &obstacle,
+            height_above_ground: &vec![f32::NAN; n],
+            boxes: &[],
+        };
+        painter.paint(&input, variant).expect("paint")
+    }
+
+    fn count(l: &FrameLabels, c: SurfaceClass) -> usize {
+        l.train_ids.iter().filter(|&&id| id == c.train_id()).count()
+    }
+
+    #[test]
+    fn ego_is_pedestrian_vehicles_road_and_both_crossing() {
+        let rec = recording();
+        let ego = paint(&rec, &[], Variant::Ego, None);
+        assert!(
+            count(&ego, SurfaceClass::Pedestrian) > 20,
+            "the ego path ahead is Pedestrian"
+        );
+        assert_eq!(
+            count(&ego, SurfaceClass::Road) + count(&ego, SurfaceClass::Crossing),
+            0
+        );
+
+        // A car crossing the robot's path 5 m ahead, during the frame's window.
+        let car = tracklet(MotClass::Car, (5.0, -6.0), (5.0, 6.0), (0.0, 4.0));
+        let d0 = paint(&rec, std::slice::from_ref(&car), Variant::D0, None);
+        assert!(
+            count(&d0, SurfaceClass::Crossing) > 5,
+            "ego ∩ vehicle is Crossing"
+        );
+        assert!(count(&d0, SurfaceClass::Road) > 20, "vehicle alone is Road");
+        // The ego variant ignores tracklets.
+        let ego_too = paint(&rec, std::slice::from_ref(&car), Variant::Ego, None);
+        assert_eq!(ego_too.train_ids, ego.train_ids);
+
+        // The same car 40 s later: outside the narrow window, inside the crossing window —
+        // it marks Crossing under the ego footprint and paints no Road.
+        let late = tracklet(MotClass::Car, (5.0, -6.0), (5.0, 6.0), (40.0, 44.0));
+        let d0_late = paint(&rec, &[late], Variant::D0, None);
+        assert!(count(&d0_late, SurfaceClass::Crossing) > 5);
+        assert_eq!(count(&d0_late, SurfaceClass::Road), 0);
+
+        // Obstacles win over every footprint.
+        let p = d0
+            .train_ids
+            .iter()
+            .position(|&id| id == SurfaceClass::Crossing.train_id())
+            .expect("a crossing pixel");
+        let with_obstacle = paint(&rec, &[car], Variant::D0, Some(p));
+        assert_eq!(
+            with_obstacle.train_ids[p],
+            SurfaceClass::Obstacle.train_id()
+        );
+        assert!(
+            with_obstacle
+                .train_ids
+                .iter()
+                .filter(|&&id| id == UNKNOWN_ID)
+                .count()
+                > 0
+        );
+    }
+
+    #[test]
+    fn boxes_mark_obstacle_except_where_the_lidar_saw_ground() {
+        let rec = recording();
+        let painter = Painter::new(&rec, &[], &LabelConfig::default()).expect("painter");
+        let n = (W * H) as usize;
+        // LiDAR ground (height 0) in the left half of the image, unknown elsewhere.
+        let height: Vec<f32> = (0..n)
+            .map(|p| if p % (W as usize) < 32 { 0.0 } else { f32::NAN })
+            .collect();
+        let input = FrameInputs {
+            t: 0.0,
+            world_from_camera: crate::annotate::lidar::world_from_camera(&rec, 0.0).expect("pose"),
+            depth: &vec![f32::NAN; n],
+            obstacle: &vec![false; n],
+            height_above_ground: &height,
+            // Pixel centres 20..=43 × 5..=14.
+            boxes: &[[19.5, 4.5, 43.5, 14.5]],
+        };
+        let l = painter.paint(&input, Variant::D0).expect("paint");
+        let obstacle = SurfaceClass::Obstacle.train_id();
+        for y in 0..H as usize {
+            for x in 0..W as usize {
+                let inside = (20..=43).contains(&x) && (5..=14).contains(&y);
+                let want = inside && x >= 32;
+                assert_eq!(
+                    l.train_ids[y * W as usize + x] == obstacle,
+                    want,
+                    "pixel ({x}, {y})"
+                );
+            }
+        }
+        assert_eq!(l.sources.box_obstacle, 12 * 10);
+    }
+}
