@@ -56,23 +56,36 @@ def camera_rate(rec):
         return float(tomllib.load(f)["camera"]["rate_hz"])
 
 
-def run_reference(dets, frame_rate):
+# `ByteTrackTracker` keyword arguments (besides frame_rate): "mapped" = our published
+# ByteTrack defaults mapped as in the module docstring (what --out uses unless --settings),
+# "own defaults" = the tracker's own constructor defaults (activation 0.7, IoU 0.1, high
+# 0.6, buffer 30, 2 consecutive frames), "as ours (camera)" = the thresholds of
+# `ByteTrackConfig::for_camera` mapped the same way.
+REFERENCE_SETTINGS = {
+    "mapped": dict(
+        lost_track_buffer=TRACK_BUFFER,
+        track_activation_threshold=NEW_TRACK_THRESH,
+        minimum_consecutive_frames=2,
+        minimum_iou_threshold=1.0 - MATCH_THRESH,
+        high_conf_det_threshold=TRACK_THRESH,
+    ),
+    "own defaults": dict(),
+}
+
+
+def run_reference(dets, frame_rate, settings=None):
     """Returns (MOT rows, seconds spent inside the trackers' update calls)."""
     import supervision as sv
     from trackers import ByteTrackTracker
+
+    if settings is None:
+        settings = REFERENCE_SETTINGS["mapped"]
 
     last_frame = int(dets[:, 0].max()) if len(dets) else 0
     rows = []  # (frame, class, raw id, l, t, w, h, score)
     seconds = 0.0
     for cls in sorted(set(dets[:, 7].astype(int))):
-        tracker = ByteTrackTracker(
-            lost_track_buffer=TRACK_BUFFER,
-            frame_rate=frame_rate,
-            track_activation_threshold=NEW_TRACK_THRESH,
-            minimum_consecutive_frames=2,
-            minimum_iou_threshold=1.0 - MATCH_THRESH,
-            high_conf_det_threshold=TRACK_THRESH,
-        )
+        tracker = ByteTrackTracker(frame_rate=frame_rate, **settings)
         mine = dets[(dets[:, 7].astype(int) == cls) & (dets[:, 6] > LOW_THRESH)]
         by_frame = {f: mine[mine[:, 0] == f] for f in np.unique(mine[:, 0]).astype(int)}
         for frame in range(1, last_frame + 1):

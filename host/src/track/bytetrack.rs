@@ -43,9 +43,11 @@
 
 use std::collections::{BTreeMap, HashMap};
 
+use nalgebra::{Isometry3, Matrix2, Matrix3, Rotation3, Vector3};
+
 use super::assign::{assign_with_limit, CostMatrix};
 use super::kalman::{self, KalmanState};
-use crate::recording::Detection;
+use crate::recording::{CameraIntrinsics, Detection};
 
 /// ByteTrack's parameters. The defaults are the published MOT17 ones (30 fps); set
 /// `frame_rate` to the camera's rate (the synthetic camera runs at 5 Hz), which scales
@@ -75,6 +77,17 @@ pub struct ByteTrackConfig {
     pub min_box_area: f64,
     /// Which box an output row carries (the reference: the filtered one).
     pub box_output: BoxOutput,
+    /// Predict each camera frame as `30 / frame_rate` steps of the reference's 30 fps
+    /// filter ([`kalman::predict_steps`]) instead of one step (the reference).
+    pub time_aware_kalman: bool,
+    /// Also output a confirmed track's first (birth) frame, with its birth detection
+    /// (offline: known only once the track is confirmed a frame later). The reference
+    /// never outputs a birth frame except on frame 1.
+    pub output_birth_frame: bool,
+    /// Fill gaps of up to this many frames inside a track (a lost track re-found) with
+    /// interpolated boxes, confidence 0 (no detection behind them); 0 = off, as the
+    /// reference's online output. See [`interpolate_gaps`].
+    pub interpolate_gaps: u32,
 }
 
 /// The box written for a track in a frame where it was updated.
@@ -103,6 +116,9 @@ impl Default for ByteTrackConfig {
             fuse_score: true,
             min_box_area: 10.0,
             box_output: BoxOutput::Filtered,
+            time_aware_kalman: false,
+            output_birth_frame: false,
+            interpolate_gaps: 0,
         }
     }
 }
@@ -113,6 +129,14 @@ impl ByteTrackConfig {
         ByteTrackConfig {
             frame_rate,
             ..ByteTrackConfig::default()
+        }
+    }
+
+    /// The annotate stage's settings for a camera at `frame_rate` (TODO: measured choice).
+    pub fn for_camera(frame_rate: f64) -> Self {
+        ByteTrackConfig {
+            box_output: BoxOutput::Detection,
+            ..ByteTrackConfig::for_frame_rate(frame_rate)
         }
     }
 
@@ -164,6 +188,9 @@ pub enum TrackError {
         value: f64,
         expected: &'static str,
     },
+    /// `frame` is the 1-based frame whose homography is missing or invalid.
+    #[error("camera motion: homography of frame {frame}: expected {expected}")]
+    CameraMotion { frame: usize, expected: &'static str },
     #[error("ByteTrack config: {field} = {value}, expected {expected}")]
     Config {
         field: &'static str,
@@ -177,6 +204,200 @@ pub enum TrackError {
 pub fn track(
     detections: &[Detection],
     cfg: &ByteTrackConfig,
+) -> Result<Vec<Detection>, TrackError> {
+    track_impl(detections, cfg, None)
+}
+
+/// [`track`] with camera-motion compensation: `frame_homographies[f - 1]` maps pixels of
+/// frame `f − 1` to pixels of frame `f` (entry 0, for frame 1, is not used; give the
+/// identity), e.g. [`camera_motion_homographies`]. Before association in frame `f` every
+/// track's predicted box (tracked, lost and unconfirmed ones) is moved by it, as BoT-SORT
+/// does with its image registration ([`warp_state`]). With all identities the result is
+/// that of [`track`].
+pub fn track_with_camera_motion(
+    detections: &[Detection],
+    cfg: &ByteTrackConfig,
+    frame_homographies: &[Matrix3<f64>],
+) -> Result<Vec<Detection>, TrackError> {
+    let last_frame = detections.iter().map(|d| d.frame).max().unwrap_or(0) as usize;
+    if frame_homographies.len() < last_frame {
+        return Err(TrackError::CameraMotion {
+            frame: frame_homographies.len() + 1,
+            expected: "one homography per frame up to the last frame with detections",
+        });
+    }
+    if let Some(i) = frame_homographies
+        .iter()
+        .position(|h| !h.iter().all(|v| v.is_finite()) || h[(2, 2)] == 0.0)
+    {
+        return Err(TrackError::CameraMotion {
+            frame: i + 1,
+            expected: "a finite homography with H[2][2] ≠ 0",
+        });
+    }
+    track_impl(detections, cfg, Some(frame_homographies))
+}
+
+/// The rotation-only homography `H = K · R · K⁻¹` that moves a pixel of the previous
+/// frame to where a static point at infinity appears now, for `camera_now_from_camera_prev`
+/// rotation `R` and pinhole matrix `K` (lens distortion and translation ignored: the
+/// robot turns far more than it moves between two frames, and for distant objects the
+/// translation's parallax is small).
+pub fn rotation_homography(
+    intrinsics: &CameraIntrinsics,
+    camera_now_from_camera_prev: &Rotation3<f64>,
+) -> Matrix3<f64> {
+    let c = intrinsics;
+    let k = Matrix3::new(c.fx, 0.0, c.cx, 0.0, c.fy, c.cy, 0.0, 0.0, 1.0);
+    let k_inv = Matrix3::new(
+        1.0 / c.fx,
+        0.0,
+        -c.cx / c.fx,
+        0.0,
+        1.0 / c.fy,
+        -c.cy / c.fy,
+        0.0,
+        0.0,
+        1.0,
+    );
+    k * camera_now_from_camera_prev.matrix() * k_inv
+}
+
+/// One homography per camera frame for [`track_with_camera_motion`], from each frame's
+/// `world_from_camera` (SLAM poses: e.g. `annotate::lidar::world_from_camera(rec,
+/// camera_times[i])`, index `i` = frame `i + 1`). The first frame, and any frame whose
+/// pose or the previous frame's is unknown, gets the identity.
+pub fn camera_motion_homographies(
+    intrinsics: &CameraIntrinsics,
+    world_from_camera: &[Option<Isometry3<f64>>],
+) -> Vec<Matrix3<f64>> {
+    let mut out = Vec::with_capacity(world_from_camera.len());
+    for i in 0..world_from_camera.len() {
+        let pair = i
+            .checked_sub(1)
+            .and_then(|p| world_from_camera[p].zip(world_from_camera[i]));
+        out.push(match pair {
+            Some((prev, now)) => {
+                let now_from_prev = now.rotation.inverse() * prev.rotation;
+                rotation_homography(intrinsics, &now_from_prev.to_rotation_matrix())
+            }
+            None => Matrix3::identity(),
+        });
+    }
+    out
+}
+
+/// Moves a filter state by homography `h`: the centre is mapped exactly; velocities and
+/// the position covariance go through the Jacobian `J` of `h` at the centre (BoT-SORT's
+/// GMC applies an affine's 2×2 part the same way), the height (and its velocity and
+/// variance) scales by `√|det J|`; the aspect ratio is kept. `None` if `h` sends the
+/// centre to infinity (the caller keeps the state).
+pub fn warp_state(state: &KalmanState, h: &Matrix3<f64>) -> Option<KalmanState> {
+    let (u, v, j) = map_with_jacobian(h, state.mean[0], state.mean[1])?;
+    let scale = j.determinant().abs().sqrt();
+    let mut a = kalman::Covariance::identity();
+    for base in [0, 4] {
+        a.fixed_view_mut::<2, 2>(base, base).copy_from(&j);
+        a[(base + 3, base + 3)] = scale;
+    }
+    let mut mean = a * state.mean;
+    mean[0] = u;
+    mean[1] = v;
+    let covariance = a * state.covariance * a.transpose();
+    if mean.iter().chain(covariance.iter()).all(|v| v.is_finite()) {
+        Some(KalmanState { mean, covariance })
+    } else {
+        None
+    }
+}
+
+/// Box `(left, top, w, h)` moved by homography `h`: centre mapped, size scaled by
+/// `√|det J|` ([`warp_state`]'s linearisation).
+fn warp_box(tlwh: &[f64; 4], h: &Matrix3<f64>) -> Option<[f64; 4]> {
+    let (cx, cy) = (tlwh[0] + tlwh[2] / 2.0, tlwh[1] + tlwh[3] / 2.0);
+    let (u, v, j) = map_with_jacobian(h, cx, cy)?;
+    let s = j.determinant().abs().sqrt();
+    let (w, hh) = (tlwh[2] * s, tlwh[3] * s);
+    Some([u - w / 2.0, v - hh / 2.0, w, hh])
+}
+
+/// `h` applied to pixel `(x, y)`, and the map's Jacobian there; `None` at infinity.
+fn map_with_jacobian(h: &Matrix3<f64>, x: f64, y: f64) -> Option<(f64, f64, Matrix2<f64>)> {
+    let p = h * Vector3::new(x, y, 1.0);
+    if p.z.abs() < 1e-12 {
+        return None;
+    }
+    let (u, v) = (p.x / p.z, p.y / p.z);
+    let j = Matrix2::new(
+        (h[(0, 0)] - u * h[(2, 0)]) / p.z,
+        (h[(0, 1)] - u * h[(2, 1)]) / p.z,
+        (h[(1, 0)] - v * h[(2, 0)]) / p.z,
+        (h[(1, 1)] - v * h[(2, 1)]) / p.z,
+    );
+    Some((u, v, j))
+}
+
+/// ByteTrack's offline post-process (`tools/interpolation.py` of the reference repo,
+/// used for its MOT17/MOT20 results): inside each track, a run of at most `max_gap`
+/// missing frames between two output rows is filled linearly. With camera motion the
+/// two end boxes are first carried into the missing frame through the homographies
+/// (forward from the earlier row, backward from the later one) and then blended by
+/// time, so a pan during the gap does not drag the boxes across the image. Rows get
+/// confidence 0: no detection supports them.
+fn interpolate_gaps(
+    rows: &[(u32, i32, u64, Scored)],
+    max_gap: u32,
+    homographies: Option<&[Matrix3<f64>]>,
+) -> Vec<(u32, i32, u64, Scored)> {
+    let mut by_track: BTreeMap<(i32, u64), Vec<(u32, [f64; 4])>> = BTreeMap::new();
+    for &(frame, class, id, b) in rows {
+        by_track.entry((class, id)).or_default().push((frame, b.tlwh));
+    }
+    // Homography from frame `f - 1` to `f`, identity where none is given.
+    let step = |f: u32| -> Matrix3<f64> {
+        homographies
+            .and_then(|hs| hs.get(f as usize - 1))
+            .copied()
+            .unwrap_or_else(Matrix3::identity)
+    };
+    let mut out = Vec::new();
+    for ((class, id), mut seen) in by_track {
+        seen.sort_by_key(|r| r.0);
+        for pair in seen.windows(2) {
+            let ((a, box_a), (b, box_b)) = (pair[0], pair[1]);
+            if b - a < 2 || b - a - 1 > max_gap {
+                continue;
+            }
+            // b_from[f]: frame f → frame b, built backwards.
+            let mut b_from_f = Matrix3::identity();
+            let mut back: Vec<Option<Matrix3<f64>>> = Vec::new();
+            for f in (a + 1..b).rev() {
+                b_from_f *= step(f + 1);
+                back.push(b_from_f.try_inverse());
+            }
+            back.reverse();
+            let mut f_from_a = Matrix3::identity();
+            for (k, f) in (a + 1..b).enumerate() {
+                f_from_a = step(f) * f_from_a;
+                let (Some(fwd), Some(bwd)) = (
+                    warp_box(&box_a, &f_from_a),
+                    back[k].and_then(|f_from_b| warp_box(&box_b, &f_from_b)),
+                ) else {
+                    continue;
+                };
+                let tau = f64::from(f - a) / f64::from(b - a);
+                let tlwh = std::array::from_fn(|i| (1.0 - tau) * fwd[i] + tau * bwd[i]);
+                out.push((f, class, id, Scored { tlwh, score: 0.0 }));
+            }
+        }
+    }
+    out
+}
+
+fn track_impl(
+    detections: &[Detection],
+    cfg: &ByteTrackConfig,
+    homographies: Option<&[Matrix3<f64>]>,
 ) -> Result<Vec<Detection>, TrackError> {
     cfg.validate()?;
     // Per class, per frame, the detections in input order (the reference's order).
@@ -213,13 +434,20 @@ pub fn track(
                     None => break,
                 }
             }
-            for (id, b) in tracker.step(frame, dets) {
+            let warp = homographies.and_then(|hs| hs.get(frame as usize - 1));
+            let stepped = tracker.step(frame, dets, warp);
+            let births = tracker.births.drain(..);
+            for (f, id, b) in stepped.into_iter().map(|(id, b)| (frame, id, b)).chain(births) {
                 if b.tlwh[2] * b.tlwh[3] > cfg.min_box_area {
-                    rows.push((frame, class, id, b));
+                    rows.push((f, class, id, b));
                 }
             }
             frame += 1;
         }
+    }
+    if cfg.interpolate_gaps > 0 {
+        let filled = interpolate_gaps(&rows, cfg.interpolate_gaps, homographies);
+        rows.extend(filled);
     }
     rows.sort_by_key(|r| (r.0, r.1, r.2));
     let mut public_id: HashMap<(i32, u64), i64> = HashMap::new();
@@ -346,6 +574,8 @@ struct Track {
     last_det: [f64; 4],
     /// In the reference's `removed_stracks`: see [`ClassTracker::step`]'s removal.
     ever_removed: bool,
+    /// The detection that started the track (for `output_birth_frame`).
+    birth: Scored,
 }
 
 impl Track {
@@ -376,6 +606,8 @@ struct ClassTracker<'a> {
     /// `lost_stracks`, in the reference's order.
     lost: Vec<u64>,
     next_id: u64,
+    /// Birth-frame rows of tracks confirmed in the last step (`output_birth_frame`).
+    births: Vec<(u32, u64, Scored)>,
 }
 
 impl<'a> ClassTracker<'a> {
@@ -386,6 +618,7 @@ impl<'a> ClassTracker<'a> {
             tracked: Vec::new(),
             lost: Vec::new(),
             next_id: 1,
+            births: Vec::new(),
         }
     }
 
@@ -409,7 +642,12 @@ impl<'a> ClassTracker<'a> {
     }
 
     /// One `BYTETracker.update`; returns the activated tracks' `(id, box)` of this frame.
-    fn step(&mut self, frame: u32, dets: &[Scored]) -> Vec<(u64, Scored)> {
+    fn step(
+        &mut self,
+        frame: u32,
+        dets: &[Scored],
+        warp: Option<&Matrix3<f64>>,
+    ) -> Vec<(u64, Scored)> {
         let cfg = self.cfg;
         let high: Vec<Scored> = dets
             .iter()
@@ -432,12 +670,28 @@ impl<'a> ClassTracker<'a> {
 
         // First association: confirmed + lost tracks, predicted, vs high detections.
         let pool: Vec<u64> = confirmed.iter().chain(self.lost.iter()).copied().collect();
+        let dt = if cfg.time_aware_kalman {
+            30.0 / cfg.frame_rate
+        } else {
+            1.0
+        };
         for &id in &pool {
             if let Some(t) = self.get_mut(id) {
                 if t.state != TrackState::Tracked {
                     t.kf.mean[7] = 0.0;
                 }
-                t.kf = kalman::predict(&t.kf);
+                t.kf = kalman::predict_steps(&t.kf, dt);
+            }
+        }
+        if let Some(h) = warp {
+            // The camera turned since the last frame: move every box (unconfirmed ones
+            // too, which are not predicted) into this frame's pixels.
+            for &id in pool.iter().chain(&unconfirmed) {
+                if let Some(t) = self.get_mut(id) {
+                    if let Some(kf) = warp_state(&t.kf, h) {
+                        t.kf = kf;
+                    }
+                }
             }
         }
         let cost = iou_cost(&self.boxes(&pool), &high, cfg.fuse_score);
@@ -489,6 +743,10 @@ impl<'a> ClassTracker<'a> {
             let id = unconfirmed[r];
             if let Some(t) = self.get_mut(id) {
                 t.update(&left_high[c], frame);
+                if cfg.output_birth_frame {
+                    let birth = (t.start_frame, id, t.birth);
+                    self.births.push(birth);
+                }
             }
             activated.push(id);
         }
@@ -517,6 +775,7 @@ impl<'a> ClassTracker<'a> {
                     start_frame: frame,
                     last_det: det.tlwh,
                     ever_removed: false,
+                    birth: det,
                 },
             );
             activated.push(id);

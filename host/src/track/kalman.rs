@@ -10,6 +10,13 @@
 //! noise keeps a box's shape stiff. The time step is one *frame* (not seconds), as in the
 //! reference: the frame rate only enters ByteTrack through the lost-track buffer.
 //!
+//! [`predict_steps`] generalises one step to `dt` of the reference's 30 fps frames (a
+//! 5 Hz camera frame is `dt = 6`): `F(dt)` moves the box by `dt` velocities and the
+//! process noise grows linearly with `dt` (`Q(dt) = dt · Q`, the random-walk scaling of
+//! ByteTrack's per-frame noise). With it the velocity stays in pixels per 30 fps frame
+//! and the filter's trust in its own motion model is that of the 30 fps tuning, instead
+//! of treating a 0.2 s gap as if it were 1/30 s. `dt = 1` is exactly [`predict`].
+//!
 //! The update solves with a Cholesky factor of the innovation covariance, as the reference
 //! does (`scipy.linalg.cho_factor`), and subtracts `K S Kᵀ` from the covariance (not the
 //! Joseph form), so the numbers follow the reference's to rounding. Mahalanobis gating is
@@ -75,20 +82,25 @@ pub fn initiate(measurement: &Measurement) -> KalmanState {
 
 /// One frame ahead: `x ← F x`, `P ← F P Fᵀ + Q(h)` with `F = [[I, I], [0, I]]`.
 pub fn predict(state: &KalmanState) -> KalmanState {
+    predict_steps(state, 1.0)
+}
+
+/// `dt` reference frames ahead: `F = [[I, dt·I], [0, I]]`, `P ← F P Fᵀ + dt · Q(h)`.
+pub fn predict_steps(state: &KalmanState, dt: f64) -> KalmanState {
     let h = state.mean[3];
     let (p, v) = (STD_WEIGHT_POSITION * h, STD_WEIGHT_VELOCITY * h);
-    let motion_cov = diag_of_squares([p, p, 1e-2, p, v, v, 1e-5, v]);
-    let motion = motion_matrix();
+    let motion_cov = diag_of_squares([p, p, 1e-2, p, v, v, 1e-5, v]) * dt;
+    let motion = motion_matrix(dt);
     KalmanState {
         mean: motion * state.mean,
         covariance: motion * state.covariance * motion.transpose() + motion_cov,
     }
 }
 
-fn motion_matrix() -> Covariance {
+fn motion_matrix(dt: f64) -> Covariance {
     let mut f = Covariance::identity();
     for i in 0..4 {
-        f[(i, 4 + i)] = 1.0;
+        f[(i, 4 + i)] = dt;
     }
     f
 }
@@ -143,6 +155,26 @@ mod tests {
         assert!((s2.mean[4] - gv * 4.0).abs() < 1e-9);
         let back = tlwh_from_state(&s2.mean);
         assert!((back[2] - s2.mean[2] * s2.mean[3]).abs() < 1e-12);
+    }
+
+    /// `predict_steps(dt)` against an independent computation: the mean moves `dt`
+    /// velocities, and the variance of `cx` grows by `dt²·Pvv + 2·dt·Pxv + dt·q`.
+    #[test]
+    fn multi_step_prediction_scales_motion_and_noise() {
+        let mut s = initiate(&xyah_from_tlwh([80.0, 150.0, 40.0, 100.0]));
+        s.mean[4] = 3.0; // vcx, px per reference frame
+        s.covariance[(0, 4)] = 2.0;
+        s.covariance[(4, 0)] = 2.0;
+        assert_eq!(predict_steps(&s, 1.0), predict(&s));
+        let dt = 6.0;
+        let s6 = predict_steps(&s, dt);
+        assert!((s6.mean[0] - (100.0 + dt * 3.0)).abs() < 1e-12);
+        let (p00, p04, p44) = (s.covariance[(0, 0)], 2.0, s.covariance[(4, 4)]);
+        let q = (100.0f64 / 20.0).powi(2);
+        let want = p00 + 2.0 * dt * p04 + dt * dt * p44 + dt * q;
+        assert!((s6.covariance[(0, 0)] - want).abs() < 1e-9);
+        let qv = (100.0f64 / 160.0).powi(2);
+        assert!((s6.covariance[(4, 4)] - (p44 + dt * qv)).abs() < 1e-12);
     }
 
     #[test]
