@@ -15,7 +15,9 @@
 //! Both renumber ids 1, 2, … in order of first output, so the claim is strong: the same
 //! rows, the same ids, boxes within 1e-5 px (the fixture's 6 decimals), the same scores.
 use trackletmapper::recording::Detection;
-use trackletmapper::track::bytetrack::{track, BoxOutput, ByteTrackConfig};
+use trackletmapper::track::bytetrack::{
+    track, track_with_camera_motion, BoxOutput, ByteTrackConfig,
+};
 
 fn parse(text: &str) -> Vec<Detection> {
     text.lines()
@@ -98,4 +100,17 @@ fn detection_boxes_are_the_matched_detections() {
         });
         assert!(same, "{g:?} is no detection of its frame");
     }
+}
+
+/// The camera-motion entry point with identity homographies is the published path, so it
+/// too equals the original code row for row.
+#[test]
+fn identity_camera_motion_is_the_original_bytetrack() {
+    let dets = fixture("det.txt");
+    let cfg = ByteTrackConfig::for_frame_rate(5.0);
+    let last = dets.iter().map(|d| d.frame).max().unwrap() as usize;
+    let ident = vec![nalgebra::Matrix3::identity(); last];
+    let got = track_with_camera_motion(&dets, &cfg, &ident).unwrap();
+    assert_eq!(got, track(&dets, &cfg).unwrap());
+    assert_eq!(got.len(), fixture("original_tracks.txt").len());
 }

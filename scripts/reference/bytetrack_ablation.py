@@ -26,8 +26,14 @@ VARIANTS = {
     "+time-aware KF": ("published", {"box_output": "detection", "time_aware_kalman": True}, False),
     "+CMC": ("published", {"box_output": "detection"}, True),
     "+CMC +time-aware KF": ("published", {"box_output": "detection", "time_aware_kalman": True}, True),
-    "camera preset (with CMC)": ("camera", {}, True),
+    "+CMC +time-aware KF, no fuse, match 0.9": ("published", {
+        "box_output": "detection", "time_aware_kalman": True, "fuse_score": False, "match_thresh": 0.9}, True),
+    "camera preset (= above + birth frame + gaps ≤ 5 interpolated)": ("camera", {}, True),
     "camera preset, no CMC": ("camera", {}, False),
+    "camera preset, no time-aware KF": ("camera", {"time_aware_kalman": False}, True),
+    "camera preset, no interpolation": ("camera", {"interpolate_gaps": 0}, True),
+    "camera preset, no birth frame": ("camera", {"output_birth_frame": False}, True),
+    "camera preset, filtered box": ("camera", {"box_output": "filtered"}, True),
 }
 
 

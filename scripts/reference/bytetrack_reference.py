@@ -70,6 +70,13 @@ REFERENCE_SETTINGS = {
         high_conf_det_threshold=TRACK_THRESH,
     ),
     "own defaults": dict(),
+    "as ours (camera)": dict(
+        lost_track_buffer=TRACK_BUFFER,
+        track_activation_threshold=NEW_TRACK_THRESH,
+        minimum_consecutive_frames=2,
+        minimum_iou_threshold=0.1,  # for_camera: match_thresh 0.9, no score fusion
+        high_conf_det_threshold=TRACK_THRESH,
+    ),
 }
 
 

@@ -132,12 +132,31 @@ impl ByteTrackConfig {
         }
     }
 
-    /// The annotate stage's settings for a camera at `frame_rate` (TODO: measured choice).
+    /// The annotate stage's settings for a (robot) camera at `frame_rate`, meant to run
+    /// with [`track_with_camera_motion`]. Chosen on the default world's *train* run
+    /// (ablation in `docs/fragments/bytetrack.md`); each departs from the MOT17 values
+    /// for a reason that holds for any low-rate camera, not for that run:
+    /// * `box_output: Detection` — the filter's stiff aspect ratio lags shape changes
+    ///   that are large between frames 0.2 s apart;
+    /// * `time_aware_kalman` — a 0.2 s step is 6 of the 30 fps steps the noise was
+    ///   tuned for;
+    /// * `fuse_score: false`, `match_thresh: 0.9` (IoU > 0.1, the Roboflow tracker's
+    ///   default) — a box moves far between frames, so a true match's IoU is often low
+    ///   and scaling it by the score drops it;
+    /// * `output_birth_frame`, `interpolate_gaps = buffer_size()` — annotation is
+    ///   offline: a confirmed track's first detection and the gaps it bridged (at most
+    ///   the lost-track buffer, ByteTrack's 1 s) are the same object.
     pub fn for_camera(frame_rate: f64) -> Self {
-        ByteTrackConfig {
+        let mut cfg = ByteTrackConfig {
             box_output: BoxOutput::Detection,
+            time_aware_kalman: true,
+            fuse_score: false,
+            match_thresh: 0.9,
+            output_birth_frame: true,
             ..ByteTrackConfig::for_frame_rate(frame_rate)
-        }
+        };
+        cfg.interpolate_gaps = cfg.buffer_size();
+        cfg
     }
 
     /// Frames a lost track survives: `⌊frame_rate / 30 · track_buffer⌋` (reference's `int()`).
@@ -190,7 +209,10 @@ pub enum TrackError {
     },
     /// `frame` is the 1-based frame whose homography is missing or invalid.
     #[error("camera motion: homography of frame {frame}: expected {expected}")]
-    CameraMotion { frame: usize, expected: &'static str },
+    CameraMotion {
+        frame: usize,
+        expected: &'static str,
+    },
     #[error("ByteTrack config: {field} = {value}, expected {expected}")]
     Config {
         field: &'static str,
@@ -344,14 +366,14 @@ fn map_with_jacobian(h: &Matrix3<f64>, x: f64, y: f64) -> Option<(f64, f64, Matr
 /// (forward from the earlier row, backward from the later one) and then blended by
 /// time, so a pan during the gap does not drag the boxes across the image. Rows get
 /// confidence 0: no detection supports them.
-fn interpolate_gaps(
-    rows: &[(u32, i32, u64, Scored)],
-    max_gap: u32,
-    homographies: Option<&[Matrix3<f64>]>,
-) -> Vec<(u32, i32, u64, Scored)> {
-    let mut by_track: BTreeMap<(i32, u64), Vec<(u32, [f64; 4])>> = BTreeMap::new();
+fn interpolate_gaps(rows: &[Row], max_gap: u32, homographies: Option<&[Matrix3<f64>]>) -> Vec<Row> {
+    type Seen = Vec<(u32, [f64; 4])>;
+    let mut by_track: BTreeMap<(i32, u64), Seen> = BTreeMap::new();
     for &(frame, class, id, b) in rows {
-        by_track.entry((class, id)).or_default().push((frame, b.tlwh));
+        by_track
+            .entry((class, id))
+            .or_default()
+            .push((frame, b.tlwh));
     }
     // Homography from frame `f - 1` to `f`, identity where none is given.
     let step = |f: u32| -> Matrix3<f64> {
@@ -417,7 +439,7 @@ fn track_impl(
     let last_frame = detections.iter().map(|d| d.frame).max().unwrap_or(0);
 
     // (frame, class, internal id) → row; renumbered below.
-    let mut rows: Vec<(u32, i32, u64, Scored)> = Vec::new();
+    let mut rows: Vec<Row> = Vec::new();
     for (&class, frames) in &by_class {
         let mut tracker = ClassTracker::new(cfg);
         let mut frame = 1;
@@ -437,7 +459,11 @@ fn track_impl(
             let warp = homographies.and_then(|hs| hs.get(frame as usize - 1));
             let stepped = tracker.step(frame, dets, warp);
             let births = tracker.births.drain(..);
-            for (f, id, b) in stepped.into_iter().map(|(id, b)| (frame, id, b)).chain(births) {
+            for (f, id, b) in stepped
+                .into_iter()
+                .map(|(id, b)| (frame, id, b))
+                .chain(births)
+            {
                 if b.tlwh[2] * b.tlwh[3] > cfg.min_box_area {
                     rows.push((f, class, id, b));
                 }
@@ -502,6 +528,9 @@ fn validate_detection(index: usize, d: &Detection) -> Result<(), TrackError> {
     }
     Ok(())
 }
+
+/// An output row before renumbering: `(frame, class, internal id, box)`.
+type Row = (u32, i32, u64, Scored);
 
 /// A detection or an output box: `(left, top, width, height)` and score.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -904,6 +933,211 @@ mod tests {
             m.entry(d.frame).or_default().push(d.id);
         }
         m
+    }
+
+    fn pinhole() -> CameraIntrinsics {
+        CameraIntrinsics {
+            width: 320,
+            height: 240,
+            fx: 208.0,
+            fy: 208.0,
+            cx: 159.5,
+            cy: 119.5,
+            distortion: [0.0; 5],
+            rate_hz: 5.0,
+        }
+    }
+
+    /// A static far object seen by a camera that yaws `yaw_per_frame` rad each frame
+    /// (about its optical y axis, as a robot turning in place): per frame the
+    /// `world_from_camera` pose and the object's box, projected independently of the
+    /// homography code.
+    fn panning_camera(
+        frames: u32,
+        yaw_per_frame: f64,
+    ) -> (Vec<Option<Isometry3<f64>>>, Vec<Detection>) {
+        let k = pinhole();
+        let object = Vector3::new(12.0, 0.5, 30.0); // world = camera of frame 1
+        let (half_w, half_h) = (0.4, 0.9); // metres
+        let mut poses = Vec::new();
+        let mut dets = Vec::new();
+        for f in 1..=frames {
+            let r =
+                Rotation3::from_axis_angle(&Vector3::y_axis(), yaw_per_frame * f64::from(f - 1));
+            let world_from_camera = Isometry3::from_parts(Default::default(), r.into());
+            poses.push(Some(world_from_camera));
+            let p = world_from_camera.inverse_transform_vector(&object);
+            let (u, v) = (k.fx * p.x / p.z + k.cx, k.fy * p.y / p.z + k.cy);
+            let (w, h) = (2.0 * k.fx * half_w / p.z, 2.0 * k.fy * half_h / p.z);
+            dets.push(det(f, u - w / 2.0, v - h / 2.0, w, h, 0.9, 1));
+        }
+        (poses, dets)
+    }
+
+    #[test]
+    fn rotation_homography_moves_pixels_like_the_projection() {
+        let k = pinhole();
+        let r = Rotation3::from_euler_angles(0.02, 0.1, -0.01);
+        let h = rotation_homography(&k, &r);
+        for dir in [Vector3::new(0.1, -0.2, 1.0), Vector3::new(-0.5, 0.3, 1.0)] {
+            let before = (k.fx * dir.x / dir.z + k.cx, k.fy * dir.y / dir.z + k.cy);
+            let q = r * dir;
+            let after = (k.fx * q.x / q.z + k.cx, k.fy * q.y / q.z + k.cy);
+            let (u, v, _) = map_with_jacobian(&h, before.0, before.1).unwrap();
+            assert!((u - after.0).abs() < 1e-9 && (v - after.1).abs() < 1e-9);
+        }
+        // The Jacobian against central differences.
+        let (x, y) = (100.0, 80.0);
+        let (_, _, j) = map_with_jacobian(&h, x, y).unwrap();
+        let e = 1e-4;
+        let at = |x, y| map_with_jacobian(&h, x, y).unwrap();
+        let (ux, vx, _) = at(x + e, y);
+        let (ux0, vx0, _) = at(x - e, y);
+        let (uy, vy, _) = at(x, y + e);
+        let (uy0, vy0, _) = at(x, y - e);
+        let numeric = Matrix2::new(
+            (ux - ux0) / (2.0 * e),
+            (uy - uy0) / (2.0 * e),
+            (vx - vx0) / (2.0 * e),
+            (vy - vy0) / (2.0 * e),
+        );
+        assert!((j - numeric).abs().max() < 1e-6, "{j} vs {numeric}");
+    }
+
+    #[test]
+    fn identity_homographies_change_nothing() {
+        let (_, mut dets) = panning_camera(12, 0.01);
+        dets.extend((1..=12).map(|f| det(f, 50.0 + 4.0 * f as f64, 60.0, 20.0, 50.0, 0.7, 3)));
+        let cfg = ByteTrackConfig::for_frame_rate(5.0);
+        let plain = track(&dets, &cfg).unwrap();
+        let ident = vec![Matrix3::identity(); 12];
+        assert_eq!(
+            track_with_camera_motion(&dets, &cfg, &ident).unwrap(),
+            plain
+        );
+        assert!(matches!(
+            track_with_camera_motion(&dets, &cfg, &ident[..11]),
+            Err(TrackError::CameraMotion { frame: 12, .. })
+        ));
+        let mut bad = ident.clone();
+        bad[3][(0, 2)] = f64::NAN;
+        assert!(matches!(
+            track_with_camera_motion(&dets, &cfg, &bad),
+            Err(TrackError::CameraMotion { frame: 4, .. })
+        ));
+    }
+
+    /// A fast pan (0.15 rad ≈ 31 px per frame for a 22 px wide box: no overlap between
+    /// consecutive boxes) breaks plain ByteTrack; the SLAM-rotation homographies keep the
+    /// one id through it.
+    #[test]
+    fn camera_motion_compensation_keeps_ids_through_a_fast_pan() {
+        let (poses, dets) = panning_camera(7, 0.15);
+        let (a, b) = (&dets[0], &dets[1]);
+        assert!(
+            (b.left - a.left).abs() > a.width,
+            "consecutive boxes overlap: not a fast pan"
+        );
+        let cfg = ByteTrackConfig::for_frame_rate(5.0);
+        let plain = track(&dets, &cfg).unwrap();
+        assert!(
+            plain.len() < dets.len() / 2,
+            "plain ByteTrack kept up: {plain:?}"
+        );
+        let homographies = camera_motion_homographies(&pinhole(), &poses);
+        assert_eq!(homographies[0], Matrix3::identity());
+        let out = track_with_camera_motion(&dets, &cfg, &homographies).unwrap();
+        assert_eq!(out.len(), dets.len(), "one row per frame");
+        assert!(out.iter().all(|d| d.id == 1));
+        // The camera preset too.
+        let out = track_with_camera_motion(&dets, &ByteTrackConfig::for_camera(5.0), &homographies)
+            .unwrap();
+        assert_eq!(out.len(), dets.len());
+        assert!(out.iter().all(|d| d.id == 1));
+    }
+
+    #[test]
+    fn gaps_are_interpolated_linearly_and_only_up_to_the_limit() {
+        // 4 px/frame; frames 6..=8 (3 frames) and 13..=16 (4 frames) missing.
+        let x = |f: u32| 100.0 + 4.0 * f as f64;
+        let dets: Vec<Detection> = (1..=22)
+            .filter(|f| !(6..=8).contains(f) && !(13..=16).contains(f))
+            .map(|f| det(f, x(f), 50.0, 30.0, 60.0, 0.9, 1))
+            .collect();
+        let cfg = ByteTrackConfig {
+            box_output: BoxOutput::Detection,
+            interpolate_gaps: 3,
+            ..ByteTrackConfig::for_frame_rate(5.0)
+        };
+        let out = track(&dets, &cfg).unwrap();
+        assert!(out.iter().all(|d| d.id == 1));
+        let frames: Vec<u32> = out.iter().map(|d| d.frame).collect();
+        let want: Vec<u32> = (1..=22).filter(|f| !(13..=16).contains(f)).collect();
+        assert_eq!(frames, want, "the 3-frame gap filled, the 4-frame one not");
+        for d in out.iter().filter(|d| (6..=8).contains(&d.frame)) {
+            assert!((d.left - x(d.frame)).abs() < 1e-9, "{d:?}");
+            assert_eq!(
+                (d.top, d.width, d.height, d.confidence),
+                (50.0, 30.0, 60.0, 0.0)
+            );
+        }
+    }
+
+    /// During a gap the camera pans: interpolating through the homographies puts the
+    /// boxes where the (static) object projects; plain linear interpolation in pixels
+    /// would not, as the pan is not linear in pixels near the image edge.
+    #[test]
+    fn interpolation_follows_the_camera_through_a_gap() {
+        let (poses, all) = panning_camera(12, 0.08);
+        let dets: Vec<Detection> = all
+            .iter()
+            .filter(|d| !(5..=8).contains(&d.frame))
+            .cloned()
+            .collect();
+        let cfg = ByteTrackConfig {
+            interpolate_gaps: 4,
+            ..ByteTrackConfig::for_camera(5.0)
+        };
+        let out =
+            track_with_camera_motion(&dets, &cfg, &camera_motion_homographies(&pinhole(), &poses))
+                .unwrap();
+        assert_eq!(out.len(), 12);
+        for d in out.iter().filter(|d| (5..=8).contains(&d.frame)) {
+            let truth = &all[d.frame as usize - 1];
+            let centre = |b: &Detection| (b.left + b.width / 2.0, b.top + b.height / 2.0);
+            let (c, t) = (centre(d), centre(truth));
+            assert!(
+                (c.0 - t.0).abs() < 0.5 && (c.1 - t.1).abs() < 0.5,
+                "{d:?} vs {truth:?}"
+            );
+            assert_eq!(d.confidence, 0.0);
+        }
+    }
+
+    #[test]
+    fn birth_frame_is_output_once_the_track_is_confirmed() {
+        let dets: Vec<Detection> = (4..=8)
+            .map(|f| det(f, 10.0 * f as f64, 50.0, 30.0, 60.0, 0.9, 1))
+            .chain([det(1, 300.0, 50.0, 30.0, 60.0, 0.9, 1)])
+            .collect();
+        let published = ByteTrackConfig::for_frame_rate(5.0);
+        let frames = |cfg: &ByteTrackConfig| -> Vec<u32> {
+            track(&dets, cfg)
+                .unwrap()
+                .iter()
+                .filter(|d| d.left < 200.0)
+                .map(|d| d.frame)
+                .collect()
+        };
+        assert_eq!(frames(&published), vec![5, 6, 7, 8]);
+        let cfg = ByteTrackConfig {
+            output_birth_frame: true,
+            ..published
+        };
+        assert_eq!(frames(&cfg), vec![4, 5, 6, 7, 8]);
+        let born = track(&dets, &cfg).unwrap();
+        let first = born.iter().find(|d| d.frame == 4).unwrap();
+        assert_eq!((first.left, first.confidence), (40.0, 0.9));
     }
 
     #[test]
