@@ -14,9 +14,13 @@ cargo build --quiet --release -p trackletmapper --example track_mot
 TMP=$(mktemp -d)
 trap 'rm -rf "$TMP"' EXIT
 ours=$("$CARGO_TARGET_DIR/release/examples/track_mot" "$REC" "$TMP/ours.txt" "$NO")
+# The annotate stage's setting: camera preset with camera-motion compensation.
+cam=$("$CARGO_TARGET_DIR/release/examples/track_mot" "$REC" "$TMP/cam.txt" "$NO" --preset camera --cmc)
 ref=$("$PY" scripts/reference/bytetrack_reference.py "$REC" --out "$TMP/ref.txt" --repeats "$NR")
-echo "$ours"
+echo "$ours (published)"
+echo "$cam (camera preset + CMC)"
 echo "$ref"
 fo=$(sed -E 's/.* ([0-9.]+) frames\/s/\1/' <<<"$ours")
 fr=$(sed -E 's/.* ([0-9.]+) frames\/s/\1/' <<<"$ref")
-awk -v a="$fo" -v b="$fr" 'BEGIN { printf "ratio ours/reference: %.1fx\n", a / b }'
+fc=$(sed -E 's/.* ([0-9.]+) frames\/s/\1/' <<<"$cam")
+awk -v a="$fo" -v c="$fc" -v b="$fr" 'BEGIN { printf "ratio ours/reference: published %.1fx, camera+CMC %.1fx\n", a / b, c / b }'

@@ -40,6 +40,23 @@
 //!
 //! Mahalanobis gating is not used (IoU only, as ByteTrack). Everything is deterministic:
 //! no hashing order or randomness reaches the result.
+//!
+//! ## A moving 5 Hz camera
+//! ByteTrack was tuned on 30 fps video from (mostly) static cameras; our camera runs at
+//! 5 Hz on a robot that turns, so boxes jump far between frames. Options, all off in
+//! [`ByteTrackConfig::default`] (which stays equal to the original code, fixture test)
+//! and on in [`ByteTrackConfig::for_camera`], the annotate stage's setting:
+//! * camera-motion compensation ([`track_with_camera_motion`]): BoT-SORT's idea with
+//!   the image registration replaced by the SLAM rotation between frames, `H = K R K⁻¹`
+//!   ([`camera_motion_homographies`]); every track's box moves by it before association;
+//! * time-aware prediction (`time_aware_kalman`, [`kalman::predict_steps`]);
+//! * the detection box as output, no score fusion, a looser first-association limit;
+//! * offline additions: a confirmed track's birth frame (`output_birth_frame`) and its
+//!   gaps filled through the camera motion ([`interpolate_gaps`], ByteTrack's own
+//!   post-process for its MOT17 results).
+//!
+//! `track` itself stays a pure function of the detections; the camera motion comes in
+//! only as one homography per frame.
 
 use std::collections::{BTreeMap, HashMap};
 
