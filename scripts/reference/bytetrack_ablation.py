@@ -75,6 +75,13 @@ def main():
                 mot, _, _ = ref.run_reference(dets, rate, kw)
                 rows = ref.np.array(mot, dtype=float).reshape(-1, 9)
                 results[f"reference, {name}"] = ref.evaluate(gt, rows)
+            # The reference with the same offline additions as our camera preset (birth
+            # frame, ByteTrack's interpolation of gaps <= 5 frames, plain linear in pixels):
+            # a like-for-like offline comparison.
+            for name in ("mapped", "own defaults", "as ours (camera)"):
+                mot, _, _ = ref.run_reference(dets, rate, ref.REFERENCE_SETTINGS[name], birth_frame=True)
+                rows = ref.interpolate(mot, 5)
+                results[f"reference, {name}, + birth frame + interpolation ≤ 5"] = ref.evaluate(gt, rows)
     print(f"| variant ({Path(a.rec).name}) | ped MOTA / IDF1 | car MOTA / IDF1 | all MOTA / IDF1 |")
     print("|---|---|---|---|")
     for name, r in results.items():

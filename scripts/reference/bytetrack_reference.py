@@ -80,8 +80,12 @@ REFERENCE_SETTINGS = {
 }
 
 
-def run_reference(dets, frame_rate, settings=None):
-    """Returns (MOT rows, seconds spent inside the trackers' update calls)."""
+def run_reference(dets, frame_rate, settings=None, birth_frame=False):
+    """Returns (MOT rows, seconds spent inside the trackers' update calls).
+
+    `birth_frame`: also output each confirmed track's spawning detection in its birth
+    frame (the tracker returns it with tracker_id -1), as our `output_birth_frame`; the
+    tracklets are found after each update (outside the timed call)."""
     import supervision as sv
     from trackers import ByteTrackTracker
 
@@ -101,6 +105,19 @@ def run_reference(dets, frame_rate, settings=None):
             t0 = time.perf_counter()
             out = tracker.update(sv.Detections(xyxy=xyxy.reshape(-1, 4), confidence=d[:, 6]))
             seconds += time.perf_counter() - t0
+            if birth_frame:
+                for t in tracker.tracks:
+                    if not hasattr(t, "_birth"):
+                        # Spawned this frame from one of this frame's detections.
+                        box = t.get_state_bbox()
+                        k = int(np.argmin(np.abs(xyxy - box).sum(axis=1)))
+                        t._birth = (frame, xyxy[k], float(d[k, 6]), False)
+                    b_frame, b_box, b_conf, done = t._birth
+                    if t.tracker_id >= 0 and not done and b_frame < frame:
+                        w, h = b_box[2] - b_box[0], b_box[3] - b_box[1]
+                        if w * h > MIN_BOX_AREA:
+                            rows.append((b_frame, cls, int(t.tracker_id), b_box[0], b_box[1], w, h, b_conf))
+                        t._birth = (b_frame, b_box, b_conf, True)
             for box, conf, tid in zip(out.xyxy, out.confidence, out.tracker_id):
                 if tid < 0:
                     continue
@@ -115,6 +132,29 @@ def run_reference(dets, frame_rate, settings=None):
         mot.append((frame, i, l, t, w, h, conf, cls, -1))
     mot.sort(key=lambda r: (r[0], r[1]))
     return mot, seconds, last_frame
+
+
+def interpolate(mot, max_gap):
+    """ByteTrack's `tools/interpolation.py` post-process on MOT rows: per id, gaps of at
+    most `max_gap` frames filled linearly in pixels (score 0). Lets the reference be
+    compared with our offline `interpolate_gaps` on equal terms."""
+    rows = np.asarray(mot, dtype=float).reshape(-1, 9)
+    out = [rows]
+    for tid in np.unique(rows[:, 1]):
+        t = rows[rows[:, 1] == tid]
+        t = t[np.argsort(t[:, 0])]
+        for a, b in zip(t[:-1], t[1:]):
+            gap = int(b[0] - a[0]) - 1
+            if 0 < gap <= max_gap:
+                for k in range(1, gap + 1):
+                    tau = k / (gap + 1)
+                    r = a.copy()
+                    r[0] = a[0] + k
+                    r[2:6] = (1 - tau) * a[2:6] + tau * b[2:6]
+                    r[6] = 0.0
+                    out.append(r[None, :])
+    rows = np.concatenate(out)
+    return rows[np.lexsort((rows[:, 1], rows[:, 0]))]
 
 
 def mot_frame(rows):
