@@ -56,23 +56,47 @@ def camera_rate(rec):
         return float(tomllib.load(f)["camera"]["rate_hz"])
 
 
-def run_reference(dets, frame_rate):
-    """Returns (MOT rows, seconds spent inside the trackers' update calls)."""
+# `ByteTrackTracker` keyword arguments (besides frame_rate): "mapped" = our published
+# ByteTrack defaults mapped as in the module docstring (what --out uses unless --settings),
+# "own defaults" = the tracker's own constructor defaults (activation 0.7, IoU 0.1, high
+# 0.6, buffer 30, 2 consecutive frames), "as ours (camera)" = the thresholds of
+# `ByteTrackConfig::for_camera` mapped the same way.
+REFERENCE_SETTINGS = {
+    "mapped": dict(
+        lost_track_buffer=TRACK_BUFFER,
+        track_activation_threshold=NEW_TRACK_THRESH,
+        minimum_consecutive_frames=2,
+        minimum_iou_threshold=1.0 - MATCH_THRESH,
+        high_conf_det_threshold=TRACK_THRESH,
+    ),
+    "own defaults": dict(),
+    "as ours (camera)": dict(
+        lost_track_buffer=TRACK_BUFFER,
+        track_activation_threshold=NEW_TRACK_THRESH,
+        minimum_consecutive_frames=2,
+        minimum_iou_threshold=0.1,  # for_camera: match_thresh 0.9, no score fusion
+        high_conf_det_threshold=TRACK_THRESH,
+    ),
+}
+
+
+def run_reference(dets, frame_rate, settings=None, birth_frame=False):
+    """Returns (MOT rows, seconds spent inside the trackers' update calls).
+
+    `birth_frame`: also output each confirmed track's spawning detection in its birth
+    frame (the tracker returns it with tracker_id -1), as our `output_birth_frame`; the
+    tracklets are found after each update (outside the timed call)."""
     import supervision as sv
     from trackers import ByteTrackTracker
+
+    if settings is None:
+        settings = REFERENCE_SETTINGS["mapped"]
 
     last_frame = int(dets[:, 0].max()) if len(dets) else 0
     rows = []  # (frame, class, raw id, l, t, w, h, score)
     seconds = 0.0
     for cls in sorted(set(dets[:, 7].astype(int))):
-        tracker = ByteTrackTracker(
-            lost_track_buffer=TRACK_BUFFER,
-            frame_rate=frame_rate,
-            track_activation_threshold=NEW_TRACK_THRESH,
-            minimum_consecutive_frames=2,
-            minimum_iou_threshold=1.0 - MATCH_THRESH,
-            high_conf_det_threshold=TRACK_THRESH,
-        )
+        tracker = ByteTrackTracker(frame_rate=frame_rate, **settings)
         mine = dets[(dets[:, 7].astype(int) == cls) & (dets[:, 6] > LOW_THRESH)]
         by_frame = {f: mine[mine[:, 0] == f] for f in np.unique(mine[:, 0]).astype(int)}
         for frame in range(1, last_frame + 1):
@@ -81,6 +105,19 @@ def run_reference(dets, frame_rate):
             t0 = time.perf_counter()
             out = tracker.update(sv.Detections(xyxy=xyxy.reshape(-1, 4), confidence=d[:, 6]))
             seconds += time.perf_counter() - t0
+            if birth_frame:
+                for t in tracker.tracks:
+                    if not hasattr(t, "_birth"):
+                        # Spawned this frame from one of this frame's detections.
+                        box = t.get_state_bbox()
+                        k = int(np.argmin(np.abs(xyxy - box).sum(axis=1)))
+                        t._birth = (frame, xyxy[k], float(d[k, 6]), False)
+                    b_frame, b_box, b_conf, done = t._birth
+                    if t.tracker_id >= 0 and not done and b_frame < frame:
+                        w, h = b_box[2] - b_box[0], b_box[3] - b_box[1]
+                        if w * h > MIN_BOX_AREA:
+                            rows.append((b_frame, cls, int(t.tracker_id), b_box[0], b_box[1], w, h, b_conf))
+                        t._birth = (b_frame, b_box, b_conf, True)
             for box, conf, tid in zip(out.xyxy, out.confidence, out.tracker_id):
                 if tid < 0:
                     continue
@@ -95,6 +132,29 @@ def run_reference(dets, frame_rate):
         mot.append((frame, i, l, t, w, h, conf, cls, -1))
     mot.sort(key=lambda r: (r[0], r[1]))
     return mot, seconds, last_frame
+
+
+def interpolate(mot, max_gap):
+    """ByteTrack's `tools/interpolation.py` post-process on MOT rows: per id, gaps of at
+    most `max_gap` frames filled linearly in pixels (score 0). Lets the reference be
+    compared with our offline `interpolate_gaps` on equal terms."""
+    rows = np.asarray(mot, dtype=float).reshape(-1, 9)
+    out = [rows]
+    for tid in np.unique(rows[:, 1]):
+        t = rows[rows[:, 1] == tid]
+        t = t[np.argsort(t[:, 0])]
+        for a, b in zip(t[:-1], t[1:]):
+            gap = int(b[0] - a[0]) - 1
+            if 0 < gap <= max_gap:
+                for k in range(1, gap + 1):
+                    tau = k / (gap + 1)
+                    r = a.copy()
+                    r[0] = a[0] + k
+                    r[2:6] = (1 - tau) * a[2:6] + tau * b[2:6]
+                    r[6] = 0.0
+                    out.append(r[None, :])
+    rows = np.concatenate(out)
+    return rows[np.lexsort((rows[:, 1], rows[:, 0]))]
 
 
 def mot_frame(rows):

@@ -40,12 +40,31 @@
 //!
 //! Mahalanobis gating is not used (IoU only, as ByteTrack). Everything is deterministic:
 //! no hashing order or randomness reaches the result.
+//!
+//! ## A moving 5 Hz camera
+//! ByteTrack was tuned on 30 fps video from (mostly) static cameras; our camera runs at
+//! 5 Hz on a robot that turns, so boxes jump far between frames. Options, all off in
+//! [`ByteTrackConfig::default`] (which stays equal to the original code, fixture test)
+//! and on in [`ByteTrackConfig::for_camera`], the annotate stage's setting:
+//! * camera-motion compensation ([`track_with_camera_motion`]): BoT-SORT's idea with
+//!   the image registration replaced by the SLAM rotation between frames, `H = K R K⁻¹`
+//!   ([`camera_motion_homographies`]); every track's box moves by it before association;
+//! * time-aware prediction (`time_aware_kalman`, [`kalman::predict_steps`]);
+//! * the detection box as output, no score fusion, a looser first-association limit;
+//! * offline additions: a confirmed track's birth frame (`output_birth_frame`) and its
+//!   gaps filled through the camera motion ([`interpolate_gaps`], ByteTrack's own
+//!   post-process for its MOT17 results).
+//!
+//! `track` itself stays a pure function of the detections; the camera motion comes in
+//! only as one homography per frame.
 
 use std::collections::{BTreeMap, HashMap};
 
+use nalgebra::{Isometry3, Matrix2, Matrix3, Rotation3, Vector3};
+
 use super::assign::{assign_with_limit, CostMatrix};
 use super::kalman::{self, KalmanState};
-use crate::recording::Detection;
+use crate::recording::{CameraIntrinsics, Detection};
 
 /// ByteTrack's parameters. The defaults are the published MOT17 ones (30 fps); set
 /// `frame_rate` to the camera's rate (the synthetic camera runs at 5 Hz), which scales
@@ -75,6 +94,17 @@ pub struct ByteTrackConfig {
     pub min_box_area: f64,
     /// Which box an output row carries (the reference: the filtered one).
     pub box_output: BoxOutput,
+    /// Predict each camera frame as `30 / frame_rate` steps of the reference's 30 fps
+    /// filter ([`kalman::predict_steps`]) instead of one step (the reference).
+    pub time_aware_kalman: bool,
+    /// Also output a confirmed track's first (birth) frame, with its birth detection
+    /// (offline: known only once the track is confirmed a frame later). The reference
+    /// never outputs a birth frame except on frame 1.
+    pub output_birth_frame: bool,
+    /// Fill gaps of up to this many frames inside a track (a lost track re-found) with
+    /// interpolated boxes, confidence 0 (no detection behind them); 0 = off, as the
+    /// reference's online output. See [`interpolate_gaps`].
+    pub interpolate_gaps: u32,
 }
 
 /// The box written for a track in a frame where it was updated.
@@ -103,6 +133,9 @@ impl Default for ByteTrackConfig {
             fuse_score: true,
             min_box_area: 10.0,
             box_output: BoxOutput::Filtered,
+            time_aware_kalman: false,
+            output_birth_frame: false,
+            interpolate_gaps: 0,
         }
     }
 }
@@ -114,6 +147,33 @@ impl ByteTrackConfig {
             frame_rate,
             ..ByteTrackConfig::default()
         }
+    }
+
+    /// The annotate stage's settings for a (robot) camera at `frame_rate`, meant to run
+    /// with [`track_with_camera_motion`]. Chosen on the default world's *train* run
+    /// (ablation in `docs/fragments/bytetrack.md`); each departs from the MOT17 values
+    /// for a reason that holds for any low-rate camera, not for that run:
+    /// * `box_output: Detection` — the filter's stiff aspect ratio lags shape changes
+    ///   that are large between frames 0.2 s apart;
+    /// * `time_aware_kalman` — a 0.2 s step is 6 of the 30 fps steps the noise was
+    ///   tuned for;
+    /// * `fuse_score: false`, `match_thresh: 0.9` (IoU > 0.1, the Roboflow tracker's
+    ///   default) — a box moves far between frames, so a true match's IoU is often low
+    ///   and scaling it by the score drops it;
+    /// * `output_birth_frame`, `interpolate_gaps = buffer_size()` — annotation is
+    ///   offline: a confirmed track's first detection and the gaps it bridged (at most
+    ///   the lost-track buffer, ByteTrack's 1 s) are the same object.
+    pub fn for_camera(frame_rate: f64) -> Self {
+        let mut cfg = ByteTrackConfig {
+            box_output: BoxOutput::Detection,
+            time_aware_kalman: true,
+            fuse_score: false,
+            match_thresh: 0.9,
+            output_birth_frame: true,
+            ..ByteTrackConfig::for_frame_rate(frame_rate)
+        };
+        cfg.interpolate_gaps = cfg.buffer_size();
+        cfg
     }
 
     /// Frames a lost track survives: `⌊frame_rate / 30 · track_buffer⌋` (reference's `int()`).
@@ -164,6 +224,12 @@ pub enum TrackError {
         value: f64,
         expected: &'static str,
     },
+    /// `frame` is the 1-based frame whose homography is missing or invalid.
+    #[error("camera motion: homography of frame {frame}: expected {expected}")]
+    CameraMotion {
+        frame: usize,
+        expected: &'static str,
+    },
     #[error("ByteTrack config: {field} = {value}, expected {expected}")]
     Config {
         field: &'static str,
@@ -177,6 +243,200 @@ pub enum TrackError {
 pub fn track(
     detections: &[Detection],
     cfg: &ByteTrackConfig,
+) -> Result<Vec<Detection>, TrackError> {
+    track_impl(detections, cfg, None)
+}
+
+/// [`track`] with camera-motion compensation: `frame_homographies[f - 1]` maps pixels of
+/// frame `f − 1` to pixels of frame `f` (entry 0, for frame 1, is not used; give the
+/// identity), e.g. [`camera_motion_homographies`]. Before association in frame `f` every
+/// track's predicted box (tracked, lost and unconfirmed ones) is moved by it, as BoT-SORT
+/// does with its image registration ([`warp_state`]). With all identities the result is
+/// that of [`track`].
+pub fn track_with_camera_motion(
+    detections: &[Detection],
+    cfg: &ByteTrackConfig,
+    frame_homographies: &[Matrix3<f64>],
+) -> Result<Vec<Detection>, TrackError> {
+    let last_frame = detections.iter().map(|d| d.frame).max().unwrap_or(0) as usize;
+    if frame_homographies.len() < last_frame {
+        return Err(TrackError::CameraMotion {
+            frame: frame_homographies.len() + 1,
+            expected: "one homography per frame up to the last frame with detections",
+        });
+    }
+    if let Some(i) = frame_homographies
+        .iter()
+        .position(|h| !h.iter().all(|v| v.is_finite()) || h[(2, 2)] == 0.0)
+    {
+        return Err(TrackError::CameraMotion {
+            frame: i + 1,
+            expected: "a finite homography with H[2][2] ≠ 0",
+        });
+    }
+    track_impl(detections, cfg, Some(frame_homographies))
+}
+
+/// The rotation-only homography `H = K · R · K⁻¹` that moves a pixel of the previous
+/// frame to where a static point at infinity appears now, for `camera_now_from_camera_prev`
+/// rotation `R` and pinhole matrix `K` (lens distortion and translation ignored: the
+/// robot turns far more than it moves between two frames, and for distant objects the
+/// translation's parallax is small).
+pub fn rotation_homography(
+    intrinsics: &CameraIntrinsics,
+    camera_now_from_camera_prev: &Rotation3<f64>,
+) -> Matrix3<f64> {
+    let c = intrinsics;
+    let k = Matrix3::new(c.fx, 0.0, c.cx, 0.0, c.fy, c.cy, 0.0, 0.0, 1.0);
+    let k_inv = Matrix3::new(
+        1.0 / c.fx,
+        0.0,
+        -c.cx / c.fx,
+        0.0,
+        1.0 / c.fy,
+        -c.cy / c.fy,
+        0.0,
+        0.0,
+        1.0,
+    );
+    k * camera_now_from_camera_prev.matrix() * k_inv
+}
+
+/// One homography per camera frame for [`track_with_camera_motion`], from each frame's
+/// `world_from_camera` (SLAM poses: e.g. `annotate::lidar::world_from_camera(rec,
+/// camera_times[i])`, index `i` = frame `i + 1`). The first frame, and any frame whose
+/// pose or the previous frame's is unknown, gets the identity.
+pub fn camera_motion_homographies(
+    intrinsics: &CameraIntrinsics,
+    world_from_camera: &[Option<Isometry3<f64>>],
+) -> Vec<Matrix3<f64>> {
+    let mut out = Vec::with_capacity(world_from_camera.len());
+    for i in 0..world_from_camera.len() {
+        let pair = i
+            .checked_sub(1)
+            .and_then(|p| world_from_camera[p].zip(world_from_camera[i]));
+        out.push(match pair {
+            Some((prev, now)) => {
+                let now_from_prev = now.rotation.inverse() * prev.rotation;
+                rotation_homography(intrinsics, &now_from_prev.to_rotation_matrix())
+            }
+            None => Matrix3::identity(),
+        });
+    }
+    out
+}
+
+/// Moves a filter state by homography `h`: the centre is mapped exactly; velocities and
+/// the position covariance go through the Jacobian `J` of `h` at the centre (BoT-SORT's
+/// GMC applies an affine's 2×2 part the same way), the height (and its velocity and
+/// variance) scales by `√|det J|`; the aspect ratio is kept. `None` if `h` sends the
+/// centre to infinity (the caller keeps the state).
+pub fn warp_state(state: &KalmanState, h: &Matrix3<f64>) -> Option<KalmanState> {
+    let (u, v, j) = map_with_jacobian(h, state.mean[0], state.mean[1])?;
+    let scale = j.determinant().abs().sqrt();
+    let mut a = kalman::Covariance::identity();
+    for base in [0, 4] {
+        a.fixed_view_mut::<2, 2>(base, base).copy_from(&j);
+        a[(base + 3, base + 3)] = scale;
+    }
+    let mut mean = a * state.mean;
+    mean[0] = u;
+    mean[1] = v;
+    let covariance = a * state.covariance * a.transpose();
+    if mean.iter().chain(covariance.iter()).all(|v| v.is_finite()) {
+        Some(KalmanState { mean, covariance })
+    } else {
+        None
+    }
+}
+
+/// Box `(left, top, w, h)` moved by homography `h`: centre mapped, size scaled by
+/// `√|det J|` ([`warp_state`]'s linearisation).
+fn warp_box(tlwh: &[f64; 4], h: &Matrix3<f64>) -> Option<[f64; 4]> {
+    let (cx, cy) = (tlwh[0] + tlwh[2] / 2.0, tlwh[1] + tlwh[3] / 2.0);
+    let (u, v, j) = map_with_jacobian(h, cx, cy)?;
+    let s = j.determinant().abs().sqrt();
+    let (w, hh) = (tlwh[2] * s, tlwh[3] * s);
+    Some([u - w / 2.0, v - hh / 2.0, w, hh])
+}
+
+/// `h` applied to pixel `(x, y)`, and the map's Jacobian there; `None` at infinity.
+fn map_with_jacobian(h: &Matrix3<f64>, x: f64, y: f64) -> Option<(f64, f64, Matrix2<f64>)> {
+    let p = h * Vector3::new(x, y, 1.0);
+    if p.z.abs() < 1e-12 {
+        return None;
+    }
+    let (u, v) = (p.x / p.z, p.y / p.z);
+    let j = Matrix2::new(
+        (h[(0, 0)] - u * h[(2, 0)]) / p.z,
+        (h[(0, 1)] - u * h[(2, 1)]) / p.z,
+        (h[(1, 0)] - v * h[(2, 0)]) / p.z,
+        (h[(1, 1)] - v * h[(2, 1)]) / p.z,
+    );
+    Some((u, v, j))
+}
+
+/// ByteTrack's offline post-process (`tools/interpolation.py` of the reference repo,
+/// used for its MOT17/MOT20 results): inside each track, a run of at most `max_gap`
+/// missing frames between two output rows is filled linearly. With camera motion the
+/// two end boxes are first carried into the missing frame through the homographies
+/// (forward from the earlier row, backward from the later one) and then blended by
+/// time, so a pan during the gap does not drag the boxes across the image. Rows get
+/// confidence 0: no detection supports them.
+fn interpolate_gaps(rows: &[Row], max_gap: u32, homographies: Option<&[Matrix3<f64>]>) -> Vec<Row> {
+    type Seen = Vec<(u32, [f64; 4])>;
+    let mut by_track: BTreeMap<(i32, u64), Seen> = BTreeMap::new();
+    for &(frame, class, id, b) in rows {
+        by_track
+            .entry((class, id))
+            .or_default()
+            .push((frame, b.tlwh));
+    }
+    // Homography from frame `f - 1` to `f`, identity where none is given.
+    let step = |f: u32| -> Matrix3<f64> {
+        homographies
+            .and_then(|hs| hs.get(f as usize - 1))
+            .copied()
+            .unwrap_or_else(Matrix3::identity)
+    };
+    let mut out = Vec::new();
+    for ((class, id), mut seen) in by_track {
+        seen.sort_by_key(|r| r.0);
+        for pair in seen.windows(2) {
+            let ((a, box_a), (b, box_b)) = (pair[0], pair[1]);
+            if b - a < 2 || b - a - 1 > max_gap {
+                continue;
+            }
+            // b_from[f]: frame f → frame b, built backwards.
+            let mut b_from_f = Matrix3::identity();
+            let mut back: Vec<Option<Matrix3<f64>>> = Vec::new();
+            for f in (a + 1..b).rev() {
+                b_from_f *= step(f + 1);
+                back.push(b_from_f.try_inverse());
+            }
+            back.reverse();
+            let mut f_from_a = Matrix3::identity();
+            for (k, f) in (a + 1..b).enumerate() {
+                f_from_a = step(f) * f_from_a;
+                let (Some(fwd), Some(bwd)) = (
+                    warp_box(&box_a, &f_from_a),
+                    back[k].and_then(|f_from_b| warp_box(&box_b, &f_from_b)),
+                ) else {
+                    continue;
+                };
+                let tau = f64::from(f - a) / f64::from(b - a);
+                let tlwh = std::array::from_fn(|i| (1.0 - tau) * fwd[i] + tau * bwd[i]);
+                out.push((f, class, id, Scored { tlwh, score: 0.0 }));
+            }
+        }
+    }
+    out
+}
+
+fn track_impl(
+    detections: &[Detection],
+    cfg: &ByteTrackConfig,
+    homographies: Option<&[Matrix3<f64>]>,
 ) -> Result<Vec<Detection>, TrackError> {
     cfg.validate()?;
     // Per class, per frame, the detections in input order (the reference's order).
@@ -196,7 +456,7 @@ pub fn track(
     let last_frame = detections.iter().map(|d| d.frame).max().unwrap_or(0);
 
     // (frame, class, internal id) → row; renumbered below.
-    let mut rows: Vec<(u32, i32, u64, Scored)> = Vec::new();
+    let mut rows: Vec<Row> = Vec::new();
     for (&class, frames) in &by_class {
         let mut tracker = ClassTracker::new(cfg);
         let mut frame = 1;
@@ -213,13 +473,24 @@ pub fn track(
                     None => break,
                 }
             }
-            for (id, b) in tracker.step(frame, dets) {
+            let warp = homographies.and_then(|hs| hs.get(frame as usize - 1));
+            let stepped = tracker.step(frame, dets, warp);
+            let births = tracker.births.drain(..);
+            for (f, id, b) in stepped
+                .into_iter()
+                .map(|(id, b)| (frame, id, b))
+                .chain(births)
+            {
                 if b.tlwh[2] * b.tlwh[3] > cfg.min_box_area {
-                    rows.push((frame, class, id, b));
+                    rows.push((f, class, id, b));
                 }
             }
             frame += 1;
         }
+    }
+    if cfg.interpolate_gaps > 0 {
+        let filled = interpolate_gaps(&rows, cfg.interpolate_gaps, homographies);
+        rows.extend(filled);
     }
     rows.sort_by_key(|r| (r.0, r.1, r.2));
     let mut public_id: HashMap<(i32, u64), i64> = HashMap::new();
@@ -274,6 +545,9 @@ fn validate_detection(index: usize, d: &Detection) -> Result<(), TrackError> {
     }
     Ok(())
 }
+
+/// An output row before renumbering: `(frame, class, internal id, box)`.
+type Row = (u32, i32, u64, Scored);
 
 /// A detection or an output box: `(left, top, width, height)` and score.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -346,6 +620,8 @@ struct Track {
     last_det: [f64; 4],
     /// In the reference's `removed_stracks`: see [`ClassTracker::step`]'s removal.
     ever_removed: bool,
+    /// The detection that started the track (for `output_birth_frame`).
+    birth: Scored,
 }
 
 impl Track {
@@ -376,6 +652,8 @@ struct ClassTracker<'a> {
     /// `lost_stracks`, in the reference's order.
     lost: Vec<u64>,
     next_id: u64,
+    /// Birth-frame rows of tracks confirmed in the last step (`output_birth_frame`).
+    births: Vec<(u32, u64, Scored)>,
 }
 
 impl<'a> ClassTracker<'a> {
@@ -386,6 +664,7 @@ impl<'a> ClassTracker<'a> {
             tracked: Vec::new(),
             lost: Vec::new(),
             next_id: 1,
+            births: Vec::new(),
         }
     }
 
@@ -409,7 +688,12 @@ impl<'a> ClassTracker<'a> {
     }
 
     /// One `BYTETracker.update`; returns the activated tracks' `(id, box)` of this frame.
-    fn step(&mut self, frame: u32, dets: &[Scored]) -> Vec<(u64, Scored)> {
+    fn step(
+        &mut self,
+        frame: u32,
+        dets: &[Scored],
+        warp: Option<&Matrix3<f64>>,
+    ) -> Vec<(u64, Scored)> {
         let cfg = self.cfg;
         let high: Vec<Scored> = dets
             .iter()
@@ -432,12 +716,28 @@ impl<'a> ClassTracker<'a> {
 
         // First association: confirmed + lost tracks, predicted, vs high detections.
         let pool: Vec<u64> = confirmed.iter().chain(self.lost.iter()).copied().collect();
+        let dt = if cfg.time_aware_kalman {
+            30.0 / cfg.frame_rate
+        } else {
+            1.0
+        };
         for &id in &pool {
             if let Some(t) = self.get_mut(id) {
                 if t.state != TrackState::Tracked {
                     t.kf.mean[7] = 0.0;
                 }
-                t.kf = kalman::predict(&t.kf);
+                t.kf = kalman::predict_steps(&t.kf, dt);
+            }
+        }
+        if let Some(h) = warp {
+            // The camera turned since the last frame: move every box (unconfirmed ones
+            // too, which are not predicted) into this frame's pixels.
+            for &id in pool.iter().chain(&unconfirmed) {
+                if let Some(t) = self.get_mut(id) {
+                    if let Some(kf) = warp_state(&t.kf, h) {
+                        t.kf = kf;
+                    }
+                }
             }
         }
         let cost = iou_cost(&self.boxes(&pool), &high, cfg.fuse_score);
@@ -489,6 +789,10 @@ impl<'a> ClassTracker<'a> {
             let id = unconfirmed[r];
             if let Some(t) = self.get_mut(id) {
                 t.update(&left_high[c], frame);
+                if cfg.output_birth_frame {
+                    let birth = (t.start_frame, id, t.birth);
+                    self.births.push(birth);
+                }
             }
             activated.push(id);
         }
@@ -517,6 +821,7 @@ impl<'a> ClassTracker<'a> {
                     start_frame: frame,
                     last_det: det.tlwh,
                     ever_removed: false,
+                    birth: det,
                 },
             );
             activated.push(id);
@@ -645,6 +950,211 @@ mod tests {
             m.entry(d.frame).or_default().push(d.id);
         }
         m
+    }
+
+    fn pinhole() -> CameraIntrinsics {
+        CameraIntrinsics {
+            width: 320,
+            height: 240,
+            fx: 208.0,
+            fy: 208.0,
+            cx: 159.5,
+            cy: 119.5,
+            distortion: [0.0; 5],
+            rate_hz: 5.0,
+        }
+    }
+
+    /// A static far object seen by a camera that yaws `yaw_per_frame` rad each frame
+    /// (about its optical y axis, as a robot turning in place): per frame the
+    /// `world_from_camera` pose and the object's box, projected independently of the
+    /// homography code.
+    fn panning_camera(
+        frames: u32,
+        yaw_per_frame: f64,
+    ) -> (Vec<Option<Isometry3<f64>>>, Vec<Detection>) {
+        let k = pinhole();
+        let object = Vector3::new(12.0, 0.5, 30.0); // world = camera of frame 1
+        let (half_w, half_h) = (0.4, 0.9); // metres
+        let mut poses = Vec::new();
+        let mut dets = Vec::new();
+        for f in 1..=frames {
+            let r =
+                Rotation3::from_axis_angle(&Vector3::y_axis(), yaw_per_frame * f64::from(f - 1));
+            let world_from_camera = Isometry3::from_parts(Default::default(), r.into());
+            poses.push(Some(world_from_camera));
+            let p = world_from_camera.inverse_transform_vector(&object);
+            let (u, v) = (k.fx * p.x / p.z + k.cx, k.fy * p.y / p.z + k.cy);
+            let (w, h) = (2.0 * k.fx * half_w / p.z, 2.0 * k.fy * half_h / p.z);
+            dets.push(det(f, u - w / 2.0, v - h / 2.0, w, h, 0.9, 1));
+        }
+        (poses, dets)
+    }
+
+    #[test]
+    fn rotation_homography_moves_pixels_like_the_projection() {
+        let k = pinhole();
+        let r = Rotation3::from_euler_angles(0.02, 0.1, -0.01);
+        let h = rotation_homography(&k, &r);
+        for dir in [Vector3::new(0.1, -0.2, 1.0), Vector3::new(-0.5, 0.3, 1.0)] {
+            let before = (k.fx * dir.x / dir.z + k.cx, k.fy * dir.y / dir.z + k.cy);
+            let q = r * dir;
+            let after = (k.fx * q.x / q.z + k.cx, k.fy * q.y / q.z + k.cy);
+            let (u, v, _) = map_with_jacobian(&h, before.0, before.1).unwrap();
+            assert!((u - after.0).abs() < 1e-9 && (v - after.1).abs() < 1e-9);
+        }
+        // The Jacobian against central differences.
+        let (x, y) = (100.0, 80.0);
+        let (_, _, j) = map_with_jacobian(&h, x, y).unwrap();
+        let e = 1e-4;
+        let at = |x, y| map_with_jacobian(&h, x, y).unwrap();
+        let (ux, vx, _) = at(x + e, y);
+        let (ux0, vx0, _) = at(x - e, y);
+        let (uy, vy, _) = at(x, y + e);
+        let (uy0, vy0, _) = at(x, y - e);
+        let numeric = Matrix2::new(
+            (ux - ux0) / (2.0 * e),
+            (uy - uy0) / (2.0 * e),
+            (vx - vx0) / (2.0 * e),
+            (vy - vy0) / (2.0 * e),
+        );
+        assert!((j - numeric).abs().max() < 1e-6, "{j} vs {numeric}");
+    }
+
+    #[test]
+    fn identity_homographies_change_nothing() {
+        let (_, mut dets) = panning_camera(12, 0.01);
+        dets.extend((1..=12).map(|f| det(f, 50.0 + 4.0 * f as f64, 60.0, 20.0, 50.0, 0.7, 3)));
+        let cfg = ByteTrackConfig::for_frame_rate(5.0);
+        let plain = track(&dets, &cfg).unwrap();
+        let ident = vec![Matrix3::identity(); 12];
+        assert_eq!(
+            track_with_camera_motion(&dets, &cfg, &ident).unwrap(),
+            plain
+        );
+        assert!(matches!(
+            track_with_camera_motion(&dets, &cfg, &ident[..11]),
+            Err(TrackError::CameraMotion { frame: 12, .. })
+        ));
+        let mut bad = ident.clone();
+        bad[3][(0, 2)] = f64::NAN;
+        assert!(matches!(
+            track_with_camera_motion(&dets, &cfg, &bad),
+            Err(TrackError::CameraMotion { frame: 4, .. })
+        ));
+    }
+
+    /// A fast pan (0.15 rad ≈ 31 px per frame for a 22 px wide box: no overlap between
+    /// consecutive boxes) breaks plain ByteTrack; the SLAM-rotation homographies keep the
+    /// one id through it.
+    #[test]
+    fn camera_motion_compensation_keeps_ids_through_a_fast_pan() {
+        let (poses, dets) = panning_camera(7, 0.15);
+        let (a, b) = (&dets[0], &dets[1]);
+        assert!(
+            (b.left - a.left).abs() > a.width,
+            "consecutive boxes overlap: not a fast pan"
+        );
+        let cfg = ByteTrackConfig::for_frame_rate(5.0);
+        let plain = track(&dets, &cfg).unwrap();
+        assert!(
+            plain.len() < dets.len() / 2,
+            "plain ByteTrack kept up: {plain:?}"
+        );
+        let homographies = camera_motion_homographies(&pinhole(), &poses);
+        assert_eq!(homographies[0], Matrix3::identity());
+        let out = track_with_camera_motion(&dets, &cfg, &homographies).unwrap();
+        assert_eq!(out.len(), dets.len(), "one row per frame");
+        assert!(out.iter().all(|d| d.id == 1));
+        // The camera preset too.
+        let out = track_with_camera_motion(&dets, &ByteTrackConfig::for_camera(5.0), &homographies)
+            .unwrap();
+        assert_eq!(out.len(), dets.len());
+        assert!(out.iter().all(|d| d.id == 1));
+    }
+
+    #[test]
+    fn gaps_are_interpolated_linearly_and_only_up_to_the_limit() {
+        // 4 px/frame; frames 6..=8 (3 frames) and 13..=16 (4 frames) missing.
+        let x = |f: u32| 100.0 + 4.0 * f as f64;
+        let dets: Vec<Detection> = (1..=22)
+            .filter(|f| !(6..=8).contains(f) && !(13..=16).contains(f))
+            .map(|f| det(f, x(f), 50.0, 30.0, 60.0, 0.9, 1))
+            .collect();
+        let cfg = ByteTrackConfig {
+            box_output: BoxOutput::Detection,
+            interpolate_gaps: 3,
+            ..ByteTrackConfig::for_frame_rate(5.0)
+        };
+        let out = track(&dets, &cfg).unwrap();
+        assert!(out.iter().all(|d| d.id == 1));
+        let frames: Vec<u32> = out.iter().map(|d| d.frame).collect();
+        let want: Vec<u32> = (1..=22).filter(|f| !(13..=16).contains(f)).collect();
+        assert_eq!(frames, want, "the 3-frame gap filled, the 4-frame one not");
+        for d in out.iter().filter(|d| (6..=8).contains(&d.frame)) {
+            assert!((d.left - x(d.frame)).abs() < 1e-9, "{d:?}");
+            assert_eq!(
+                (d.top, d.width, d.height, d.confidence),
+                (50.0, 30.0, 60.0, 0.0)
+            );
+        }
+    }
+
+    /// During a gap the camera pans: interpolating through the homographies puts the
+    /// boxes where the (static) object projects; plain linear interpolation in pixels
+    /// would not, as the pan is not linear in pixels near the image edge.
+    #[test]
+    fn interpolation_follows_the_camera_through_a_gap() {
+        let (poses, all) = panning_camera(12, 0.08);
+        let dets: Vec<Detection> = all
+            .iter()
+            .filter(|d| !(5..=8).contains(&d.frame))
+            .cloned()
+            .collect();
+        let cfg = ByteTrackConfig {
+            interpolate_gaps: 4,
+            ..ByteTrackConfig::for_camera(5.0)
+        };
+        let out =
+            track_with_camera_motion(&dets, &cfg, &camera_motion_homographies(&pinhole(), &poses))
+                .unwrap();
+        assert_eq!(out.len(), 12);
+        for d in out.iter().filter(|d| (5..=8).contains(&d.frame)) {
+            let truth = &all[d.frame as usize - 1];
+            let centre = |b: &Detection| (b.left + b.width / 2.0, b.top + b.height / 2.0);
+            let (c, t) = (centre(d), centre(truth));
+            assert!(
+                (c.0 - t.0).abs() < 0.5 && (c.1 - t.1).abs() < 0.5,
+                "{d:?} vs {truth:?}"
+            );
+            assert_eq!(d.confidence, 0.0);
+        }
+    }
+
+    #[test]
+    fn birth_frame_is_output_once_the_track_is_confirmed() {
+        let dets: Vec<Detection> = (4..=8)
+            .map(|f| det(f, 10.0 * f as f64, 50.0, 30.0, 60.0, 0.9, 1))
+            .chain([det(1, 300.0, 50.0, 30.0, 60.0, 0.9, 1)])
+            .collect();
+        let published = ByteTrackConfig::for_frame_rate(5.0);
+        let frames = |cfg: &ByteTrackConfig| -> Vec<u32> {
+            track(&dets, cfg)
+                .unwrap()
+                .iter()
+                .filter(|d| d.left < 200.0)
+                .map(|d| d.frame)
+                .collect()
+        };
+        assert_eq!(frames(&published), vec![5, 6, 7, 8]);
+        let cfg = ByteTrackConfig {
+            output_birth_frame: true,
+            ..published
+        };
+        assert_eq!(frames(&cfg), vec![4, 5, 6, 7, 8]);
+        let born = track(&dets, &cfg).unwrap();
+        let first = born.iter().find(|d| d.frame == 4).unwrap();
+        assert_eq!((first.left, first.confidence), (40.0, 0.9));
     }
 
     #[test]
