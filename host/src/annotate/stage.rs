@@ -22,7 +22,9 @@ use super::obstacles::{frame_geometry, ObstacleConfig};
 use super::tracklets::{lift_tracks, write_tracklets, LiftStats, TrackletConfig};
 use super::AnnotateError;
 use crate::recording::{layout, write_png_gray8, Detection, Recording};
-use crate::track::bytetrack::{track, ByteTrackConfig};
+use crate::track::bytetrack::{
+    camera_motion_homographies, track_with_camera_motion, ByteTrackConfig,
+};
 
 /// Output file names, relative to the annotation directory.
 pub mod files {
@@ -44,7 +46,8 @@ pub const DEFAULT_DIR: &str = "annotation";
 #[serde(default, deny_unknown_fields)]
 pub struct AnnotateConfig {
     pub variants: Vec<Variant>,
-    pub bytetrack: ByteTrackConfig,
+    /// `None`: [`ByteTrackConfig::for_camera`] at the rate of the camera timestamps.
+    pub bytetrack: Option<ByteTrackConfig>,
     pub ground: GroundConfig,
     pub obstacles: ObstacleConfig,
     pub tracklets: TrackletConfig,
@@ -57,7 +60,7 @@ impl Default for AnnotateConfig {
     fn default() -> Self {
         AnnotateConfig {
             variants: vec![Variant::D0],
-            bytetrack: ByteTrackConfig::default(),
+            bytetrack: None,
             ground: GroundConfig::default(),
             obstacles: ObstacleConfig::default(),
             tracklets: TrackletConfig::default(),
@@ -106,8 +109,10 @@ pub struct VariantStats {
     pub config: AnnotateConfig,
 }
 
-#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[derive(Clone, Debug, Serialize)]
 pub struct TrackSummary {
+    /// The tracker's configuration as run.
+    pub config: ByteTrackConfig,
     pub detections: usize,
     pub tracked_boxes: usize,
     pub tracks: usize,
@@ -198,15 +203,21 @@ pub fn annotate(
     } else {
         Vec::new()
     };
-    // ByteTrack's lost-track buffer is in frames at 30 fps: scale it to this camera.
-    let bytetrack = ByteTrackConfig {
-        frame_rate: camera_rate(&rec.camera_times).unwrap_or(cfg.bytetrack.frame_rate),
-        ..cfg.bytetrack.clone()
-    };
-    let tracks = track(&detections, &bytetrack)
+    let bytetrack = cfg.bytetrack.clone().unwrap_or_else(|| {
+        ByteTrackConfig::for_camera(camera_rate(&rec.camera_times).unwrap_or(5.0))
+    });
+    // The robot turns: compensate the camera's rotation between frames (SLAM poses).
+    let world_from_cameras: Vec<_> = rec
+        .camera_times
+        .iter()
+        .map(|&t| world_from_camera(rec, t))
+        .collect();
+    let homographies = camera_motion_homographies(&rec.calibration.camera, &world_from_cameras);
+    let tracks = track_with_camera_motion(&detections, &bytetrack, &homographies)
         .map_err(|e| AnnotateError::invalid(&det_path, e.to_string()))?;
     crate::recording::write_mot(&out.join(files::TRACKS), &tracks)?;
     let track_summary = TrackSummary {
+        config: bytetrack,
         detections: detections.len(),
         tracked_boxes: tracks.len(),
         tracks: {
