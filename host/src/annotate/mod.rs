@@ -6,7 +6,8 @@
 //! ```text
 //! tracks.txt              ByteTrack tracks, MOTChallenge (crate::track::bytetrack)
 //! tracklets3d.txt         tracks lifted to 3D on the ground, world frame ([`tracklets`])
-//! ground.toml, ground.png the LiDAR ground height map, georeferenced ([`ground`])
+//! ground.toml, ground.png the LiDAR ground height map, georeferenced ([`ground`]),
+//!   ground_count.png        and the scans that saw each cell as ground
 //! d0/ ego/                one label dataset per variant ([`labels`]):
 //!   labels/000000.png       8-bit train ids, 255 = unknown (Cityscapes labelTrainIds)
 //!   color/000000.png        the same in class colours
