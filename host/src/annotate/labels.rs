@@ -89,11 +89,11 @@ pub struct LabelConfig {
     /// (seconds) — the agent left the view and came back; bridging would paint a straight
     /// chord across whatever lies between.
     pub max_tracklet_gap_s: f64,
-    /// Vehicle tracklets up to this long before or after the frame's time (seconds) mark
-    /// Crossing where a walker's footprint lies, but nowhere else (0 = off). A crossing is
-    /// where walkers and vehicles both pass, at whatever times; vehicles seen only long
-    /// before or after would otherwise paint Road over crossings that no walker used in the
-    /// narrow window.
+    /// Footprints up to this long before or after the frame's time (seconds) mark Crossing
+    /// where a walker's and a vehicle's footprint meet, but nowhere else (0 = off). A
+    /// crossing is where walkers and vehicles both pass, at whatever times; painted in
+    /// full, footprints seen long before or after would paint Road over crossings that no
+    /// walker used in the narrow window (and Pedestrian over those no vehicle used).
     pub crossing_window_s: f64,
     /// Footprints farther than this from the camera are not painted (metres).
     pub paint_range_m: f64,
@@ -340,27 +340,27 @@ impl Painter {
                 &mut image,
             )?;
             if variant == Variant::D0 && self.cfg.crossing_window_s > 0.0 {
-                // Vehicles from the wider crossing window mark only where walkers are.
-                let mut vehicles = vec![0u8; n];
-                let mut vimage =
-                    FlagImage::new(w, h, &mut vehicles).map_err(|e| core_err("image", e))?;
+                // Walkers and vehicles from the wider crossing window: where both passed
+                // (at whatever times) is a crossing; elsewhere the wide window adds nothing.
                 let wide = (
                     input.t - self.cfg.crossing_window_s,
                     input.t + self.cfg.crossing_window_s,
                 );
+                let mut wide_flags = vec![0u8; n];
+                let mut wide_image =
+                    FlagImage::new(w, h, &mut wide_flags).map_err(|e| core_err("image", e))?;
                 self.paint_paths(
                     &annotator,
-                    self.tracklets
-                        .iter()
-                        .filter(|p| p.flags == SourceFlags::VEHICLE),
+                    std::iter::once(&self.ego).chain(&self.tracklets),
                     wide,
                     eye,
                     depth_test,
-                    &mut vimage,
+                    &mut wide_image,
                 )?;
                 let walker = SourceFlags::EGO.0 | SourceFlags::PEDESTRIAN.0;
-                for (f, v) in image.data_mut().iter_mut().zip(vehicles) {
-                    if *f & walker != 0 {
+                let vehicle = SourceFlags::VEHICLE.0;
+                for (f, v) in image.data_mut().iter_mut().zip(wide_flags) {
+                    if (*f | v) & walker != 0 && (*f | v) & vehicle != 0 {
                         *f |= v;
                     }
                 }

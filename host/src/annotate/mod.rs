@@ -10,6 +10,7 @@
 //!   ground_count.png        and the scans that saw each cell as ground
 //! d0/ ego/                one label dataset per variant ([`labels`]):
 //!   labels/000000.png       8-bit train ids, 255 = unknown (Cityscapes labelTrainIds)
+//!   sources/000000.png      which source labelled each pixel (bits, docs/FORMAT.md)
 //!   color/000000.png        the same in class colours
 //!   overlays/000000.png     camera image blended with the colours
 //!   stats.json              labelled share per class and source, skips, timings
@@ -24,6 +25,7 @@
 //!   box's bottom centre dropped onto the ground, outliers rejected, smoothed per track.
 //! * [`labels`] — footprints of the ego path and the tracklets painted with the core's
 //!   annotator (occlusion-tested against the LiDAR depth), obstacles on top.
+//! * [`stage`] — runs them in order over a recording and writes the outputs atomically.
 
 pub mod ground;
 pub mod labels;
