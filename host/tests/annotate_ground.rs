@@ -143,6 +143,8 @@ struct ObstacleEval {
     /// Seconds in frame_lidar and frame_geometry (single thread).
     lidar_s: f64,
     geometry_s: f64,
+    /// Frames where step 6 found too few sky seeds.
+    without_sky_model: u64,
 }
 
 impl ObstacleEval {
@@ -159,7 +161,7 @@ impl ObstacleEval {
             "{name}: {} frames, obstacle precision {:.1} %, recall {:.1} % \
              (FP on ground {:.2} %, FP in sky {:.2} %, FN without depth {:.2} %, FN with depth \
              {:.2} % of the pixels counted); frame_lidar {:.1} ms/frame, frame_geometry {:.1} \
-             ms/frame",
+             ms/frame; {} frames without a sky model",
             self.frames,
             100.0 * self.precision(),
             100.0 * self.recall(),
@@ -169,6 +171,7 @@ impl ObstacleEval {
             100.0 * self.fn_with_depth as f64 / px,
             1e3 * self.lidar_s / self.frames.max(1) as f64,
             1e3 * self.geometry_s / self.frames.max(1) as f64,
+            self.without_sky_model,
         )
     }
 }
@@ -185,12 +188,13 @@ fn eval_obstacles(
         let Some(lidar) = frame_lidar(rec, i).expect("frame lidar") else {
             continue;
         };
+        ev.lidar_s += t0.elapsed().as_secs_f64();
+        let image = rec.image(i).expect("camera image");
         let t1 = Instant::now();
-        let g = frame_geometry(rec, &lidar, map, cfg).expect("frame geometry");
-        let t2 = Instant::now();
-        ev.lidar_s += (t1 - t0).as_secs_f64();
-        ev.geometry_s += (t2 - t1).as_secs_f64();
+        let g = frame_geometry(rec, &lidar, map, Some(&image), cfg).expect("frame geometry");
+        ev.geometry_s += t1.elapsed().as_secs_f64();
         ev.frames += 1;
+        ev.without_sky_model += u64::from(cfg.sky_fill && g.sky_filled.is_none());
         let labels = rec.gt_labels(i).expect("gt labels");
         assert_eq!(labels.as_raw().len(), g.obstacle.len());
         for ((&l, &o), &d) in labels.as_raw().iter().zip(&g.obstacle).zip(&g.depth) {
@@ -315,4 +319,26 @@ fn default_world_figures() {
         let ev = eval_obstacles(&rec, &map, &ocfg, (0..rec.camera_times.len()).step_by(step));
         println!("{}", ev.report(&format!("{run} (every {step}th frame)")));
     }
+}
+
+/// The obstacle figures of one default-world run, for measuring a change:
+/// `TRACKLETMAPPER_OBST_RUN` (train), `TRACKLETMAPPER_OBST_STEP` (every 3rd frame) and
+/// `TRACKLETMAPPER_OBST_CFG` (TOML overriding [`ObstacleConfig`] fields, e.g.
+/// `sky_fill = false`).
+#[test]
+#[ignore = "reads the default world's recordings (/work/data/default); run with --release"]
+fn default_world_obstacles() {
+    let var = |k: &str, d: &str| std::env::var(k).unwrap_or_else(|_| d.to_string());
+    let run = var("TRACKLETMAPPER_OBST_RUN", "train");
+    let step: usize = var("TRACKLETMAPPER_OBST_STEP", "3").parse().unwrap();
+    let rec = Recording::open(default_data().join(&run)).unwrap();
+    let map = GroundMap::estimate(&rec, &GroundConfig::default(), &|| {}).unwrap();
+    let base =
+        ObstacleConfig::for_focal_length(rec.calibration.camera.fx, rec.calibration.camera.fy);
+    let mut table: toml::Table = toml::from_str(&toml::to_string(&base).unwrap()).unwrap();
+    let overrides: toml::Table = toml::from_str(&var("TRACKLETMAPPER_OBST_CFG", "")).unwrap();
+    table.extend(overrides);
+    let cfg: ObstacleConfig = table.try_into().unwrap();
+    let ev = eval_obstacles(&rec, &map, &cfg, (0..rec.camera_times.len()).step_by(step));
+    println!("{}", ev.report(&format!("{run} (every {step}th frame)")));
 }

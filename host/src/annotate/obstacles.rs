@@ -47,7 +47,7 @@
 // `!(a > b)` is written on purpose: it also rejects NaN.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
-use nalgebra::{Isometry3, Point3, Translation3};
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use trackletmapper_core::footprint::{FlagImage, SourceFlags};
 use trackletmapper_core::obstacle::{
     self, clear_samples, densify, splat_points, DensifyParams, FillMode, HeightFnGround,
@@ -56,7 +56,7 @@ use trackletmapper_core::obstacle::{
 use super::ground::GroundMap;
 use super::lidar::{world_from_camera, FrameLidar};
 use super::AnnotateError;
-use crate::recording::{layout, Recording};
+use crate::recording::{layout, CameraIntrinsics, Recording};
 
 /// Parameters of [`frame_geometry`]; [`Default`] suits the project's 320×240 camera
 /// (fx ≈ 208 px) and a 32-beam LiDAR with 0.4–0.8° azimuth steps.
@@ -79,6 +79,15 @@ pub struct ObstacleConfig {
     pub extend_up_m: f32,
     /// Longest column gap closed between two structure samples at a similar depth (pixels).
     pub structure_gap_px: usize,
+    /// Label the non-sky pixels without depth above the horizon from the camera image
+    /// (module doc, step 6).
+    pub sky_fill: bool,
+    /// Margin above the steepest plausible ground (`atan(unknown_ground_slope)`), degrees.
+    pub sky_fill_margin_deg: f64,
+    /// Margin of the sky colour box beyond the seeds' 1–99 % quantiles (8-bit levels).
+    pub sky_colour_margin: i16,
+    /// Fewest sky seed pixels for a sky colour model; with fewer, step 6 is skipped.
+    pub sky_min_seeds: usize,
 }
 
 impl Default for ObstacleConfig {
@@ -97,6 +106,10 @@ impl Default for ObstacleConfig {
             unknown_ground_slope: 0.03,
             extend_up_m: 3.0,
             structure_gap_px: 40,
+            sky_fill: true,
+            sky_fill_margin_deg: 0.5,
+            sky_colour_margin: 8,
+            sky_min_seeds: 50,
         }
     }
 }
@@ -139,6 +152,8 @@ pub struct FrameGeometry {
     pub obstacle: Vec<bool>,
     /// LiDAR points that landed on the image after the visibility filter.
     pub lidar_points: usize,
+    /// Pixels that step 6 marked from the image; `None` without an image or a sky model.
+    pub sky_filled: Option<usize>,
 }
 
 impl FrameGeometry {
@@ -234,12 +249,151 @@ fn bridge_structure_columns(
     }
 }
 
+/// Number of rows, counted from the image top, whose pixel-centre ray in column `c` rises
+/// more than `elevation` (radians) above the world's horizontal plane. The elevation falls
+/// monotonically down a column (a camera rolled less than 90°, a modest distortion), so a
+/// binary search over the rows needs ~8 unprojections per column.
+fn rows_above_elevation(
+    cam: &CameraIntrinsics,
+    world_from_cam: &UnitQuaternion<f64>,
+    c: usize,
+    h: usize,
+    elevation: f64,
+) -> usize {
+    let rises = |r: usize| {
+        let (x, y) = cam.unproject_normalised(c as f64, r as f64);
+        let ray = world_from_cam * Vector3::new(x, y, 1.0);
+        ray.z.atan2(ray.x.hypot(ray.y)) > elevation
+    };
+    // partition_point over 0..h: the first row that does not rise above `elevation`.
+    let (mut lo, mut hi) = (0usize, h);
+    while lo < hi {
+        let mid = lo + (hi - lo) / 2;
+        if rises(mid) {
+            lo = mid + 1;
+        } else {
+            hi = mid;
+        }
+    }
+    lo
+}
+
+/// The per-frame sky colour model of step 6: a box in (R, G, B, R − G, G − B) spanning the
+/// seeds' 1–99 % quantiles widened by a margin. A box, not a mean and covariance: the sky
+/// mixes clear patches (near white) and clouds (greyer), a skewed mixture that a
+/// Gaussian fitted to mostly clear seeds would cut through.
+#[derive(Clone, Debug, PartialEq)]
+struct SkyColours {
+    lo: [i16; 5],
+    hi: [i16; 5],
+}
+
+fn colour_features(p: &image::Rgb<u8>) -> [i16; 5] {
+    let [r, g, b] = p.0.map(i16::from);
+    [r, g, b, r - g, g - b]
+}
+
+impl SkyColours {
+    fn fit(seeds: &[[i16; 5]], margin: i16) -> Option<SkyColours> {
+        if seeds.is_empty() {
+            return None;
+        }
+        let mut lo = [0i16; 5];
+        let mut hi = [0i16; 5];
+        let mut channel: Vec<i16> = Vec::with_capacity(seeds.len());
+        for k in 0..5 {
+            channel.clear();
+            channel.extend(seeds.iter().map(|f| f[k]));
+            let n = channel.len();
+            let (a, b) = ((n - 1) / 100, (n - 1) - (n - 1) / 100);
+            lo[k] = *channel.select_nth_unstable(a).1 - margin;
+            hi[k] = *channel.select_nth_unstable(b).1 + margin;
+        }
+        Some(SkyColours { lo, hi })
+    }
+
+    fn contains(&self, f: &[i16; 5]) -> bool {
+        (0..5).all(|k| self.lo[k] <= f[k] && f[k] <= self.hi[k])
+    }
+}
+
+/// Step 6 of the module doc: marks as obstacle every pixel without depth whose ray rises
+/// above the steepest plausible ground and whose colour is not the frame's sky. Returns
+/// the number of pixels marked, or `None` when the frame has too few sky seeds.
+#[allow(clippy::too_many_arguments)]
+fn fill_above_horizon(
+    cam: &CameraIntrinsics,
+    world_from_cam: &UnitQuaternion<f64>,
+    image: &image::RgbImage,
+    depth: &[f32],
+    top_beam_elevation: f64,
+    top_beam_columns: &[bool],
+    w: usize,
+    h: usize,
+    obstacle: &mut [bool],
+    cfg: &ObstacleConfig,
+) -> Option<usize> {
+    let min_elevation = cfg.unknown_ground_slope.atan() + cfg.sky_fill_margin_deg.to_radians();
+    let above_ground: Vec<usize> = (0..w)
+        .map(|c| rows_above_elevation(cam, world_from_cam, c, h, min_elevation))
+        .collect();
+    let above_top_beam: Vec<usize> = (0..w)
+        .map(|c| rows_above_elevation(cam, world_from_cam, c, h, top_beam_elevation))
+        .collect();
+    // Certain sky: above the top beam's elevation in columns where no beam above the
+    // horizon returned anything (widened by a few pixels): whatever is there lies beyond
+    // the LiDAR's range *and* above +10.7°, i.e. would stand more than ~16 m tall 80 m
+    // away. Where every column saw structure (a street canyon), the columns where only the
+    // top beam returned nothing are the second choice: there a glazed facade top (glass
+    // returns nothing) can slip into the seeds and widen the sky box.
+    let widen = 3;
+    let seeds_avoiding = |avoid: &dyn Fn(usize) -> bool| {
+        let mut hit = vec![false; w];
+        for c in (0..w).filter(|&c| avoid(c)) {
+            for s in &mut hit[c.saturating_sub(widen)..(c + widen + 1).min(w)] {
+                *s = true;
+            }
+        }
+        let mut seeds = Vec::new();
+        for c in (0..w).filter(|&c| !hit[c]) {
+            for r in (0..above_top_beam[c]).filter(|&r| depth[r * w + c].is_nan()) {
+                seeds.push(colour_features(image.get_pixel(c as u32, r as u32)));
+            }
+        }
+        seeds
+    };
+    let mut seeds =
+        seeds_avoiding(&|c| (0..above_ground[c]).any(|r| !depth[r * w + c].is_nan()));
+    if seeds.len() < cfg.sky_min_seeds {
+        seeds = seeds_avoiding(&|c| top_beam_columns[c]);
+    }
+    if seeds.len() < cfg.sky_min_seeds {
+        return None;
+    }
+    let sky = SkyColours::fit(&seeds, cfg.sky_colour_margin)?;
+    let mut marked = 0;
+    for c in 0..w {
+        for r in 0..above_ground[c] {
+            let i = r * w + c;
+            if obstacle[i] || !depth[i].is_nan() {
+                continue;
+            }
+            if !sky.contains(&colour_features(image.get_pixel(c as u32, r as u32))) {
+                obstacle[i] = true;
+                marked += 1;
+            }
+        }
+    }
+    Some(marked)
+}
+
 /// The dense depth, height-above-ground and obstacle images of the camera frame that
 /// `lidar` was projected into (module doc).
 pub fn frame_geometry(
     rec: &Recording,
     lidar: &FrameLidar,
     ground: &GroundMap,
+    image: Option<&image::RgbImage>,
     cfg: &ObstacleConfig,
 ) -> Result<FrameGeometry, AnnotateError> {
     let calib_path = || rec.path(layout::CALIBRATION);
@@ -344,26 +498,33 @@ pub fn frame_geometry(
     // 4. Close holes in structures (glass, dark paint), then extend what the top beam hit.
     bridge_structure_columns(&mut depth, &mut height, w, h, cfg);
 
+    let lidar_from_world = (world_from_base_scan * rec.calibration.base_from_lidar).inverse();
+    let elevation = |p: &Point3<f64>| {
+        let q = lidar_from_world * p;
+        q.z.atan2(q.x.hypot(q.y))
+    };
+    let (top_el, spacing) = match &rec.calibration.lidar {
+        Some(l) if l.beams > 1 => (
+            l.max_elevation_deg.to_radians(),
+            (l.max_elevation_deg - l.min_elevation_deg).to_radians() / f64::from(l.beams - 1),
+        ),
+        _ => (
+            lidar
+                .world
+                .iter()
+                .map(elevation)
+                .fold(f64::NEG_INFINITY, f64::max),
+            1f64.to_radians(),
+        ),
+    };
+    // Columns where the top beam returned anything (step 6's sky seeds avoid them).
+    let mut top_beam_columns = vec![false; w];
+    for (p, px) in lidar.points.iter().zip(&pixels) {
+        if elevation(&p.world) >= top_el - 0.5 * spacing {
+            top_beam_columns[px.0] = true;
+        }
+    }
     if cfg.extend_up_m > 0.0 {
-        let lidar_from_world = (world_from_base_scan * rec.calibration.base_from_lidar).inverse();
-        let elevation = |p: &Point3<f64>| {
-            let q = lidar_from_world * p;
-            q.z.atan2(q.x.hypot(q.y))
-        };
-        let (top_el, spacing) = match &rec.calibration.lidar {
-            Some(l) if l.beams > 1 => (
-                l.max_elevation_deg.to_radians(),
-                (l.max_elevation_deg - l.min_elevation_deg).to_radians() / f64::from(l.beams - 1),
-            ),
-            _ => (
-                lidar
-                    .world
-                    .iter()
-                    .map(elevation)
-                    .fold(f64::NEG_INFINITY, f64::max),
-                1f64.to_radians(),
-            ),
-        };
         // Per column: the highest top-beam obstacle return (row, depth, height).
         let mut top: Vec<(f32, f32, f32)> = vec![(f32::NAN, f32::NAN, f32::NAN); w];
         for ((p, px), &vis) in lidar.points.iter().zip(&pixels).zip(&visible) {
@@ -425,10 +586,37 @@ pub fn frame_geometry(
         .map_err(|e| AnnotateError::invalid(calib_path(), format!("flag image: {e:?}")))?;
     obstacle::mark_obstacles(&height, cfg.height_threshold_m, &mut flag_image)
         .map_err(|e| AnnotateError::invalid(calib_path(), format!("obstacle mask: {e:?}")))?;
-    let obstacle = flags
+    let mut obstacle: Vec<bool> = flags
         .iter()
         .map(|&f| f & SourceFlags::OBSTACLE.0 != 0)
         .collect();
+
+    // 6. Above the horizon, what is not sky is an obstacle.
+    let mut sky_filled = None;
+    if let (true, Some(img)) = (cfg.sky_fill, image) {
+        if (img.width() as usize, img.height() as usize) != (w, h) {
+            return Err(AnnotateError::invalid(
+                calib_path(),
+                format!(
+                    "camera image of {}x{} pixels for a {w}x{h} camera",
+                    img.width(),
+                    img.height()
+                ),
+            ));
+        }
+        sky_filled = fill_above_horizon(
+            &rec.calibration.camera,
+            &world_from_cam.rotation,
+            img,
+            &depth,
+            top_el,
+            &top_beam_columns,
+            w,
+            h,
+            &mut obstacle,
+            cfg,
+        );
+    }
     Ok(FrameGeometry {
         width: w,
         height: h,
@@ -436,6 +624,7 @@ pub fn frame_geometry(
         height_above_ground: height,
         obstacle,
         lidar_points: stats.on_image,
+        sky_filled,
     })
 }
 

@@ -347,7 +347,20 @@ fn label_frame(
         }
         Some(world_from_camera) => {
             let geometry = match frame_lidar(rec, i)? {
-                Some(lidar) => Some(frame_geometry(rec, &lidar, ground, &cfg.obstacles)?),
+                Some(lidar) => {
+                    // The camera image tells sky from structure above the LiDAR's reach.
+                    let image = match cfg.obstacles.sky_fill {
+                        true => Some(rec.image(i)?),
+                        false => None,
+                    };
+                    Some(frame_geometry(
+                        rec,
+                        &lidar,
+                        ground,
+                        image.as_ref(),
+                        &cfg.obstacles,
+                    )?)
+                }
                 None => {
                     for tally in &mut tallies {
                         tally.without_lidar += 1;
