@@ -268,8 +268,9 @@ fn small_world_ground_follows_curbs_and_obstacles_are_dense() {
     let eval_map = GroundMap::estimate(&eval_rec, &GroundConfig::default(), &|| {}).unwrap();
     let eval = eval_obstacles(&eval_rec, &eval_map, &cfg, 0..eval_rec.camera_times.len());
     println!("{}", eval.report("small eval"));
-    // Measured (2026-12-15): train 99.9 % / 93.0 %, eval 99.5 % / 79.0 % (precision / recall).
-    for (name, e, min_recall) in [("train", &train, 0.88), ("eval", &eval, 0.74)] {
+    // Measured (2026-12-15): train 99.9 % / 93.0 %, eval 99.6 % / 84.1 % (precision /
+    // recall); without step 6 (the image above the horizon) eval recall was 79.0 %.
+    for (name, e, min_recall) in [("train", &train, 0.88), ("eval", &eval, 0.81)] {
         assert!(e.frames > 5, "{name}: {e:?}");
         assert!(e.precision() > 0.97, "{name} precision: {}", e.report(name));
         assert!(e.recall() > min_recall, "{name} recall: {}", e.report(name));

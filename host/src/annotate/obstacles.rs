@@ -362,8 +362,7 @@ fn fill_above_horizon(
         }
         seeds
     };
-    let mut seeds =
-        seeds_avoiding(&|c| (0..above_ground[c]).any(|r| !depth[r * w + c].is_nan()));
+    let mut seeds = seeds_avoiding(&|c| (0..above_ground[c]).any(|r| !depth[r * w + c].is_nan()));
     if seeds.len() < cfg.sky_min_seeds {
         seeds = seeds_avoiding(&|c| top_beam_columns[c]);
     }
@@ -372,8 +371,8 @@ fn fill_above_horizon(
     }
     let sky = SkyColours::fit(&seeds, cfg.sky_colour_margin)?;
     let mut marked = 0;
-    for c in 0..w {
-        for r in 0..above_ground[c] {
+    for (c, &rows) in above_ground.iter().enumerate() {
+        for r in 0..rows {
             let i = r * w + c;
             if obstacle[i] || !depth[i].is_nan() {
                 continue;
@@ -651,6 +650,130 @@ mod tests {
         let n = vis.len();
         assert_eq!(&vis[n - 3..], &[false, true, true]);
         assert!(vis[..n - 3].iter().all(|&v| v));
+    }
+
+    fn level_camera() -> (CameraIntrinsics, UnitQuaternion<f64>) {
+        let cam = CameraIntrinsics {
+            width: 320,
+            height: 240,
+            fx: 200.0,
+            fy: 200.0,
+            cx: 159.5,
+            cy: 119.5,
+            distortion: [0.0; 5],
+            rate_hz: 5.0,
+        };
+        // Optical frame (x right, y down, z forward) looking along world +x, level.
+        let m = nalgebra::Matrix3::new(0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0);
+        let r = UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix(&m));
+        (cam, r)
+    }
+
+    #[test]
+    fn rows_above_an_elevation_follow_the_pinhole_geometry() {
+        let (cam, r) = level_camera();
+        // A level camera: pixel (u, v) looks along (x, y, 1) with x = (u − cx) / fx,
+        // y = (v − cy) / fy, rising atan(−y / √(1 + x²)); row 119.5 is the horizon.
+        assert_eq!(rows_above_elevation(&cam, &r, 0, 240, 0.0), 120);
+        let x = (37.0 - 159.5) / 200.0f64;
+        let rise = 200.0 * 10f64.to_radians().tan() * (1.0 + x * x).sqrt();
+        let expect = (119.5 - rise).ceil() as usize;
+        assert_eq!(expect, 79);
+        assert_eq!(
+            rows_above_elevation(&cam, &r, 37, 240, 10f64.to_radians()),
+            expect
+        );
+        // Pitched up by 5°: the horizon moves down by fy·tan 5° ≈ 17.5 rows.
+        let up = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), -5f64.to_radians()) * r;
+        assert_eq!(rows_above_elevation(&cam, &up, 160, 240, 0.0), 120 + 18 - 1);
+    }
+
+    #[test]
+    fn sky_box_spans_the_seeds_and_rejects_facades() {
+        let clear = image::Rgb([250u8, 252, 255]);
+        let cloud = image::Rgb([214u8, 216, 220]);
+        let mut seeds: Vec<[i16; 5]> = (0..900).map(|_| colour_features(&clear)).collect();
+        seeds.extend((0..100).map(|_| colour_features(&cloud)));
+        let sky = SkyColours::fit(&seeds, 8).unwrap();
+        assert!(sky.contains(&colour_features(&clear)));
+        assert!(sky.contains(&colour_features(&cloud)));
+        assert!(sky.contains(&colour_features(&image::Rgb([230, 233, 236]))));
+        // A cream facade (R > B by far more than the sky's spread) and a grey window.
+        assert!(!sky.contains(&colour_features(&image::Rgb([235, 222, 190]))));
+        assert!(!sky.contains(&colour_features(&image::Rgb([120, 122, 126]))));
+        assert_eq!(SkyColours::fit(&[], 8), None);
+    }
+
+    #[test]
+    fn fill_marks_structure_above_the_horizon_and_never_the_sky() {
+        let (cam, r) = level_camera();
+        let (w, h) = (320usize, 240usize);
+        // Sky everywhere; a dark building (no depth: beyond range) in columns 100..140
+        // from the horizon up to row 90 (below the top beam's +10.67°, row 81); LiDAR
+        // depth in columns 200..220, rows 90..119.
+        let mut img = image::RgbImage::from_pixel(w as u32, h as u32, image::Rgb([240, 244, 250]));
+        for c in 100..140 {
+            for v in 90..h as u32 {
+                img.put_pixel(c, v, image::Rgb([90, 80, 70]));
+            }
+        }
+        let mut depth = vec![f32::NAN; w * h];
+        for c in 200..220 {
+            for row in 90..120 {
+                depth[row * w + c] = 20.0;
+            }
+        }
+        let mut obstacle = vec![false; w * h];
+        let cfg = ObstacleConfig::default();
+        let top_beam = vec![false; w];
+        let marked = fill_above_horizon(
+            &cam,
+            &r,
+            &img,
+            &depth,
+            10.67f64.to_radians(),
+            &top_beam,
+            w,
+            h,
+            &mut obstacle,
+            &cfg,
+        )
+        .unwrap();
+        // The plausible ground's horizon: 0.03 rise per metre plus the 0.5° margin.
+        let min_elevation = 0.03f64.atan() + 0.5f64.to_radians();
+        let horizon = |c: usize| {
+            let x = (c as f64 - 159.5) / 200.0;
+            (119.5 - 200.0 * min_elevation.tan() * (1.0 + x * x).sqrt()).ceil() as usize
+        };
+        assert_eq!(marked, (100..140).map(|c| horizon(c) - 90).sum::<usize>());
+        for row in 0..h {
+            for c in 0..w {
+                let expect = (100..140).contains(&c) && (90..horizon(c)).contains(&row);
+                assert_eq!(obstacle[row * w + c], expect, "pixel ({c}, {row})");
+            }
+        }
+        // No certain sky (every column's top is building): no model, nothing marked.
+        let dark = image::RgbImage::from_pixel(w as u32, h as u32, image::Rgb([90, 80, 70]));
+        let mut depth_top = vec![f32::NAN; w * h];
+        for c in 0..w {
+            depth_top[100 * w + c] = 30.0;
+        }
+        let mut none = vec![false; w * h];
+        let all_hit = vec![true; w];
+        let got = fill_above_horizon(
+            &cam,
+            &r,
+            &dark,
+            &depth_top,
+            10.67f64.to_radians(),
+            &all_hit,
+            w,
+            h,
+            &mut none,
+            &cfg,
+        );
+        assert_eq!(got, None);
+        assert!(none.iter().all(|&o| !o));
     }
 
     #[test]
