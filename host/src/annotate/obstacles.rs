@@ -41,8 +41,29 @@
 //!    obstacle.
 //! 5. **Mask.** The core's [`obstacle::mark_obstacles`] at
 //!    [`ObstacleConfig::height_threshold_m`] (0.20 m, the paper's).
+//! 6. **Above the horizon, from the image** ([`ObstacleConfig::sky_fill`]). About a fifth
+//!    of the obstacle pixels have no LiDAR depth: roofs above the top beam and facades
+//!    beyond the 80 m range. A geometric argument labels them without a depth: a ray that
+//!    rises more than `atan(unknown_ground_slope)` (+ [`ObstacleConfig::sky_fill_margin_deg`])
+//!    above the world's horizontal never meets any plausible ground (≤ 3 % grade), and
+//!    the camera stands 1.45 m above its own ground, so whatever such a ray hits stands
+//!    more than 0.20 m above the ground: an obstacle — unless the ray sees the sky. The
+//!    sky is told apart by colour, per frame: *certain sky* seeds are the pixels above the
+//!    top beam's elevation in columns where no beam above the horizon returned anything
+//!    (there a structure would have to be beyond 80 m and taller than ~16 m); in a street
+//!    canyon where every column saw structure, the columns without a top-beam return are
+//!    the second choice. The sky model is a box in (R, G, B, R − G, G − B) over the
+//!    seeds' 1–99 % quantiles ± [`ObstacleConfig::sky_colour_margin`]; with fewer than
+//!    [`ObstacleConfig::sky_min_seeds`] seeds nothing is filled. Every pixel without
+//!    depth above that horizon whose colour is outside the box becomes an obstacle (the
+//!    mask only: its depth and height stay unknown). What it must not do: paint the sky
+//!    (sky-coloured pixels are never marked, whatever the geometry), or the ground (only
+//!    rays above every plausible ground are touched, and only where the LiDAR gave no
+//!    depth). A white facade inside the sky box stays unlabelled (recall, not precision).
+//!    Per column, the horizon row is a binary search over the rows (~8 unprojections).
 //!
-//! Sensor-only: calibration, SLAM poses, LiDAR and the ground map (itself from LiDAR).
+//! Sensor-only: calibration, camera image, SLAM poses, LiDAR and the ground map (itself
+//! from LiDAR).
 
 // `!(a > b)` is written on purpose: it also rejects NaN.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
@@ -387,7 +408,8 @@ fn fill_above_horizon(
 }
 
 /// The dense depth, height-above-ground and obstacle images of the camera frame that
-/// `lidar` was projected into (module doc).
+/// `lidar` was projected into (module doc). `image` is that frame's camera image
+/// (`rec.image(i)`); without it step 6 is skipped.
 pub fn frame_geometry(
     rec: &Recording,
     lidar: &FrameLidar,
