@@ -41,13 +41,34 @@
 //!    obstacle.
 //! 5. **Mask.** The core's [`obstacle::mark_obstacles`] at
 //!    [`ObstacleConfig::height_threshold_m`] (0.20 m, the paper's).
+//! 6. **Above the horizon, from the image** ([`ObstacleConfig::sky_fill`]). About a fifth
+//!    of the obstacle pixels have no LiDAR depth: roofs above the top beam and facades
+//!    beyond the 80 m range. A geometric argument labels them without a depth: a ray that
+//!    rises more than `atan(unknown_ground_slope)` (+ [`ObstacleConfig::sky_fill_margin_deg`])
+//!    above the world's horizontal never meets any plausible ground (≤ 3 % grade), and
+//!    the camera stands 1.45 m above its own ground, so whatever such a ray hits stands
+//!    more than 0.20 m above the ground: an obstacle — unless the ray sees the sky. The
+//!    sky is told apart by colour, per frame: *certain sky* seeds are the pixels above the
+//!    top beam's elevation in columns where no beam above the horizon returned anything
+//!    (there a structure would have to be beyond 80 m and taller than ~16 m); in a street
+//!    canyon where every column saw structure, the columns without a top-beam return are
+//!    the second choice. The sky model is a box in (R, G, B, R − G, G − B) over the
+//!    seeds' 1–99 % quantiles ± [`ObstacleConfig::sky_colour_margin`]; with fewer than
+//!    [`ObstacleConfig::sky_min_seeds`] seeds nothing is filled. Every pixel without
+//!    depth above that horizon whose colour is outside the box becomes an obstacle (the
+//!    mask only: its depth and height stay unknown). What it must not do: paint the sky
+//!    (sky-coloured pixels are never marked, whatever the geometry), or the ground (only
+//!    rays above every plausible ground are touched, and only where the LiDAR gave no
+//!    depth). A white facade inside the sky box stays unlabelled (recall, not precision).
+//!    Per column, the horizon row is a binary search over the rows (~8 unprojections).
 //!
-//! Sensor-only: calibration, SLAM poses, LiDAR and the ground map (itself from LiDAR).
+//! Sensor-only: calibration, camera image, SLAM poses, LiDAR and the ground map (itself
+//! from LiDAR).
 
 // `!(a > b)` is written on purpose: it also rejects NaN.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
-use nalgebra::{Isometry3, Point3, Translation3};
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use trackletmapper_core::footprint::{FlagImage, SourceFlags};
 use trackletmapper_core::obstacle::{
     self, clear_samples, densify, splat_points, DensifyParams, FillMode, HeightFnGround,
@@ -56,7 +77,7 @@ use trackletmapper_core::obstacle::{
 use super::ground::GroundMap;
 use super::lidar::{world_from_camera, FrameLidar};
 use super::AnnotateError;
-use crate::recording::{layout, Recording};
+use crate::recording::{layout, CameraIntrinsics, Recording};
 
 /// Parameters of [`frame_geometry`]; [`Default`] suits the project's 320×240 camera
 /// (fx ≈ 208 px) and a 32-beam LiDAR with 0.4–0.8° azimuth steps.
@@ -79,6 +100,15 @@ pub struct ObstacleConfig {
     pub extend_up_m: f32,
     /// Longest column gap closed between two structure samples at a similar depth (pixels).
     pub structure_gap_px: usize,
+    /// Label the non-sky pixels without depth above the horizon from the camera image
+    /// (module doc, step 6).
+    pub sky_fill: bool,
+    /// Margin above the steepest plausible ground (`atan(unknown_ground_slope)`), degrees.
+    pub sky_fill_margin_deg: f64,
+    /// Margin of the sky colour box beyond the seeds' 1–99 % quantiles (8-bit levels).
+    pub sky_colour_margin: i16,
+    /// Fewest sky seed pixels for a sky colour model; with fewer, step 6 is skipped.
+    pub sky_min_seeds: usize,
 }
 
 impl Default for ObstacleConfig {
@@ -97,6 +127,10 @@ impl Default for ObstacleConfig {
             unknown_ground_slope: 0.03,
             extend_up_m: 3.0,
             structure_gap_px: 40,
+            sky_fill: true,
+            sky_fill_margin_deg: 0.5,
+            sky_colour_margin: 8,
+            sky_min_seeds: 50,
         }
     }
 }
@@ -139,6 +173,8 @@ pub struct FrameGeometry {
     pub obstacle: Vec<bool>,
     /// LiDAR points that landed on the image after the visibility filter.
     pub lidar_points: usize,
+    /// Pixels that step 6 marked from the image; `None` without an image or a sky model.
+    pub sky_filled: Option<usize>,
 }
 
 impl FrameGeometry {
@@ -234,12 +270,151 @@ fn bridge_structure_columns(
     }
 }
 
+/// Number of rows, counted from the image top, whose pixel-centre ray in column `c` rises
+/// more than `elevation` (radians) above the world's horizontal plane. The elevation falls
+/// monotonically down a column (a camera rolled less than 90°, a modest distortion), so a
+/// binary search over the rows needs ~8 unprojections per column.
+fn rows_above_elevation(
+    cam: &CameraIntrinsics,
+    world_from_cam: &UnitQuaternion<f64>,
+    c: usize,
+    h: usize,
+    elevation: f64,
+) -> usize {
+    let rises = |r: usize| {
+        let (x, y) = cam.unproject_normalised(c as f64, r as f64);
+        let ray = world_from_cam * Vector3::new(x, y, 1.0);
+        ray.z.atan2(ray.x.hypot(ray.y)) > elevation
+    };
+    // partition_point over 0..h: the first row that does not rise above `elevation`.
+    let (mut lo, mut hi) = (0usize, h);
+    while lo < hi {
+        let mid = lo + (hi - lo) / 2;
+        if rises(mid) {
+            lo = mid + 1;
+        } else {
+            hi = mid;
+        }
+    }
+    lo
+}
+
+/// The per-frame sky colour model of step 6: a box in (R, G, B, R − G, G − B) spanning the
+/// seeds' 1–99 % quantiles widened by a margin. A box, not a mean and covariance: the sky
+/// mixes clear patches (near white) and clouds (greyer), a skewed mixture that a
+/// Gaussian fitted to mostly clear seeds would cut through.
+#[derive(Clone, Debug, PartialEq)]
+struct SkyColours {
+    lo: [i16; 5],
+    hi: [i16; 5],
+}
+
+fn colour_features(p: &image::Rgb<u8>) -> [i16; 5] {
+    let [r, g, b] = p.0.map(i16::from);
+    [r, g, b, r - g, g - b]
+}
+
+impl SkyColours {
+    fn fit(seeds: &[[i16; 5]], margin: i16) -> Option<SkyColours> {
+        if seeds.is_empty() {
+            return None;
+        }
+        let mut lo = [0i16; 5];
+        let mut hi = [0i16; 5];
+        let mut channel: Vec<i16> = Vec::with_capacity(seeds.len());
+        for k in 0..5 {
+            channel.clear();
+            channel.extend(seeds.iter().map(|f| f[k]));
+            let n = channel.len();
+            let (a, b) = ((n - 1) / 100, (n - 1) - (n - 1) / 100);
+            lo[k] = *channel.select_nth_unstable(a).1 - margin;
+            hi[k] = *channel.select_nth_unstable(b).1 + margin;
+        }
+        Some(SkyColours { lo, hi })
+    }
+
+    fn contains(&self, f: &[i16; 5]) -> bool {
+        (0..5).all(|k| self.lo[k] <= f[k] && f[k] <= self.hi[k])
+    }
+}
+
+/// Step 6 of the module doc: marks as obstacle every pixel without depth whose ray rises
+/// above the steepest plausible ground and whose colour is not the frame's sky. Returns
+/// the number of pixels marked, or `None` when the frame has too few sky seeds.
+#[allow(clippy::too_many_arguments)]
+fn fill_above_horizon(
+    cam: &CameraIntrinsics,
+    world_from_cam: &UnitQuaternion<f64>,
+    image: &image::RgbImage,
+    depth: &[f32],
+    top_beam_elevation: f64,
+    top_beam_columns: &[bool],
+    w: usize,
+    h: usize,
+    obstacle: &mut [bool],
+    cfg: &ObstacleConfig,
+) -> Option<usize> {
+    let min_elevation = cfg.unknown_ground_slope.atan() + cfg.sky_fill_margin_deg.to_radians();
+    let above_ground: Vec<usize> = (0..w)
+        .map(|c| rows_above_elevation(cam, world_from_cam, c, h, min_elevation))
+        .collect();
+    let above_top_beam: Vec<usize> = (0..w)
+        .map(|c| rows_above_elevation(cam, world_from_cam, c, h, top_beam_elevation))
+        .collect();
+    // Certain sky: above the top beam's elevation in columns where no beam above the
+    // horizon returned anything (widened by a few pixels): whatever is there lies beyond
+    // the LiDAR's range *and* above +10.7°, i.e. would stand more than ~16 m tall 80 m
+    // away. Where every column saw structure (a street canyon), the columns where only the
+    // top beam returned nothing are the second choice: there a glazed facade top (glass
+    // returns nothing) can slip into the seeds and widen the sky box.
+    let widen = 3;
+    let seeds_avoiding = |avoid: &dyn Fn(usize) -> bool| {
+        let mut hit = vec![false; w];
+        for c in (0..w).filter(|&c| avoid(c)) {
+            for s in &mut hit[c.saturating_sub(widen)..(c + widen + 1).min(w)] {
+                *s = true;
+            }
+        }
+        let mut seeds = Vec::new();
+        for c in (0..w).filter(|&c| !hit[c]) {
+            for r in (0..above_top_beam[c]).filter(|&r| depth[r * w + c].is_nan()) {
+                seeds.push(colour_features(image.get_pixel(c as u32, r as u32)));
+            }
+        }
+        seeds
+    };
+    let mut seeds = seeds_avoiding(&|c| (0..above_ground[c]).any(|r| !depth[r * w + c].is_nan()));
+    if seeds.len() < cfg.sky_min_seeds {
+        seeds = seeds_avoiding(&|c| top_beam_columns[c]);
+    }
+    if seeds.len() < cfg.sky_min_seeds {
+        return None;
+    }
+    let sky = SkyColours::fit(&seeds, cfg.sky_colour_margin)?;
+    let mut marked = 0;
+    for (c, &rows) in above_ground.iter().enumerate() {
+        for r in 0..rows {
+            let i = r * w + c;
+            if obstacle[i] || !depth[i].is_nan() {
+                continue;
+            }
+            if !sky.contains(&colour_features(image.get_pixel(c as u32, r as u32))) {
+                obstacle[i] = true;
+                marked += 1;
+            }
+        }
+    }
+    Some(marked)
+}
+
 /// The dense depth, height-above-ground and obstacle images of the camera frame that
-/// `lidar` was projected into (module doc).
+/// `lidar` was projected into (module doc). `image` is that frame's camera image
+/// (`rec.image(i)`); without it step 6 is skipped.
 pub fn frame_geometry(
     rec: &Recording,
     lidar: &FrameLidar,
     ground: &GroundMap,
+    image: Option<&image::RgbImage>,
     cfg: &ObstacleConfig,
 ) -> Result<FrameGeometry, AnnotateError> {
     let calib_path = || rec.path(layout::CALIBRATION);
@@ -344,26 +519,33 @@ pub fn frame_geometry(
     // 4. Close holes in structures (glass, dark paint), then extend what the top beam hit.
     bridge_structure_columns(&mut depth, &mut height, w, h, cfg);
 
+    let lidar_from_world = (world_from_base_scan * rec.calibration.base_from_lidar).inverse();
+    let elevation = |p: &Point3<f64>| {
+        let q = lidar_from_world * p;
+        q.z.atan2(q.x.hypot(q.y))
+    };
+    let (top_el, spacing) = match &rec.calibration.lidar {
+        Some(l) if l.beams > 1 => (
+            l.max_elevation_deg.to_radians(),
+            (l.max_elevation_deg - l.min_elevation_deg).to_radians() / f64::from(l.beams - 1),
+        ),
+        _ => (
+            lidar
+                .world
+                .iter()
+                .map(elevation)
+                .fold(f64::NEG_INFINITY, f64::max),
+            1f64.to_radians(),
+        ),
+    };
+    // Columns where the top beam returned anything (step 6's sky seeds avoid them).
+    let mut top_beam_columns = vec![false; w];
+    for (p, px) in lidar.points.iter().zip(&pixels) {
+        if elevation(&p.world) >= top_el - 0.5 * spacing {
+            top_beam_columns[px.0] = true;
+        }
+    }
     if cfg.extend_up_m > 0.0 {
-        let lidar_from_world = (world_from_base_scan * rec.calibration.base_from_lidar).inverse();
-        let elevation = |p: &Point3<f64>| {
-            let q = lidar_from_world * p;
-            q.z.atan2(q.x.hypot(q.y))
-        };
-        let (top_el, spacing) = match &rec.calibration.lidar {
-            Some(l) if l.beams > 1 => (
-                l.max_elevation_deg.to_radians(),
-                (l.max_elevation_deg - l.min_elevation_deg).to_radians() / f64::from(l.beams - 1),
-            ),
-            _ => (
-                lidar
-                    .world
-                    .iter()
-                    .map(elevation)
-                    .fold(f64::NEG_INFINITY, f64::max),
-                1f64.to_radians(),
-            ),
-        };
         // Per column: the highest top-beam obstacle return (row, depth, height).
         let mut top: Vec<(f32, f32, f32)> = vec![(f32::NAN, f32::NAN, f32::NAN); w];
         for ((p, px), &vis) in lidar.points.iter().zip(&pixels).zip(&visible) {
@@ -425,10 +607,37 @@ pub fn frame_geometry(
         .map_err(|e| AnnotateError::invalid(calib_path(), format!("flag image: {e:?}")))?;
     obstacle::mark_obstacles(&height, cfg.height_threshold_m, &mut flag_image)
         .map_err(|e| AnnotateError::invalid(calib_path(), format!("obstacle mask: {e:?}")))?;
-    let obstacle = flags
+    let mut obstacle: Vec<bool> = flags
         .iter()
         .map(|&f| f & SourceFlags::OBSTACLE.0 != 0)
         .collect();
+
+    // 6. Above the horizon, what is not sky is an obstacle.
+    let mut sky_filled = None;
+    if let (true, Some(img)) = (cfg.sky_fill, image) {
+        if (img.width() as usize, img.height() as usize) != (w, h) {
+            return Err(AnnotateError::invalid(
+                calib_path(),
+                format!(
+                    "camera image of {}x{} pixels for a {w}x{h} camera",
+                    img.width(),
+                    img.height()
+                ),
+            ));
+        }
+        sky_filled = fill_above_horizon(
+            &rec.calibration.camera,
+            &world_from_cam.rotation,
+            img,
+            &depth,
+            top_el,
+            &top_beam_columns,
+            w,
+            h,
+            &mut obstacle,
+            cfg,
+        );
+    }
     Ok(FrameGeometry {
         width: w,
         height: h,
@@ -436,6 +645,7 @@ pub fn frame_geometry(
         height_above_ground: height,
         obstacle,
         lidar_points: stats.on_image,
+        sky_filled,
     })
 }
 
@@ -462,6 +672,130 @@ mod tests {
         let n = vis.len();
         assert_eq!(&vis[n - 3..], &[false, true, true]);
         assert!(vis[..n - 3].iter().all(|&v| v));
+    }
+
+    fn level_camera() -> (CameraIntrinsics, UnitQuaternion<f64>) {
+        let cam = CameraIntrinsics {
+            width: 320,
+            height: 240,
+            fx: 200.0,
+            fy: 200.0,
+            cx: 159.5,
+            cy: 119.5,
+            distortion: [0.0; 5],
+            rate_hz: 5.0,
+        };
+        // Optical frame (x right, y down, z forward) looking along world +x, level.
+        let m = nalgebra::Matrix3::new(0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0);
+        let r = UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix(&m));
+        (cam, r)
+    }
+
+    #[test]
+    fn rows_above_an_elevation_follow_the_pinhole_geometry() {
+        let (cam, r) = level_camera();
+        // A level camera: pixel (u, v) looks along (x, y, 1) with x = (u − cx) / fx,
+        // y = (v − cy) / fy, rising atan(−y / √(1 + x²)); row 119.5 is the horizon.
+        assert_eq!(rows_above_elevation(&cam, &r, 0, 240, 0.0), 120);
+        let x = (37.0 - 159.5) / 200.0f64;
+        let rise = 200.0 * 10f64.to_radians().tan() * (1.0 + x * x).sqrt();
+        let expect = (119.5 - rise).ceil() as usize;
+        assert_eq!(expect, 79);
+        assert_eq!(
+            rows_above_elevation(&cam, &r, 37, 240, 10f64.to_radians()),
+            expect
+        );
+        // Pitched up by 5°: the horizon moves down by fy·tan 5° ≈ 17.5 rows.
+        let up = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), -5f64.to_radians()) * r;
+        assert_eq!(rows_above_elevation(&cam, &up, 160, 240, 0.0), 120 + 18 - 1);
+    }
+
+    #[test]
+    fn sky_box_spans_the_seeds_and_rejects_facades() {
+        let clear = image::Rgb([250u8, 252, 255]);
+        let cloud = image::Rgb([214u8, 216, 220]);
+        let mut seeds: Vec<[i16; 5]> = (0..900).map(|_| colour_features(&clear)).collect();
+        seeds.extend((0..100).map(|_| colour_features(&cloud)));
+        let sky = SkyColours::fit(&seeds, 8).unwrap();
+        assert!(sky.contains(&colour_features(&clear)));
+        assert!(sky.contains(&colour_features(&cloud)));
+        assert!(sky.contains(&colour_features(&image::Rgb([230, 233, 236]))));
+        // A cream facade (R > B by far more than the sky's spread) and a grey window.
+        assert!(!sky.contains(&colour_features(&image::Rgb([235, 222, 190]))));
+        assert!(!sky.contains(&colour_features(&image::Rgb([120, 122, 126]))));
+        assert_eq!(SkyColours::fit(&[], 8), None);
+    }
+
+    #[test]
+    fn fill_marks_structure_above_the_horizon_and_never_the_sky() {
+        let (cam, r) = level_camera();
+        let (w, h) = (320usize, 240usize);
+        // Sky everywhere; a dark building (no depth: beyond range) in columns 100..140
+        // from the horizon up to row 90 (below the top beam's +10.67°, row 81); LiDAR
+        // depth in columns 200..220, rows 90..119.
+        let mut img = image::RgbImage::from_pixel(w as u32, h as u32, image::Rgb([240, 244, 250]));
+        for c in 100..140 {
+            for v in 90..h as u32 {
+                img.put_pixel(c, v, image::Rgb([90, 80, 70]));
+            }
+        }
+        let mut depth = vec![f32::NAN; w * h];
+        for c in 200..220 {
+            for row in 90..120 {
+                depth[row * w + c] = 20.0;
+            }
+        }
+        let mut obstacle = vec![false; w * h];
+        let cfg = ObstacleConfig::default();
+        let top_beam = vec![false; w];
+        let marked = fill_above_horizon(
+            &cam,
+            &r,
+            &img,
+            &depth,
+            10.67f64.to_radians(),
+            &top_beam,
+            w,
+            h,
+            &mut obstacle,
+            &cfg,
+        )
+        .unwrap();
+        // The plausible ground's horizon: 0.03 rise per metre plus the 0.5° margin.
+        let min_elevation = 0.03f64.atan() + 0.5f64.to_radians();
+        let horizon = |c: usize| {
+            let x = (c as f64 - 159.5) / 200.0;
+            (119.5 - 200.0 * min_elevation.tan() * (1.0 + x * x).sqrt()).ceil() as usize
+        };
+        assert_eq!(marked, (100..140).map(|c| horizon(c) - 90).sum::<usize>());
+        for row in 0..h {
+            for c in 0..w {
+                let expect = (100..140).contains(&c) && (90..horizon(c)).contains(&row);
+                assert_eq!(obstacle[row * w + c], expect, "pixel ({c}, {row})");
+            }
+        }
+        // No certain sky (every column's top is building): no model, nothing marked.
+        let dark = image::RgbImage::from_pixel(w as u32, h as u32, image::Rgb([90, 80, 70]));
+        let mut depth_top = vec![f32::NAN; w * h];
+        for c in 0..w {
+            depth_top[100 * w + c] = 30.0;
+        }
+        let mut none = vec![false; w * h];
+        let all_hit = vec![true; w];
+        let got = fill_above_horizon(
+            &cam,
+            &r,
+            &dark,
+            &depth_top,
+            10.67f64.to_radians(),
+            &all_hit,
+            w,
+            h,
+            &mut none,
+            &cfg,
+        );
+        assert_eq!(got, None);
+        assert!(none.iter().all(|&o| !o));
     }
 
     #[test]
