@@ -638,7 +638,8 @@ fn annotation_of_broken_recordings() {
         .all(|s| s.frames == 2 && s.frames_without_pose == 0));
 
     let scan1 = "lidar/scans/000001.bin";
-    let broken: Vec<(&str, Box<dyn Fn(&Path)>, Vec<&str>)> = vec![
+    type Corruption = Box<dyn Fn(&Path)>;
+    let broken: Vec<(&str, Corruption, Vec<&str>)> = vec![
         (
             "missing scan",
             Box::new(move |r: &Path| fs::remove_file(r.join(scan1)).expect("rm")),

@@ -343,6 +343,12 @@ fn label_frame(
     let (w, h) = (cam.width as usize, cam.height as usize);
     let t = rec.camera_times[i];
     let mut tallies: Vec<Tally> = cfg.variants.iter().map(|_| Tally::default()).collect();
+    let overlay = cfg.overlay_every > 0 && i.is_multiple_of(cfg.overlay_every);
+    let rgb = if overlay || cfg.obstacles.sky_fill {
+        Some(rec.image(i)?)
+    } else {
+        None
+    };
     let labels: Vec<FrameLabels> = match world_from_camera(rec, t) {
         None => {
             for tally in &mut tallies {
@@ -358,20 +364,14 @@ fn label_frame(
         }
         Some(world_from_camera) => {
             let geometry = match frame_lidar(rec, i)? {
-                Some(lidar) => {
+                Some(lidar) => Some(frame_geometry(
+                    rec,
+                    &lidar,
+                    ground,
                     // The camera image tells sky from structure above the LiDAR's reach.
-                    let image = match cfg.obstacles.sky_fill {
-                        true => Some(rec.image(i)?),
-                        false => None,
-                    };
-                    Some(frame_geometry(
-                        rec,
-                        &lidar,
-                        ground,
-                        image.as_ref(),
-                        &cfg.obstacles,
-                    )?)
-                }
+                    rgb.as_ref().filter(|_| cfg.obstacles.sky_fill),
+                    &cfg.obstacles,
+                )?),
                 None => {
                     for tally in &mut tallies {
                         tally.without_lidar += 1;
@@ -397,12 +397,6 @@ fn label_frame(
                 .collect::<Result<_, _>>()?
         }
     };
-    let needs_image = cfg.overlay_every > 0 && i.is_multiple_of(cfg.overlay_every);
-    let rgb = if needs_image {
-        Some(rec.image(i)?)
-    } else {
-        None
-    };
     for ((&variant, l), tally) in cfg.variants.iter().zip(&labels).zip(&mut tallies) {
         let v = variant.name();
         write_png_gray8(
@@ -422,7 +416,7 @@ fn label_frame(
             &out.join(files::frame(v, "color", i)),
             &rgb_image(w, h, colour)?,
         )?;
-        if let Some(img) = &rgb {
+        if let Some(img) = rgb.as_ref().filter(|_| overlay) {
             let blended = crate::segment::infer::overlay(img.as_raw(), &l.train_ids);
             crate::recording::write_png(
                 &out.join(files::frame(v, "overlays", i)),
