@@ -2,14 +2,17 @@
 # Tracker speed: our ByteTrack (release build of host/examples/track_mot.rs) against the
 # Python reference (Roboflow `trackers` ByteTrackTracker) on the same det.txt.
 # Both time the tracking only (no file I/O, no interpreter start-up), best of N runs.
-#   scripts/bench-track.sh [REC] [OURS_REPEATS] [REF_REPEATS]
+#   scripts/bench-track.sh REC [OURS_REPEATS] [REF_REPEATS]
+# REC: a recording with detections/det.txt, e.g. the default world's train run
+# (`trackletmapper synth --world worlds/default.toml --out D`, then D/train).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-REC=${1:-/work/data/default/train}
+REC=${1:?usage: scripts/bench-track.sh REC [OURS_REPEATS] [REF_REPEATS]}
 NO=${2:-50}
 NR=${3:-5}
-PY=${PYTHON:-/work/main/.venv/bin/python}
-export CARGO_TARGET_DIR=${CARGO_TARGET_DIR:-/work/main/target}
+bash scripts/setup.sh
+PY=${PYTHON:-.venv/bin/python}
+export CARGO_TARGET_DIR=${CARGO_TARGET_DIR:-target}
 cargo build --quiet --release -p trackletmapper --example track_mot
 TMP=$(mktemp -d)
 trap 'rm -rf "$TMP"' EXIT

@@ -8,7 +8,8 @@
 //!
 //! `small_world_*` synthesises `worlds/small.toml` into a temp dir (seconds) and asserts
 //! bounds a little below the measured figures. The `#[ignore]`d `default_world_figures`
-//! reads `/work/data/default` (or `$TRACKLETMAPPER_DEFAULT_DATA`) and prints the figures
+//! reads `out/default` (`trackletmapper synth --world worlds/default.toml --out out/default`;
+//! or `$TRACKLETMAPPER_DEFAULT_DATA`) and prints the figures
 //! reported in `docs/fragments/ground.md`:
 //!
 //! ```text
@@ -280,11 +281,11 @@ fn small_world_ground_follows_curbs_and_obstacles_are_dense() {
 fn default_data() -> PathBuf {
     std::env::var_os("TRACKLETMAPPER_DEFAULT_DATA")
         .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from("/work/data/default"))
+        .unwrap_or_else(|| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../out/default")))
 }
 
 #[test]
-#[ignore = "reads the default world's recordings (/work/data/default); run with --release"]
+#[ignore = "reads the default world's recordings (out/default); run with --release"]
 fn default_world_figures() {
     let (_, city) = city_of(DEFAULT_WORLD);
     let cfg = GroundConfig::default();
@@ -327,7 +328,7 @@ fn default_world_figures() {
 /// `TRACKLETMAPPER_OBST_CFG` (TOML overriding [`ObstacleConfig`] fields, e.g.
 /// `sky_fill = false`).
 #[test]
-#[ignore = "reads the default world's recordings (/work/data/default); run with --release"]
+#[ignore = "reads the default world's recordings (out/default); run with --release"]
 fn default_world_obstacles() {
     let var = |k: &str, d: &str| std::env::var(k).unwrap_or_else(|_| d.to_string());
     let run = var("TRACKLETMAPPER_OBST_RUN", "train");

@@ -7,7 +7,7 @@
 //!
 //! * `small_world_tracklets_are_accurate_and_never_too_fast` — runs in CI (seconds).
 //! * `default_world_accuracy_report` — `#[ignore]`d: prints the figures for the report on
-//!   `/work/data/default` (or `$TRACKLETS_EVAL_DATA`):
+//!   `out/default` (synth the default world there first; or `$TRACKLETS_EVAL_DATA`):
 //!   `cargo test -p trackletmapper --test annotate_tracklets -- --ignored --nocapture`
 
 use std::collections::HashMap;
@@ -315,7 +315,8 @@ fn small_world_tracklets_are_accurate_and_never_too_fast() {
 #[test]
 #[ignore]
 fn default_world_accuracy_report() {
-    let root = std::env::var("TRACKLETS_EVAL_DATA").unwrap_or_else(|_| "/work/data/default".into());
+    let root = std::env::var("TRACKLETS_EVAL_DATA")
+        .unwrap_or_else(|_| concat!(env!("CARGO_MANIFEST_DIR"), "/../out/default").into());
     let world = World::parse(
         Path::new("worlds/default.toml"),
         trackletmapper::synth::world::DEFAULT_WORLD,

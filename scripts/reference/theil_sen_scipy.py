@@ -6,7 +6,7 @@ scipy's `theilslopes(y, t, method="joint")`. This script writes series with outl
 repeated times and few points, and scipy's answers, to
 host/tests/fixtures/theil_sen_scipy.json.
 
-Run: /work/main/.venv/bin/python scripts/reference/theil_sen_scipy.py
+Run: .venv/bin/python scripts/reference/theil_sen_scipy.py
 """
 
 import json

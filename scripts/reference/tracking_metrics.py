@@ -27,9 +27,9 @@ TrackEval: `metrics.HOTA().eval_sequence(data)` on arrays built from the same Da
 from `_BaseDataset._calculate_box_ious(..., box_format='xywh')`); figures are the means
 over the 19 alphas, as TrackEval's summary prints them.
 
-Run: /work/main/.venv/bin/python scripts/reference/tracking_metrics.py
-     [--small /work/data/small/train/gt/tracks.txt]
-     [--default /work/data/default/eval/gt/tracks.txt]
+Run: .venv/bin/python scripts/reference/tracking_metrics.py
+     [--small out/small/train/gt/tracks.txt]
+     [--default out/default/eval/gt/tracks.txt]
 Writes host/tests/fixtures/tracking/{reference.json, synth_*/{gt,pred}.txt, TUD-*/}.
 Deterministic (seed fixed); the synthetic gt files are copied in, so later runs can use
 the committed copies (pass the committed gt path).
@@ -220,8 +220,8 @@ def case(name, gt_path, pred_path):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--small", default="/work/data/small/train/gt/tracks.txt")
-    ap.add_argument("--default", default="/work/data/default/eval/gt/tracks.txt")
+    ap.add_argument("--small", default="out/small/train/gt/tracks.txt")
+    ap.add_argument("--default", default="out/default/eval/gt/tracks.txt")
     args = ap.parse_args()
     OUT.mkdir(parents=True, exist_ok=True)
     cases = []
