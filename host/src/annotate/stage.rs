@@ -175,6 +175,18 @@ impl Tally {
         self.sources.add(&l.sources);
         self.occluded += l.occluded;
     }
+
+    fn merge(&mut self, o: &Tally) {
+        self.pixels += o.pixels;
+        self.labelled += o.labelled;
+        for (a, b) in self.classes.iter_mut().zip(o.classes) {
+            *a += b;
+        }
+        self.sources.add(&o.sources);
+        self.occluded += o.occluded;
+        self.without_pose += o.without_pose;
+        self.without_lidar += o.without_lidar;
+    }
 }
 
 /// Annotates `rec` into `out` (see the module doc of [`crate::annotate`]); returns the
@@ -270,15 +282,7 @@ pub fn annotate(
     let mut tallies: Vec<Tally> = cfg.variants.iter().map(|_| Tally::default()).collect();
     for frame in frames {
         for (total, f) in tallies.iter_mut().zip(frame?) {
-            total.pixels += f.pixels;
-            total.labelled += f.labelled;
-            for (a, b) in total.classes.iter_mut().zip(f.classes) {
-                *a += b;
-            }
-            total.sources.add(&f.sources);
-            total.occluded += f.occluded;
-            total.without_pose += f.without_pose;
-            total.without_lidar += f.without_lidar;
+            total.merge(&f);
         }
     }
     timings.labels = t.elapsed().as_secs_f64();
