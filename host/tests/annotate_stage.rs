@@ -4,7 +4,8 @@
 //!   pictures made from it) deleted gives byte-identical outputs;
 //! * determinism — two runs write the same bytes;
 //! * the layout of `docs/FORMAT.md` — every frame has labels, sources and colour PNGs of
-//!   the camera's size, with train ids in {0, 1, 2, 3, 255}, and `stats.json` adds up.
+//!   the camera's size, with train ids in {0, 1, 2, 3, 255}, and `stats.json` adds up;
+//! * `train --labels DIR` reads the dataset back exactly.
 use std::collections::BTreeMap;
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -12,6 +13,7 @@ use std::path::{Path, PathBuf};
 use trackletmapper::annotate::labels::Variant;
 use trackletmapper::annotate::stage::{annotate, AnnotateConfig, NoProgress};
 use trackletmapper::recording::Recording;
+use trackletmapper::segment::dataset::{load_recording, LabelSource, LoadOptions};
 
 /// Every file under `root`, relative path → bytes.
 fn tree(root: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
@@ -141,6 +143,23 @@ fn annotation_reads_no_ground_truth_and_is_deterministic() {
         assert_eq!(s.class_pixels.iter().sum::<u64>(), s.labelled_pixels);
         assert!(s.shares.labelled > 0.02, "{v}: something is labelled");
     }
+    // Training reads the dataset as written (at the camera's resolution: no resampling).
+    let opts = LoadOptions {
+        source: LabelSource::Dir(dir.path().join("a/d0")),
+        size: [cam.height as usize, cam.width as usize],
+        stride: 1,
+    };
+    let (samples, label_stats) =
+        load_recording(&rec, &opts, &indicatif::ProgressBar::hidden()).expect("train loads d0");
+    assert_eq!(samples.len(), frames);
+    for (i, s) in samples.iter().enumerate() {
+        let png = image::open(dir.path().join(format!("a/d0/labels/{i:06}.png")))
+            .expect("label png")
+            .into_luma8();
+        assert_eq!(s.labels, png.into_raw(), "frame {i}");
+    }
+    assert_eq!(label_stats.labelled, stats[1].labelled_pixels);
+
     let (d0, ego) = (&stats[1], &stats[0]);
     assert_eq!((ego.variant, d0.variant), (Variant::Ego, Variant::D0));
     assert!(
