@@ -210,7 +210,7 @@ pub fn annotate(
     } else if cfg.variants.contains(&Variant::D0) {
         return Err(AnnotateError::invalid(
             det_path,
-            "missing: the d0 labels need detections (MOTChallenge det.txt); run `trackletmapper detect` or use --variant ego",
+            "missing: the d0 labels need detections (a MOTChallenge det.txt from a detector, docs/FORMAT.md); or use --variant ego",
         ));
     } else {
         Vec::new()
