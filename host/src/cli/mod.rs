@@ -23,24 +23,25 @@ pub struct Cli {
     command: Command,
 }
 
+/// In pipeline order (DESIGN.md §5a), then the helpers.
 #[derive(Debug, Subcommand)]
 enum Command {
-    /// Print the surface classes: train ids, colours, loss weights.
-    Classes,
+    /// Synthesise recordings (camera, LiDAR, poses, detections, ground truth) of a world file.
+    Synth(synth::SynthArgs),
     /// Track detections, lift them to 3D and write the sparse label datasets (D0, ego).
     Annotate(annotate::AnnotateArgs),
-    /// Stream observations to a map coprocessor (board or QEMU), request plans, check them.
-    Coproc(coproc::CoprocArgs),
     /// Train the surface segmentation model (CPU, burn) and export MODEL.onnx + MODEL.json.
     Train(train::TrainArgs),
     /// Run an ONNX segmentation model over a recording: probabilities, labels, overlays.
     Segment(segment::SegmentArgs),
-    /// Synthesise recordings (camera, LiDAR, poses, detections, ground truth) of a world file.
-    Synth(synth::SynthArgs),
-    /// Grade stage outputs against a recording's ground truth (labels: precision, recall).
+    /// Grade stage outputs against a recording's ground truth (labels, tracks).
     Eval(eval::EvalArgs),
+    /// Stream observations to a map coprocessor (board or QEMU), request plans, check them.
+    Coproc(coproc::CoprocArgs),
     /// Run the pipeline on the built-in synthetic city and write a Markdown report.
     Demo(demo::DemoArgs),
+    /// Print the surface classes: train ids, colours, loss weights.
+    Classes,
 }
 
 impl Cli {
