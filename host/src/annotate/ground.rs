@@ -68,7 +68,7 @@ use serde::{Deserialize, Serialize};
 
 use super::lidar::scan_in_world;
 use super::AnnotateError;
-use crate::recording::Recording;
+use crate::recording::{raster_cell, raster_cell_centre, Recording};
 
 /// File names inside the annotation directory.
 pub const GROUND_TOML: &str = "ground.toml";
@@ -586,23 +586,23 @@ impl GroundMap {
 
     /// `(col, row)` of the cell containing world `(x, y)`, `None` outside the map.
     pub fn cell_of(&self, x: f64, y: f64) -> Option<(usize, usize)> {
-        let c = ((x - self.origin_x) / self.cell_size).floor();
-        let r_from_south = ((y - self.origin_y) / self.cell_size).floor();
-        if !(c >= 0.0
-            && r_from_south >= 0.0
-            && c < self.width as f64
-            && r_from_south < self.height as f64)
-        {
-            return None;
-        }
-        Some((c as usize, self.height - 1 - r_from_south as usize))
+        raster_cell(
+            (self.origin_x, self.origin_y),
+            self.cell_size,
+            (self.width, self.height),
+            x,
+            y,
+        )
     }
 
     /// World coordinates of the centre of cell (col, row).
     pub fn cell_centre(&self, col: usize, row: usize) -> (f64, f64) {
-        (
-            self.origin_x + (col as f64 + 0.5) * self.cell_size,
-            self.origin_y + ((self.height - 1 - row) as f64 + 0.5) * self.cell_size,
+        raster_cell_centre(
+            (self.origin_x, self.origin_y),
+            self.cell_size,
+            self.height,
+            col,
+            row,
         )
     }
 

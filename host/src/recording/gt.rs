@@ -94,6 +94,38 @@ struct BevFile {
     image: String,
 }
 
+/// `(col, row)` of the cell containing world `(x, y)` in a north-up raster of
+/// `width × height` cells whose south-west corner is `origin` (the layout of `bev.toml`,
+/// row 0 = north); `None` outside (or for NaN).
+pub fn raster_cell(
+    (origin_x, origin_y): (f64, f64),
+    cell_size: f64,
+    (width, height): (usize, usize),
+    x: f64,
+    y: f64,
+) -> Option<(usize, usize)> {
+    let c = ((x - origin_x) / cell_size).floor();
+    let r_from_south = ((y - origin_y) / cell_size).floor();
+    if !(c >= 0.0 && r_from_south >= 0.0 && c < width as f64 && r_from_south < height as f64) {
+        return None;
+    }
+    Some((c as usize, height - 1 - r_from_south as usize))
+}
+
+/// World coordinates of the centre of cell `(col, row)` of such a raster.
+pub fn raster_cell_centre(
+    (origin_x, origin_y): (f64, f64),
+    cell_size: f64,
+    height: usize,
+    col: usize,
+    row: usize,
+) -> (f64, f64) {
+    (
+        origin_x + (col as f64 + 0.5) * cell_size,
+        origin_y + ((height - 1 - row) as f64 + 0.5) * cell_size,
+    )
+}
+
 /// A georeferenced raster of train ids in the world frame.
 #[derive(Clone, Debug, PartialEq)]
 pub struct BevMap {
@@ -111,26 +143,19 @@ pub struct BevMap {
 impl BevMap {
     /// The train id at world `(x, y)`, or `None` outside the raster.
     pub fn at(&self, x: f64, y: f64) -> Option<u8> {
-        let c = ((x - self.origin_x) / self.cell_size).floor();
-        let r_from_south = ((y - self.origin_y) / self.cell_size).floor();
-        if !(c >= 0.0
-            && r_from_south >= 0.0
-            && c < self.width as f64
-            && r_from_south < self.height as f64)
-        {
-            return None;
-        }
-        let row = self.height as usize - 1 - r_from_south as usize;
-        self.cells
-            .get(row * self.width as usize + c as usize)
-            .copied()
+        let (w, h) = (self.width as usize, self.height as usize);
+        let (c, row) = raster_cell((self.origin_x, self.origin_y), self.cell_size, (w, h), x, y)?;
+        self.cells.get(row * w + c).copied()
     }
 
     /// World coordinates of the centre of cell (col, row).
     pub fn cell_centre(&self, col: u32, row: u32) -> (f64, f64) {
-        (
-            self.origin_x + (col as f64 + 0.5) * self.cell_size,
-            self.origin_y + ((self.height - 1 - row) as f64 + 0.5) * self.cell_size,
+        raster_cell_centre(
+            (self.origin_x, self.origin_y),
+            self.cell_size,
+            self.height as usize,
+            col as usize,
+            row as usize,
         )
     }
 

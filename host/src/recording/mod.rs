@@ -34,7 +34,7 @@ use std::path::{Path, PathBuf};
 pub use calib::{
     toml_location as calib_toml_location, Calibration, CameraIntrinsics, LidarInfo, FORMAT_VERSION,
 };
-pub use gt::{AgentState, BevMap, DEPTH_SCALE_MM};
+pub use gt::{raster_cell, raster_cell_centre, AgentState, BevMap, DEPTH_SCALE_MM};
 pub use io::{read_lidar_bin, write_png_gray8, write_png_rgb as write_png, LidarPoint};
 pub use mot::{read_mot, write_mot, Detection, MotClass};
 pub use pose::{PoseTrack, StampedPose};
