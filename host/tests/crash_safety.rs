@@ -79,6 +79,71 @@ fn tree(root: &Path) -> (BTreeMap<PathBuf, Vec<u8>>, Vec<PathBuf>) {
     (files, temps)
 }
 
+/// The kill test of a deterministic stage: `command(out)` runs uninterrupted into
+/// `root/reference` (at least `min_files` files), then runs into `root/killed` are killed
+/// once `progress(out)` reaches each target (plus a seeded random delay of up to 3 ms).
+/// After every kill each file present must be the reference's, byte for byte; a rerun
+/// must then reproduce the reference and leave no temp files. `summaries` takes the
+/// run-dependent summary files out of a tree (as JSON without timings; after a kill, one
+/// present must equal the reference's). Returns the progress at each kill.
+fn kill_and_rerun(
+    command: impl Fn(&Path) -> Command,
+    progress: impl Fn(&Path) -> usize,
+    targets: &[usize],
+    seed: u64,
+    root: &Path,
+    summaries: impl Fn(&mut BTreeMap<PathBuf, Vec<u8>>) -> Vec<Option<serde_json::Value>>,
+    min_files: usize,
+) -> Vec<usize> {
+    let reference = root.join("reference");
+    assert!(command(&reference).status().expect("run").success());
+    let (mut want, _) = tree(&reference);
+    let want_summaries = summaries(&mut want);
+    assert!(
+        want_summaries.iter().all(Option::is_some),
+        "summaries written"
+    );
+    assert!(want.len() >= min_files, "{} files written", want.len());
+
+    let mut rng = SplitMix64::new(seed);
+    let out = root.join("killed");
+    let mut killed_at = Vec::new();
+    for &target in targets {
+        let mut child = command(&out).spawn().expect("spawn");
+        while progress(&out) < target && child.try_wait().expect("wait").is_none() {
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
+        std::thread::sleep(std::time::Duration::from_micros(
+            (f64::from(rng.next_f32()) * 3000.0) as u64,
+        ));
+        let _ = child.kill();
+        let _ = child.wait();
+        killed_at.push(progress(&out));
+        let (mut got, _) = tree(&out);
+        for (got, want) in summaries(&mut got).iter().zip(&want_summaries) {
+            if got.is_some() {
+                assert_eq!(got, want, "summary after a kill");
+            }
+        }
+        for (rel, bytes) in &got {
+            assert!(
+                want.get(rel) == Some(bytes),
+                "{} partial or foreign after SIGKILL",
+                rel.display()
+            );
+        }
+    }
+    assert!(command(&out).status().expect("rerun").success());
+    let (mut got, temps) = tree(&out);
+    assert_eq!(summaries(&mut got), want_summaries);
+    assert!(
+        got == want,
+        "the rerun's outputs differ from the uninterrupted run's"
+    );
+    assert!(temps.is_empty(), "temp files left: {temps:?}");
+    killed_at
+}
+
 #[test]
 fn synth_killed_at_random_points_resumes_to_identical_output() {
     let dir = tempfile::tempdir().expect("tempdir");
@@ -254,51 +319,16 @@ fn segment_killed_mid_run_reruns_to_identical_output() {
         Some(v)
     };
 
-    let reference = dir.path().join("reference");
-    assert!(segment(&reference).status().expect("segment").success());
-    let (mut want, _) = tree(&reference);
-    let want_summary = summary(&mut want).expect("summary written");
-    assert!(
-        want.len() >= 3 * 24,
-        "probabilities, labels and overlays per frame"
+    let killed_at = kill_and_rerun(
+        segment,
+        |out| fs::read_dir(out.join("probs")).map_or(0, |d| d.count()),
+        &[4, 11, 18],
+        0x5E6_0001,
+        dir.path(),
+        |files| vec![summary(files)],
+        3 * 24,
     );
-
-    let mut rng = SplitMix64::new(0x5E6_0001);
-    let out = dir.path().join("killed");
-    let written = || fs::read_dir(out.join("probs")).map_or(0, |d| d.count());
-    let mut killed_at = Vec::new();
-    for target in [4, 11, 18] {
-        let mut child = segment(&out).spawn().expect("spawn segment");
-        while written() < target && child.try_wait().expect("wait").is_none() {
-            std::thread::sleep(std::time::Duration::from_millis(1));
-        }
-        std::thread::sleep(std::time::Duration::from_micros(
-            (f64::from(rng.next_f32()) * 3000.0) as u64,
-        ));
-        let _ = child.kill();
-        let _ = child.wait();
-        killed_at.push(written());
-        let (mut got, _) = tree(&out);
-        if let Some(s) = summary(&mut got) {
-            assert_eq!(s, want_summary, "segment.json after a kill");
-        }
-        for (rel, bytes) in &got {
-            assert!(
-                want.get(rel) == Some(bytes),
-                "{} partial or foreign after SIGKILL",
-                rel.display()
-            );
-        }
-    }
     eprintln!("segment killed with {killed_at:?} of 24 probability maps written");
-    assert!(segment(&out).status().expect("rerun").success());
-    let (mut got, temps) = tree(&out);
-    assert_eq!(summary(&mut got), Some(want_summary));
-    assert!(
-        got == want,
-        "the rerun's outputs differ from the uninterrupted run's"
-    );
-    assert!(temps.is_empty(), "temp files left: {temps:?}");
 }
 
 /// `stats.json` of an annotation variant minus what legitimately differs between runs.
@@ -335,56 +365,19 @@ fn annotate_killed_mid_run_reruns_to_identical_output() {
             .arg(out);
         c
     };
-    let reference = dir.path().join("reference");
-    assert!(annotate(&reference).status().expect("annotate").success());
-    let (mut want, _) = tree(&reference);
-    let want_stats: Vec<_> = ["d0", "ego"]
-        .iter()
-        .map(|v| annotation_stats(&mut want, v).expect("stats written"))
-        .collect();
-    assert!(
-        want.len() >= 2 * 4 * 24,
-        "labels, sources, colours, overlays per frame and variant"
+    let killed_at = kill_and_rerun(
+        annotate,
+        |out| fs::read_dir(out.join("d0/labels")).map_or(0, |d| d.count()),
+        &[3, 9, 17],
+        0xA77_0001,
+        dir.path(),
+        |files| {
+            ["d0", "ego"]
+                .iter()
+                .map(|v| annotation_stats(files, v))
+                .collect()
+        },
+        2 * 4 * 24,
     );
-
-    let mut rng = SplitMix64::new(0xA77_0001);
-    let out = dir.path().join("killed");
-    let written = || fs::read_dir(out.join("d0/labels")).map_or(0, |d| d.count());
-    let mut killed_at = Vec::new();
-    for target in [3, 9, 17] {
-        let mut child = annotate(&out).spawn().expect("spawn annotate");
-        while written() < target && child.try_wait().expect("wait").is_none() {
-            std::thread::sleep(std::time::Duration::from_millis(1));
-        }
-        std::thread::sleep(std::time::Duration::from_micros(
-            (f64::from(rng.next_f32()) * 3000.0) as u64,
-        ));
-        let _ = child.kill();
-        let _ = child.wait();
-        killed_at.push(written());
-        let (mut got, _) = tree(&out);
-        for v in ["d0", "ego"] {
-            if let Some(s) = annotation_stats(&mut got, v) {
-                assert!(want_stats.contains(&s), "{v}/stats.json after a kill");
-            }
-        }
-        for (rel, bytes) in &got {
-            assert!(
-                want.get(rel) == Some(bytes),
-                "{} partial or foreign after SIGKILL",
-                rel.display()
-            );
-        }
-    }
     eprintln!("annotate killed with {killed_at:?} of 24 d0 label images written");
-    assert!(annotate(&out).status().expect("rerun").success());
-    let (mut got, temps) = tree(&out);
-    for (v, s) in ["d0", "ego"].iter().zip(&want_stats) {
-        assert_eq!(annotation_stats(&mut got, v).as_ref(), Some(s));
-    }
-    assert!(
-        got == want,
-        "the rerun's outputs differ from the uninterrupted run's"
-    );
-    assert!(temps.is_empty(), "temp files left: {temps:?}");
 }
