@@ -49,7 +49,8 @@ pub struct AnnotateConfig {
     /// `None`: [`ByteTrackConfig::for_camera`] at the rate of the camera timestamps.
     pub bytetrack: Option<ByteTrackConfig>,
     pub ground: GroundConfig,
-    pub obstacles: ObstacleConfig,
+    /// `None`: [`ObstacleConfig::for_focal_length`] of the recording's camera.
+    pub obstacles: Option<ObstacleConfig>,
     pub tracklets: TrackletConfig,
     pub labels: LabelConfig,
     /// Write a colour overlay for every n-th frame (0 = none).
@@ -62,7 +63,7 @@ impl Default for AnnotateConfig {
             variants: vec![Variant::D0],
             bytetrack: None,
             ground: GroundConfig::default(),
-            obstacles: ObstacleConfig::default(),
+            obstacles: None,
             tracklets: TrackletConfig::default(),
             labels: LabelConfig::default(),
             overlay_every: 10,
@@ -262,6 +263,19 @@ pub fn annotate(
     progress.step("labels", rec.camera_times.len() as u64);
     let t = Instant::now();
     let painter = Painter::new(rec, &tracklets, &cfg.labels)?;
+    let cam = &rec.calibration.camera;
+    let obstacles = cfg
+        .obstacles
+        .clone()
+        .unwrap_or_else(|| ObstacleConfig::for_focal_length(cam.fx, cam.fy));
+    let frame_ctx = FrameContext {
+        rec,
+        out,
+        cfg,
+        obstacles: &obstacles,
+        ground: &ground,
+        painter: &painter,
+    };
     let mut boxes_by_frame: Vec<Vec<[f64; 4]>> = vec![Vec::new(); rec.camera_times.len()];
     for d in &tracks {
         if let Some(b) = (d.frame as usize)
@@ -274,7 +288,7 @@ pub fn annotate(
     let frames: Vec<Result<Vec<Tally>, AnnotateError>> = (0..rec.camera_times.len())
         .into_par_iter()
         .map(|i| {
-            let r = label_frame(rec, out, cfg, &ground, &painter, &boxes_by_frame[i], i);
+            let r = label_frame(&frame_ctx, &boxes_by_frame[i], i);
             progress.inc();
             r
         })
@@ -334,21 +348,35 @@ pub fn annotate(
 }
 
 /// Labels camera frame `i` for every variant and writes its PNGs; one tally per variant.
+/// What every frame's labelling shares.
+struct FrameContext<'a> {
+    rec: &'a Recording,
+    out: &'a Path,
+    cfg: &'a AnnotateConfig,
+    obstacles: &'a ObstacleConfig,
+    ground: &'a GroundMap,
+    painter: &'a Painter,
+}
+
 fn label_frame(
-    rec: &Recording,
-    out: &Path,
-    cfg: &AnnotateConfig,
-    ground: &GroundMap,
-    painter: &Painter,
+    ctx: &FrameContext<'_>,
     boxes: &[[f64; 4]],
     i: usize,
 ) -> Result<Vec<Tally>, AnnotateError> {
+    let FrameContext {
+        rec,
+        out,
+        cfg,
+        obstacles,
+        ground,
+        painter,
+    } = *ctx;
     let cam = &rec.calibration.camera;
     let (w, h) = (cam.width as usize, cam.height as usize);
     let t = rec.camera_times[i];
     let mut tallies: Vec<Tally> = cfg.variants.iter().map(|_| Tally::default()).collect();
     let overlay = cfg.overlay_every > 0 && i.is_multiple_of(cfg.overlay_every);
-    let rgb = if overlay || cfg.obstacles.sky_fill {
+    let rgb = if overlay || obstacles.sky_fill {
         Some(rec.image(i)?)
     } else {
         None
@@ -373,8 +401,8 @@ fn label_frame(
                     &lidar,
                     ground,
                     // The camera image tells sky from structure above the LiDAR's reach.
-                    rgb.as_ref().filter(|_| cfg.obstacles.sky_fill),
-                    &cfg.obstacles,
+                    rgb.as_ref().filter(|_| obstacles.sky_fill),
+                    obstacles,
                 )?),
                 None => {
                     for tally in &mut tallies {
