@@ -177,14 +177,6 @@ pub struct FrameGeometry {
     pub sky_filled: Option<usize>,
 }
 
-impl FrameGeometry {
-    /// Share of pixels marked obstacle.
-    pub fn obstacle_share(&self) -> f64 {
-        let n = self.obstacle.iter().filter(|&&o| o).count();
-        n as f64 / self.obstacle.len().max(1) as f64
-    }
-}
-
 /// Indices of the points of `depth_at` (pixel col, row, depth) that no other point within
 /// the window hides (module doc, step 1).
 fn visible_points(
