@@ -491,6 +491,27 @@ impl<const W: usize, const H: usize, const K: usize> LogOddsGrid<W, H, K> {
         Ok(CellState { evidence, count })
     }
 
+    /// Overwrites the stored state of a cell (restoring a saved map): the evidence is
+    /// clamped to this grid's bounds, so a restored grid obeys the same invariant as a
+    /// fused one. A count of 0 makes the cell unobserved (its evidence is then zeroed).
+    pub fn set_cell(&mut self, cell: CellCoord, state: &CellState<K>) -> Result<(), GridError> {
+        let (sx, sy) = self.slot(cell).ok_or(GridError::OutsideWindow)?;
+        let config = self.config;
+        if let Some(d) = self.evidence.get_mut(sy).and_then(|r| r.get_mut(sx)) {
+            for (dk, &v) in d.iter_mut().zip(state.evidence.iter()) {
+                *dk = if state.count == 0 {
+                    0
+                } else {
+                    config.clamp(i16::from(v))
+                };
+            }
+        }
+        if let Some(n) = self.counts.get_mut(sy).and_then(|r| r.get_mut(sx)) {
+            *n = state.count;
+        }
+        Ok(())
+    }
+
     /// Number of observations fused into the cell (saturating at 255).
     pub fn count(&self, cell: CellCoord) -> Result<u8, GridError> {
         Ok(self.cell(cell)?.count)
@@ -721,6 +742,19 @@ impl<const W: usize, const H: usize> HeightGrid<W, H> {
         Ok(self.mean_mm.get(sy).and_then(|r| r.get(sx)).copied())
     }
 
+    /// Overwrites a cell's mean height and sample count (restoring a saved map);
+    /// a count of 0 makes the cell unknown.
+    pub fn set(&mut self, cell: CellCoord, height_mm: i16, count: u8) -> Result<(), GridError> {
+        let (sx, sy) = self.slot(cell).ok_or(GridError::OutsideWindow)?;
+        if let Some(m) = self.mean_mm.get_mut(sy).and_then(|r| r.get_mut(sx)) {
+            *m = if count == 0 { 0 } else { height_mm };
+        }
+        if let Some(n) = self.counts.get_mut(sy).and_then(|r| r.get_mut(sx)) {
+            *n = count;
+        }
+        Ok(())
+    }
+
     /// Number of samples in the cell (saturating at 255).
     pub fn count(&self, cell: CellCoord) -> Result<u8, GridError> {
         let (sx, sy) = self.slot(cell).ok_or(GridError::OutsideWindow)?;
@@ -941,6 +975,70 @@ mod tests {
         assert_eq!(h.height_mm(c), Ok(Some(200)));
         assert_eq!(
             h.add(CellCoord::new(2, 0), 5),
+            Err(GridError::OutsideWindow)
+        );
+    }
+
+    #[test]
+    fn set_cell_restores_what_cell_reads() {
+        let mut a: SurfaceGrid<8, 8, 4> =
+            SurfaceGrid::new(CellCoord::new(-4, -4), GridConfig::DEFAULT);
+        let codes = crate::quant::quantize_distribution::<4>(&[0.1, 0.2, 0.6, 0.1]);
+        for (i, c) in [CellCoord::new(-3, 2), CellCoord::new(1, -4)]
+            .into_iter()
+            .enumerate()
+        {
+            for _ in 0..=i {
+                a.fuse(c, &codes, Some(120 + i as i16)).unwrap();
+            }
+        }
+        let mut b: SurfaceGrid<8, 8, 4> =
+            SurfaceGrid::new(CellCoord::new(-4, -4), GridConfig::DEFAULT);
+        for (c, s) in a.semantics.observed() {
+            b.semantics.set_cell(c, &s).unwrap();
+            let z = a.height.height_mm(c).unwrap().unwrap();
+            b.height.set(c, z, a.height.count(c).unwrap()).unwrap();
+        }
+        for (c, s) in a.semantics.cells() {
+            assert_eq!(b.semantics.cell(c), Ok(s));
+            assert_eq!(b.height.height_mm(c), a.height.height_mm(c));
+        }
+        // Out-of-bounds evidence is clamped; count 0 clears.
+        let c = CellCoord::new(0, 0);
+        b.semantics
+            .set_cell(
+                c,
+                &CellState {
+                    evidence: [127, -128, 0, 5],
+                    count: 3,
+                },
+            )
+            .unwrap();
+        assert_eq!(b.semantics.cell(c).unwrap().evidence, [96, -96, 0, 5]);
+        b.semantics
+            .set_cell(
+                c,
+                &CellState {
+                    evidence: [9; 4],
+                    count: 0,
+                },
+            )
+            .unwrap();
+        assert_eq!(
+            b.semantics.cell(c).unwrap(),
+            CellState {
+                evidence: [0; 4],
+                count: 0
+            }
+        );
+        assert_eq!(
+            b.semantics.set_cell(
+                CellCoord::new(9, 0),
+                &CellState {
+                    evidence: [0; 4],
+                    count: 1
+                }
+            ),
             Err(GridError::OutsideWindow)
         );
     }

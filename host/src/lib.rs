@@ -14,6 +14,7 @@ pub mod coproc;
 pub mod eval;
 pub mod fsutil;
 pub mod kitti;
+pub mod map;
 pub mod mesh;
 pub mod recording;
 pub mod segment;

@@ -6,8 +6,10 @@ use std::path::PathBuf;
 use anyhow::{bail, Context};
 use serde_json::json;
 
+use trackletmapper::eval::bev::{bev_quality, table_h};
 use trackletmapper::eval::labels::label_quality;
-use trackletmapper::recording::{read_mot, Detection, MotClass, Recording};
+use trackletmapper::map::export;
+use trackletmapper::recording::{read_mot, BevMap, Detection, MotClass, Recording};
 use trackletmapper::track::metrics::{evaluate, MetricsConfig, TrackingMetrics};
 
 /// Tracking metrics of one class, or of all (`None`) with boxes of different classes never
@@ -42,6 +44,10 @@ pub struct EvalArgs {
     /// absolute), per class, e.g. annotation/tracks.txt.
     #[arg(long, num_args = 1..)]
     pub tracks: Vec<PathBuf>,
+    /// Map directories (`trackletmapper map`) to grade against gt/bev.png: per-class IoU,
+    /// precision and recall over the observed cells (the paper's Table H).
+    #[arg(long, num_args = 1..)]
+    pub map: Vec<PathBuf>,
     /// Write the figures as JSON (default: print only).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -55,8 +61,8 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
             args.recording.display()
         );
     }
-    if args.labels.is_empty() && args.tracks.is_empty() {
-        bail!("nothing to evaluate: pass --labels DIR and/or --tracks FILE");
+    if args.labels.is_empty() && args.tracks.is_empty() && args.map.is_empty() {
+        bail!("nothing to evaluate: pass --labels DIR, --tracks FILE and/or --map DIR");
     }
     let resolve = |p: &PathBuf| {
         if p.is_absolute() {
@@ -100,9 +106,29 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
             tracking.insert(file.display().to_string(), json!(per_class));
         }
     }
+    let mut maps = serde_json::Map::new();
+    if !args.map.is_empty() {
+        let gt = rec.gt_bev()?;
+        for dir in &args.map {
+            let ids = BevMap::read(
+                &dir.join(export::files::BEV_TOML),
+                &dir.join(export::files::BEV_TRAIN_IDS),
+            )?;
+            let q = bev_quality(&ids, &gt);
+            println!(
+                "## map {} ({} observed cells, {:.1} % agree with gt/bev.png)\n\n{}\n",
+                dir.display(),
+                q.compared_cells,
+                100.0 * q.agreement,
+                table_h(&dir.display().to_string(), &q)
+            );
+            maps.insert(dir.display().to_string(), json!(q));
+        }
+    }
     if let Some(out) = &args.out {
-        let text =
-            serde_json::to_string_pretty(&json!({ "labels": report, "tracking": tracking }))?;
+        let text = serde_json::to_string_pretty(
+            &json!({ "labels": report, "tracking": tracking, "maps": maps }),
+        )?;
         trackletmapper::fsutil::write_bytes_atomic(out, text.as_bytes())?;
     }
     Ok(())

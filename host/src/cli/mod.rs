@@ -8,6 +8,7 @@ mod classes;
 mod coproc;
 mod demo;
 mod eval;
+mod map;
 mod segment;
 mod synth;
 mod train;
@@ -32,6 +33,8 @@ enum Command {
     Annotate(annotate::AnnotateArgs),
     /// Train the surface segmentation model (CPU, burn) and export MODEL.onnx + MODEL.json.
     Train(train::TrainArgs),
+    /// Fuse a model's predictions into a global ground map: BEV pictures, costmap, mesh.
+    Map(map::MapArgs),
     /// Run an ONNX segmentation model over a recording: probabilities, labels, overlays.
     Segment(segment::SegmentArgs),
     /// Grade stage outputs against a recording's ground truth (labels, tracks).
@@ -52,6 +55,7 @@ impl Cli {
             Command::Coproc(args) => coproc::run(args),
             Command::Train(args) => train::run(args),
             Command::Segment(args) => segment::run(args),
+            Command::Map(args) => map::run(args),
             Command::Synth(args) => synth::run(args),
             Command::Eval(args) => eval::run(args),
             Command::Demo(args) => demo::run(args),

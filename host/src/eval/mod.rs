@@ -1,6 +1,8 @@
 //! # Evaluation: the only part of the pipeline that reads ground truth (`gt/`)
 //!
 //! * [`oracle`] — ground-truth-shaped labels for the named ablations (`oracle-d0`).
+//! * [`bev`] — a fused map's classes against `gt/bev.png` (the paper's Table H).
 //! * [`labels`] — precision / recall / share of a label dataset against `gt/labels`.
+pub mod bev;
 pub mod labels;
 pub mod oracle;

@@ -1,0 +1,114 @@
+//! `trackletmapper map REC… --model M.onnx --out MAP`: the paper's Step II — fuse a model's
+//! predictions of every frame into one global ground map, its pictures, costmap and mesh.
+
+use std::path::PathBuf;
+
+use anyhow::{bail, Context};
+use indicatif::{ProgressBar, ProgressStyle};
+
+use trackletmapper::map::stage::{build_map, MapConfig, PixelSource};
+use trackletmapper::segment::infer::parse_class_map;
+
+#[derive(Debug, clap::Args)]
+pub struct MapArgs {
+    /// Recording directories, each annotated (`trackletmapper annotate`) for its ground map.
+    #[arg(required = true)]
+    pub recordings: Vec<PathBuf>,
+    /// ONNX segmentation model (with its MODEL.json sidecar if it has one).
+    #[arg(long, required_unless_present = "labels", conflicts_with = "labels")]
+    pub model: Option<PathBuf>,
+    /// Model sidecar JSON (default: MODEL with .json).
+    #[arg(long)]
+    pub sidecar: Option<PathBuf>,
+    /// For a model with K ≠ 4 outputs: K comma-separated train ids (255 drop).
+    #[arg(long)]
+    pub class_map: Option<String>,
+    /// Fuse label images instead of a model (a label dataset relative to each recording,
+    /// e.g. annotation/d0; `gt` is the oracle ablation that isolates fusion from the model).
+    #[arg(long)]
+    pub labels: Option<PathBuf>,
+    /// Map directory (created; a rerun resumes it).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Map cell size in metres (overrides the config file).
+    #[arg(long)]
+    pub cell_size: Option<f64>,
+    /// Configuration overrides as a TOML file (docs/FORMAT.md "Map directory").
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Worker threads (0 = all cores).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+}
+
+pub fn run(args: MapArgs) -> anyhow::Result<()> {
+    let mut cfg = match &args.config {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("{}: cannot read", path.display()))?;
+            toml::from_str::<MapConfig>(&text).map_err(|e| {
+                anyhow::anyhow!(
+                    "{}: {}: {}",
+                    path.display(),
+                    trackletmapper::recording::calib_toml_location(&text, &e),
+                    e.message()
+                )
+            })?
+        }
+        None => MapConfig::default(),
+    };
+    if let Some(s) = args.cell_size {
+        cfg.cell_size_m = s;
+    }
+    let source = match (&args.model, &args.labels) {
+        (Some(model), None) => PixelSource::Model {
+            model: model.clone(),
+            sidecar: args.sidecar.clone(),
+            class_map: args.class_map.as_deref().map(parse_class_map).transpose()?,
+            threads: args.threads,
+        },
+        (None, Some(dir)) => PixelSource::Labels(dir.clone()),
+        _ => bail!("give either --model or --labels"),
+    };
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(args.threads)
+        .build()
+        .context("thread pool")?;
+    let bar = ProgressBar::new(0).with_style(
+        ProgressStyle::with_template(
+            "{msg} {bar:40} {pos}/{len} [{elapsed_precise}<{eta_precise}]",
+        )
+        .context("progress template")?,
+    );
+    let s = pool.install(|| build_map(&args.recordings, &source, &args.out, &cfg, &bar))?;
+    bar.finish_and_clear();
+    for r in &s.recordings {
+        if r.built {
+            println!(
+                "{}: {} frames, {} pixels fused, {} cell observations, {} cells",
+                r.recording.display(),
+                r.frames,
+                r.pixels.fused,
+                r.observations,
+                r.cells
+            );
+        } else {
+            println!(
+                "{}: reused its shard ({} cells)",
+                r.recording.display(),
+                r.cells
+            );
+        }
+    }
+    println!(
+        "map: {} cells in {} tiles, mesh {} vertices / {} faces, {:.1} s ({:.2} M fused pixels/s) -> {}",
+        s.cells,
+        s.tiles,
+        s.mesh_vertices,
+        s.mesh_faces,
+        s.seconds,
+        s.fused_pixels_per_second / 1e6,
+        args.out.display()
+    );
+    Ok(())
+}

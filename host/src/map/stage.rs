@@ -1,0 +1,583 @@
+//! The `map` stage: predictions of every frame of every recording → one global map.
+//!
+//! Per recording: load the annotation stage's ground map, then in batches of frames run
+//! the pixel source (the ONNX model, or a label directory for ablations), and per frame
+//! (in parallel) compute the LiDAR obstacle mask ([`frame_geometry`], the annotation
+//! stage's code) and the cell samples ([`observe_frame`]); fuse the frames in time order
+//! into that recording's shard. The map is the merge of the shards in the order the
+//! recordings are given (see [`super::tiles`] for why).
+//!
+//! Resume: after each recording its shard is written and the manifest `map.toml` records
+//! the shard's key — a digest of the recording's path, the pixel source (model bytes) and
+//! the configuration. A rerun reuses every shard whose key still matches and rebuilds the
+//! rest, so an interrupted run restarts at the recording it was working on and a changed
+//! model or configuration never mixes into an old map. Every file is written atomically.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use trackletmapper_core::classes::NUM_CLASSES;
+use trackletmapper_core::grid::GridConfig;
+
+use super::export::{self, CostmapConfig};
+use super::observe::{
+    observe_frame, one_hot, FrameObservations, ObserveConfig, PixelCounts, PixelProbabilities,
+    PixelRays,
+};
+use super::store;
+use super::tiles::TiledMap;
+use super::MapError;
+use crate::annotate::ground::GroundMap;
+use crate::annotate::lidar::{frame_lidar, world_from_camera};
+use crate::annotate::obstacles::{frame_geometry, ObstacleConfig};
+use crate::annotate::stage::Progress;
+use crate::recording::{layout, Recording};
+use crate::segment::dataset::{read_label_png, LabelSource};
+use crate::segment::infer::Segmenter;
+
+/// File names inside a map directory (the rasters are in [`export::files`]).
+pub mod files {
+    pub const MANIFEST: &str = "map.toml";
+    pub const CELLS: &str = "cells.bin";
+    pub const SUMMARY: &str = "map.json";
+    pub const MESH: &str = "mesh.ply";
+    pub const SHARDS: &str = "shards";
+}
+
+/// Format version of the map directory.
+pub const FORMAT_VERSION: u32 = 1;
+
+/// Everything the stage can be told.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MapConfig {
+    /// Map cell size (metres).
+    pub cell_size_m: f64,
+    /// Clamp bounds of the per-class evidence, 1/16 nat (the core's `GridConfig`).
+    pub clamp: (i8, i8),
+    pub observe: ObserveConfig,
+    /// Skip pixels the LiDAR obstacle mask marks (they are not ground).
+    pub mask_obstacles: bool,
+    /// `None`: [`ObstacleConfig::for_focal_length`] of the recording's camera.
+    pub obstacles: Option<ObstacleConfig>,
+    pub costmap: CostmapConfig,
+    /// Frames per model batch.
+    pub batch: usize,
+}
+
+impl Default for MapConfig {
+    fn default() -> Self {
+        let g = GridConfig::DEFAULT;
+        MapConfig {
+            cell_size_m: 0.2,
+            clamp: (g.clamp_min(), g.clamp_max()),
+            observe: ObserveConfig::default(),
+            mask_obstacles: true,
+            obstacles: None,
+            costmap: CostmapConfig::default(),
+            batch: 8,
+        }
+    }
+}
+
+impl MapConfig {
+    fn grid(&self) -> Result<GridConfig, MapError> {
+        if !(self.cell_size_m.is_finite() && self.cell_size_m > 0.0) {
+            return Err(MapError::Config(format!(
+                "cell_size_m: expected a positive number of metres, found {}",
+                self.cell_size_m
+            )));
+        }
+        if !(self.observe.max_range_m.is_finite() && self.observe.max_range_m > 0.0) {
+            return Err(MapError::Config(format!(
+                "observe.max_range_m: expected a positive number, found {}",
+                self.observe.max_range_m
+            )));
+        }
+        GridConfig::new(self.clamp.0, self.clamp.1).map_err(|_| {
+            MapError::Config(format!(
+                "clamp: expected (min <= 0, max >= 0), found {:?}",
+                self.clamp
+            ))
+        })
+    }
+}
+
+/// Where the per-pixel class probabilities come from.
+#[derive(Clone, Debug)]
+pub enum PixelSource {
+    /// An ONNX segmentation model (ours or a user's, through `ort`).
+    Model {
+        model: PathBuf,
+        sidecar: Option<PathBuf>,
+        class_map: Option<Vec<u8>>,
+        threads: usize,
+    },
+    /// Label images (one-hot), relative to each recording: a label dataset such as
+    /// `annotation/d0`, or `gt` — the **oracle ablation** that isolates back-projection
+    /// and fusion from the model (the only way ground truth reaches this stage).
+    Labels(PathBuf),
+}
+
+/// The manifest `map.toml`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Manifest {
+    pub format_version: u32,
+    pub cell_size_m: f64,
+    pub clamp: (i8, i8),
+    /// The pixel source, for people (`model.onnx` or a label directory).
+    pub source: String,
+    pub recordings: Vec<ShardEntry>,
+    /// True once the merged map and every export are written.
+    pub complete: bool,
+}
+
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ShardEntry {
+    pub recording: PathBuf,
+    /// Relative to the map directory.
+    pub shard: PathBuf,
+    /// Resume key (hex digest of recording, source and configuration).
+    pub key: String,
+}
+
+/// What one recording gave (in `map.json`).
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct RecordingSummary {
+    pub recording: PathBuf,
+    pub frames: usize,
+    pub frames_without_pose: usize,
+    /// Frames without a LiDAR scan nearby: fused without the obstacle mask.
+    pub frames_without_lidar: usize,
+    pub pixels: PixelCounts,
+    /// Cell observations fused.
+    pub observations: u64,
+    pub cells: usize,
+    /// False when the shard was reused from an earlier run.
+    pub built: bool,
+    pub seconds: f64,
+    /// Time spent in the pixel source (model inference or label reading).
+    pub seconds_source: f64,
+}
+
+/// `map.json`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct MapSummary {
+    pub recordings: Vec<RecordingSummary>,
+    pub cells: usize,
+    pub tiles: usize,
+    pub mesh_vertices: usize,
+    pub mesh_faces: usize,
+    pub seconds: f64,
+    /// Back-projection + fusion throughput of the recordings built in this run (the model
+    /// excluded): fused pixels and cell observations per second of wall time.
+    pub fused_pixels_per_second: f64,
+    pub cell_observations_per_second: f64,
+    pub config: MapConfig,
+}
+
+/// FNV-1a, 64 bit: a stable digest for resume keys (not for security).
+fn fnv1a(mut h: u64, bytes: &[u8]) -> u64 {
+    for &b in bytes {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    h
+}
+
+fn source_digest(source: &PixelSource) -> Result<(String, u64), MapError> {
+    const SEED: u64 = 0xcbf2_9ce4_8422_2325;
+    match source {
+        PixelSource::Model {
+            model,
+            sidecar,
+            class_map,
+            ..
+        } => {
+            let bytes = std::fs::read(model)
+                .map_err(|e| MapError::invalid(model, format!("cannot read the model: {e}")))?;
+            let mut h = fnv1a(SEED, &bytes);
+            let side = sidecar
+                .clone()
+                .unwrap_or_else(|| crate::segment::ModelSidecar::path_for(model));
+            if let Ok(s) = std::fs::read(&side) {
+                h = fnv1a(h, &s);
+            }
+            h = fnv1a(h, format!("{class_map:?}").as_bytes());
+            Ok((model.display().to_string(), h))
+        }
+        PixelSource::Labels(dir) => Ok((
+            format!("labels:{}", dir.display()),
+            fnv1a(SEED, dir.to_string_lossy().as_bytes()),
+        )),
+    }
+}
+
+fn read_manifest(out: &Path) -> Result<Option<Manifest>, MapError> {
+    let path = out.join(files::MANIFEST);
+    if !path.is_file() {
+        return Ok(None);
+    }
+    let text = std::fs::read_to_string(&path)
+        .map_err(|e| MapError::invalid(&path, format!("cannot read: {e}")))?;
+    let m: Manifest = toml::from_str(&text).map_err(|e| {
+        MapError::invalid(
+            &path,
+            format!(
+                "{}: expected a map manifest written by `trackletmapper map` ({})",
+                crate::recording::calib_toml_location(&text, &e),
+                e.message()
+            ),
+        )
+    })?;
+    Ok(Some(m))
+}
+
+fn write_manifest(out: &Path, m: &Manifest) -> Result<(), MapError> {
+    let text = toml::to_string(m)
+        .map_err(|e| MapError::invalid(out.join(files::MANIFEST), e.to_string()))?;
+    let text = format!("# TrackletMapper map directory (docs/FORMAT.md \"Map directory\")\n{text}");
+    crate::fsutil::write_bytes_atomic(&out.join(files::MANIFEST), text.as_bytes())?;
+    Ok(())
+}
+
+/// Reads a finished map directory: its manifest and merged cells.
+pub fn read_map(dir: &Path) -> Result<(Manifest, TiledMap), MapError> {
+    let Some(m) = read_manifest(dir)? else {
+        return Err(MapError::invalid(
+            dir,
+            "not a map directory (no map.toml): build one with `trackletmapper map`",
+        ));
+    };
+    if m.format_version != FORMAT_VERSION {
+        return Err(MapError::invalid(
+            dir.join(files::MANIFEST),
+            format!(
+                "field format_version: expected {FORMAT_VERSION}, found {}",
+                m.format_version
+            ),
+        ));
+    }
+    if !m.complete {
+        return Err(MapError::invalid(
+            dir,
+            "the map is incomplete (an interrupted `trackletmapper map`): run it again to finish",
+        ));
+    }
+    let map = store::read(&dir.join(files::CELLS))?;
+    Ok((m, map))
+}
+
+/// Builds (or resumes) the map of `recordings` into `out` (module doc).
+pub fn build_map(
+    recordings: &[PathBuf],
+    source: &PixelSource,
+    out: &Path,
+    cfg: &MapConfig,
+    progress: &dyn Progress,
+) -> Result<MapSummary, MapError> {
+    let start = Instant::now();
+    let grid = cfg.grid()?;
+    if recordings.is_empty() {
+        return Err(MapError::Config("no recordings to map".into()));
+    }
+    std::fs::create_dir_all(out.join(files::SHARDS))
+        .map_err(|e| MapError::invalid(out, format!("cannot create the map directory: {e}")))?;
+    let previous = read_manifest(out)?;
+    if let Some(p) = &previous {
+        if p.cell_size_m != cfg.cell_size_m || p.clamp != cfg.clamp {
+            return Err(MapError::invalid(
+                out,
+                format!(
+                    "this map directory holds a map with cell size {} m and clamp {:?}; this run uses {} m and {:?}: choose another --out (maps of different cell sizes do not merge)",
+                    p.cell_size_m, p.clamp, cfg.cell_size_m, cfg.clamp
+                ),
+            ));
+        }
+    }
+    let (source_name, source_key) = source_digest(source)?;
+    let cfg_json = serde_json::to_string(cfg).unwrap_or_default();
+    let mut segmenter = match source {
+        PixelSource::Model {
+            model,
+            sidecar,
+            class_map,
+            threads,
+        } => Some(Segmenter::load(
+            model,
+            sidecar.as_deref(),
+            class_map.clone(),
+            *threads,
+        )?),
+        PixelSource::Labels(_) => None,
+    };
+
+    let mut manifest = Manifest {
+        format_version: FORMAT_VERSION,
+        cell_size_m: cfg.cell_size_m,
+        clamp: cfg.clamp,
+        source: source_name,
+        recordings: Vec::new(),
+        complete: false,
+    };
+    let mut map = TiledMap::new(cfg.cell_size_m, grid);
+    let mut summaries = Vec::new();
+    let mut built_time = 0.0;
+    let (mut built_pixels, mut built_obs) = (0u64, 0u64);
+    for (r, rec_path) in recordings.iter().enumerate() {
+        let canonical = rec_path.canonicalize().unwrap_or_else(|_| rec_path.clone());
+        let name: String = canonical
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "recording".into())
+            .chars()
+            .map(|c| {
+                if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                    c
+                } else {
+                    '_'
+                }
+            })
+            .collect();
+        let shard = PathBuf::from(files::SHARDS).join(format!("{r:03}-{name}.bin"));
+        let mut h = fnv1a(source_key, canonical.to_string_lossy().as_bytes());
+        h = fnv1a(h, cfg_json.as_bytes());
+        let key = format!("{h:016x}");
+        let reusable = previous.as_ref().is_some_and(|p| {
+            p.recordings
+                .iter()
+                .any(|e| e.shard == shard && e.key == key)
+        }) && out.join(&shard).is_file();
+        let t0 = Instant::now();
+        let (shard_map, summary) = if reusable {
+            let m = store::read(&out.join(&shard))?;
+            let summary = RecordingSummary {
+                recording: rec_path.clone(),
+                cells: m.observed_count(),
+                built: false,
+                ..Default::default()
+            };
+            (m, summary)
+        } else {
+            let rec = Recording::open(rec_path)?;
+            let (m, mut s) = map_recording(&rec, segmenter.as_mut(), source, cfg, grid, progress)?;
+            store::write(&out.join(&shard), &m)?;
+            s.seconds = t0.elapsed().as_secs_f64();
+            built_time += s.seconds - s.seconds_source;
+            built_pixels += s.pixels.fused;
+            built_obs += s.observations;
+            (m, s)
+        };
+        manifest.recordings.push(ShardEntry {
+            recording: rec_path.clone(),
+            shard,
+            key,
+        });
+        write_manifest(out, &manifest)?;
+        map.merge(&shard_map)?;
+        summaries.push(summary);
+    }
+
+    store::write(&out.join(files::CELLS), &map)?;
+    export::write_rasters(out, &map, &cfg.costmap)?;
+    let (mesh_vertices, mesh_faces) = (0, 0);
+    manifest.complete = true;
+    let summary = MapSummary {
+        recordings: summaries,
+        cells: map.observed_count(),
+        tiles: map.tile_count(),
+        mesh_vertices,
+        mesh_faces,
+        seconds: start.elapsed().as_secs_f64(),
+        fused_pixels_per_second: if built_time > 0.0 {
+            built_pixels as f64 / built_time
+        } else {
+            0.0
+        },
+        cell_observations_per_second: if built_time > 0.0 {
+            built_obs as f64 / built_time
+        } else {
+            0.0
+        },
+        config: cfg.clone(),
+    };
+    let json = serde_json::to_string_pretty(&summary)
+        .map_err(|e| MapError::invalid(out.join(files::SUMMARY), e.to_string()))?;
+    crate::fsutil::write_bytes_atomic(&out.join(files::SUMMARY), json.as_bytes())?;
+    write_manifest(out, &manifest)?;
+    Ok(summary)
+}
+
+/// One frame's observations, or why it has none.
+struct FrameResult {
+    observations: FrameObservations,
+    no_pose: bool,
+    no_lidar: bool,
+}
+
+/// Fuses one recording into its own shard.
+fn map_recording(
+    rec: &Recording,
+    mut segmenter: Option<&mut Segmenter>,
+    source: &PixelSource,
+    cfg: &MapConfig,
+    grid: GridConfig,
+    progress: &dyn Progress,
+) -> Result<(TiledMap, RecordingSummary), MapError> {
+    let frames = rec.camera_times.len();
+    if frames == 0 {
+        return Err(MapError::invalid(
+            rec.path(layout::CAMERA_TIMES),
+            "the recording has no camera frames: nothing to map",
+        ));
+    }
+    let annotation = rec.root.join(crate::annotate::stage::DEFAULT_DIR);
+    if !annotation.join("ground.toml").is_file() {
+        return Err(MapError::invalid(
+            &annotation,
+            "no ground map (ground.toml): run `trackletmapper annotate` on this recording first (mapping back-projects onto its LiDAR ground)",
+        ));
+    }
+    let ground = GroundMap::read(&annotation)?;
+    let cam = &rec.calibration.camera;
+    let rays = PixelRays::new(cam);
+    let obstacle_cfg = cfg
+        .obstacles
+        .clone()
+        .unwrap_or_else(|| ObstacleConfig::for_focal_length(cam.fx, cam.fy));
+    let (w, h) = (cam.width as usize, cam.height as usize);
+    let label_dir = match source {
+        PixelSource::Labels(d) if d.is_absolute() => Some(d.clone()),
+        PixelSource::Labels(d) => Some(rec.root.join(d)),
+        PixelSource::Model { .. } => None,
+    };
+    if let Some(d) = &label_dir {
+        if !d.is_dir() {
+            return Err(MapError::invalid(
+                d,
+                "no such label directory (give a label dataset such as annotation/d0, relative to each recording)",
+            ));
+        }
+    }
+
+    let mut map = TiledMap::new(cfg.cell_size_m, grid);
+    let mut summary = RecordingSummary {
+        recording: rec.root.clone(),
+        frames,
+        built: true,
+        ..Default::default()
+    };
+    progress.step(&format!("map {}", rec.root.display()), frames as u64);
+    let batch = cfg.batch.max(1);
+    for first in (0..frames).step_by(batch) {
+        let ids: Vec<usize> = (first..(first + batch).min(frames)).collect();
+        let images = ids
+            .par_iter()
+            .map(|&i| rec.image(i))
+            .collect::<Result<Vec<_>, _>>()?;
+        let t_source = Instant::now();
+        let probabilities: Vec<Vec<u8>> = match (&mut segmenter, &label_dir) {
+            (Some(seg), _) => {
+                let raw: Vec<&[u8]> = images.iter().map(|im| im.as_raw().as_slice()).collect();
+                seg.predict(&raw, w, h)?
+                    .into_iter()
+                    .map(|p| p.data)
+                    .collect()
+            }
+            (None, Some(dir)) => ids
+                .par_iter()
+                .map(|&i| {
+                    read_label_png(&LabelSource::frame_path(dir, i), w as u32, h as u32)
+                        .map(|l| one_hot(&l))
+                })
+                .collect::<Result<Vec<_>, _>>()?,
+            (None, None) => return Err(MapError::Config("no pixel source".into())),
+        };
+        summary.seconds_source += t_source.elapsed().as_secs_f64();
+        let results = ids
+            .par_iter()
+            .zip(images.par_iter())
+            .zip(probabilities.par_iter())
+            .map(|((&i, image), probs)| {
+                let r = observe_one(rec, i, image, probs, &ground, &rays, &obstacle_cfg, cfg);
+                progress.inc();
+                r
+            })
+            .collect::<Result<Vec<_>, MapError>>()?;
+        for r in results {
+            summary.frames_without_pose += usize::from(r.no_pose);
+            summary.frames_without_lidar += usize::from(r.no_lidar);
+            summary.pixels.add(&r.observations.pixel_counts);
+            summary.observations += r.observations.cells.len() as u64;
+            map.fuse_all(&r.observations.cells);
+        }
+    }
+    summary.cells = map.observed_count();
+    debug_assert!(NUM_CLASSES == 4);
+    Ok((map, summary))
+}
+
+#[allow(clippy::too_many_arguments)]
+fn observe_one(
+    rec: &Recording,
+    i: usize,
+    image: &image::RgbImage,
+    probabilities: &[u8],
+    ground: &GroundMap,
+    rays: &PixelRays,
+    obstacle_cfg: &ObstacleConfig,
+    cfg: &MapConfig,
+) -> Result<FrameResult, MapError> {
+    let t = rec.camera_times.get(i).copied().unwrap_or(f64::NAN);
+    let (Some(world_from_cam), Some(world_from_base)) =
+        (world_from_camera(rec, t), rec.world_from_base(t))
+    else {
+        return Ok(FrameResult {
+            observations: FrameObservations::default(),
+            no_pose: true,
+            no_lidar: false,
+        });
+    };
+    let mut no_lidar = false;
+    let mask = if cfg.mask_obstacles {
+        match frame_lidar(rec, i)? {
+            Some(lidar) => {
+                Some(frame_geometry(rec, &lidar, ground, Some(image), obstacle_cfg)?.obstacle)
+            }
+            None => {
+                no_lidar = true;
+                None
+            }
+        }
+    } else {
+        None
+    };
+    let c = world_from_cam.translation.vector;
+    let z_below = ground
+        .height_near(c.x, c.y, 2.0)
+        .unwrap_or(world_from_base.translation.vector.z);
+    let (w, h) = (rays.width, rays.height);
+    let observations = observe_frame(
+        rays,
+        &world_from_cam,
+        z_below,
+        ground,
+        &PixelProbabilities {
+            width: w,
+            height: h,
+            data: probabilities,
+        },
+        mask.as_deref(),
+        cfg.cell_size_m,
+        &cfg.observe,
+    );
+    Ok(FrameResult {
+        observations,
+        no_pose: false,
+        no_lidar,
+    })
+}
