@@ -159,8 +159,8 @@ pub fn triangulate(cells: &[MeshCell], frame: &GridFrame) -> Result<SemanticMesh
             let left = (i > lo && x.checked_sub(1) == Some(xs[i - 1])).then(|| i - 1);
             let right = (i + 1 < hi && x.checked_add(1) == Some(xs[i + 1])).then_some(i + 1);
             // A block with ≥ 3 observed cells has a or b observed: visit it from a, or
-            // from b when a is missing. Upper-row queries then never go back by more
-            // than one x, which `Seek` allows.
+            // from b when a is missing (then a's x was not a cell, so the previous
+            // cell's queries stopped at or below x − 1): upper-row queries never decrease.
             if let (Some(xm), None) = (x.checked_sub(1), left) {
                 emit_block(
                     &mut mesh.faces,
@@ -178,19 +178,16 @@ pub fn triangulate(cells: &[MeshCell], frame: &GridFrame) -> Result<SemanticMesh
 }
 
 /// Lookup of x values in one sorted, duplicate-free row `xs[lo..hi]` with a cursor that
-/// moves forward only: amortised O(1) per query as long as a query is never more than one
-/// below the previous one.
+/// only moves forward: amortised O(1) per query, valid while queries never decrease.
 struct Seek<'a> {
     xs: &'a [i32],
-    lo: usize,
-    /// Invariant: every element before `at` is below the previous query.
     at: usize,
     hi: usize,
 }
 
 impl<'a> Seek<'a> {
     fn new(xs: &'a [i32], lo: usize, hi: usize) -> Self {
-        Seek { xs, lo, at: lo, hi }
+        Seek { xs, at: lo, hi }
     }
 
     /// Index of `x` in the row, if present.
@@ -198,11 +195,7 @@ impl<'a> Seek<'a> {
         while self.at < self.hi && self.xs[self.at] < x {
             self.at += 1;
         }
-        if self.at < self.hi && self.xs[self.at] == x {
-            return Some(self.at);
-        }
-        // A query one below the previous one may sit just before the cursor.
-        (self.at > self.lo && self.xs[self.at - 1] == x).then(|| self.at - 1)
+        (self.at < self.hi && self.xs[self.at] == x).then_some(self.at)
     }
 }
 
@@ -397,5 +390,74 @@ mod tests {
         let mesh = triangulate(&edge, &FRAME).unwrap();
         assert_eq!(mesh.faces.len(), 3);
         mesh.validate().unwrap();
+    }
+
+    /// Independent implementation: every block of the bounding box, by hash lookups.
+    fn brute_force(cells: &[MeshCell]) -> Vec<[u32; 3]> {
+        use std::collections::HashMap;
+        let mut sorted: Vec<(i32, i32, f64)> = cells
+            .iter()
+            .map(|c| (c.cell.y, c.cell.x, c.height_m))
+            .collect();
+        sorted.sort_by_key(|&(y, x, _)| (y, x));
+        let index: HashMap<(i32, i32), (u32, f64)> = sorted
+            .iter()
+            .enumerate()
+            .map(|(i, &(y, x, h))| ((x, y), (i as u32, h)))
+            .collect();
+        let mut faces = Vec::new();
+        let (Some(&(y0, _, _)), Some(&(y1, _, _))) = (sorted.first(), sorted.last()) else {
+            return faces;
+        };
+        let x0 = sorted.iter().map(|c| c.1).min().unwrap();
+        let x1 = sorted.iter().map(|c| c.1).max().unwrap();
+        for y in y0 - 1..=y1 {
+            for x in x0 - 1..=x1 {
+                let get = |dx, dy| index.get(&(x + dx, y + dy)).copied();
+                let (a, b, c, d) = (get(0, 0), get(1, 0), get(1, 1), get(0, 1));
+                match (a, b, c, d) {
+                    (Some(a), Some(b), Some(c), Some(d)) => {
+                        if (a.1 - c.1).abs() <= (b.1 - d.1).abs() {
+                            faces.push([a.0, b.0, c.0]);
+                            faces.push([a.0, c.0, d.0]);
+                        } else {
+                            faces.push([a.0, b.0, d.0]);
+                            faces.push([b.0, c.0, d.0]);
+                        }
+                    }
+                    (None, Some(b), Some(c), Some(d)) => faces.push([b.0, c.0, d.0]),
+                    (Some(a), None, Some(c), Some(d)) => faces.push([a.0, c.0, d.0]),
+                    (Some(a), Some(b), None, Some(d)) => faces.push([a.0, b.0, d.0]),
+                    (Some(a), Some(b), Some(c), None) => faces.push([a.0, b.0, c.0]),
+                    _ => {}
+                }
+            }
+        }
+        faces
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn equals_brute_force_on_random_cell_sets(
+            occupied in proptest::collection::vec(proptest::bool::weighted(0.7), 0..144),
+            heights in proptest::collection::vec(-2i8..=2, 144),
+            shift in (-1000i32..1000, -1000i32..1000),
+        ) {
+            let cells: Vec<MeshCell> = occupied
+                .iter()
+                .enumerate()
+                .filter(|(_, &o)| o)
+                .map(|(k, _)| {
+                    let (x, y) = ((k % 12) as i32 + shift.0, (k / 12) as i32 + shift.1);
+                    cell(x, y, f64::from(heights[k]) * 0.1)
+                })
+                .rev() // any input order
+                .collect();
+            let mesh = triangulate(&cells, &FRAME).unwrap();
+            proptest::prop_assert_eq!(&mesh.faces, &brute_force(&cells));
+            for f in &mesh.faces {
+                proptest::prop_assert!(signed_area(&mesh, *f) > 0.0);
+            }
+        }
     }
 }
