@@ -17,6 +17,7 @@ pub mod kitti;
 pub mod map;
 pub mod mesh;
 pub mod recording;
+pub mod reproject;
 pub mod segment;
 pub mod synth;
 pub mod track;

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use anyhow::{bail, Context};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use trackletmapper::map::stage::{build_map, MapConfig, PixelSource};
+use trackletmapper::map::stage::{build_map, merge_maps, MapConfig, PixelSource};
 use trackletmapper::segment::infer::parse_class_map;
 
 #[derive(Debug, clap::Args)]
@@ -41,22 +41,24 @@ pub struct MapArgs {
     pub threads: usize,
 }
 
-pub fn run(args: MapArgs) -> anyhow::Result<()> {
-    let mut cfg = match &args.config {
-        Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .with_context(|| format!("{}: cannot read", path.display()))?;
-            toml::from_str::<MapConfig>(&text).map_err(|e| {
-                anyhow::anyhow!(
-                    "{}: {}: {}",
-                    path.display(),
-                    trackletmapper::recording::calib_toml_location(&text, &e),
-                    e.message()
-                )
-            })?
-        }
-        None => MapConfig::default(),
+fn read_config(path: Option<&std::path::Path>) -> anyhow::Result<MapConfig> {
+    let Some(path) = path else {
+        return Ok(MapConfig::default());
     };
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("{}: cannot read", path.display()))?;
+    toml::from_str::<MapConfig>(&text).map_err(|e| {
+        anyhow::anyhow!(
+            "{}: {}: {}",
+            path.display(),
+            trackletmapper::recording::calib_toml_location(&text, &e),
+            e.message()
+        )
+    })
+}
+
+pub fn run(args: MapArgs) -> anyhow::Result<()> {
+    let mut cfg = read_config(args.config.as_deref())?;
     if let Some(s) = args.cell_size {
         cfg.cell_size_m = s;
     }
@@ -108,6 +110,34 @@ pub fn run(args: MapArgs) -> anyhow::Result<()> {
         s.mesh_faces,
         s.seconds,
         s.fused_pixels_per_second / 1e6,
+        args.out.display()
+    );
+    Ok(())
+}
+
+#[derive(Debug, clap::Args)]
+pub struct MergeMapsArgs {
+    /// Finished map directories (`trackletmapper map`), merged in this order.
+    #[arg(required = true)]
+    pub maps: Vec<PathBuf>,
+    /// Output map directory.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Configuration (cell size, clamp, costmap, mesh) as for `map --config`; the cell
+    /// size and clamp must be those the inputs were built with.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+}
+
+pub fn run_merge(args: MergeMapsArgs) -> anyhow::Result<()> {
+    let cfg = read_config(args.config.as_deref())?;
+    let s = merge_maps(&args.maps, &args.out, &cfg)?;
+    println!(
+        "merged {} maps: {} cells, mesh {} vertices / {} faces -> {}",
+        args.maps.len(),
+        s.cells,
+        s.mesh_vertices,
+        s.mesh_faces,
         args.out.display()
     );
     Ok(())

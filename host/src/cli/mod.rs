@@ -9,6 +9,7 @@ mod coproc;
 mod demo;
 mod eval;
 mod map;
+mod reproject;
 mod segment;
 mod synth;
 mod train;
@@ -35,6 +36,10 @@ enum Command {
     Train(train::TrainArgs),
     /// Fuse a model's predictions into a global ground map: BEV pictures, costmap, mesh.
     Map(map::MapArgs),
+    /// Merge map directories built separately (shards) into one map.
+    MergeMaps(map::MergeMapsArgs),
+    /// Render a map's semantic mesh into every camera frame: the dense labels D1.
+    Reproject(reproject::ReprojectArgs),
     /// Run an ONNX segmentation model over a recording: probabilities, labels, overlays.
     Segment(segment::SegmentArgs),
     /// Grade stage outputs against a recording's ground truth (labels, tracks).
@@ -56,6 +61,8 @@ impl Cli {
             Command::Train(args) => train::run(args),
             Command::Segment(args) => segment::run(args),
             Command::Map(args) => map::run(args),
+            Command::MergeMaps(args) => map::run_merge(args),
+            Command::Reproject(args) => reproject::run(args),
             Command::Synth(args) => synth::run(args),
             Command::Eval(args) => eval::run(args),
             Command::Demo(args) => demo::run(args),

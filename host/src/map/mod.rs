@@ -44,6 +44,8 @@ pub enum MapError {
     Io(#[from] crate::fsutil::PathError),
     #[error(transparent)]
     Tiles(#[from] tiles::TileError),
+    #[error(transparent)]
+    Mesh(#[from] crate::mesh::MeshError),
     /// Input that cannot be mapped (`path` names the file or directory).
     #[error("{path}: {reason}")]
     Invalid { path: PathBuf, reason: String },

@@ -33,6 +33,10 @@ use crate::annotate::ground::GroundMap;
 use crate::annotate::lidar::{frame_lidar, world_from_camera};
 use crate::annotate::obstacles::{frame_geometry, ObstacleConfig};
 use crate::annotate::stage::Progress;
+use crate::mesh::ply::write_ply;
+use crate::mesh::smooth::TaubinParams;
+use crate::mesh::triangulate::{triangulate, GridFrame, MeshCell};
+use crate::mesh::SemanticMesh;
 use crate::recording::{layout, Recording};
 use crate::segment::dataset::{read_label_png, LabelSource};
 use crate::segment::infer::Segmenter;
@@ -63,6 +67,8 @@ pub struct MapConfig {
     /// `None`: [`ObstacleConfig::for_focal_length`] of the recording's camera.
     pub obstacles: Option<ObstacleConfig>,
     pub costmap: CostmapConfig,
+    /// Smoothing of the semantic mesh (Taubin λ, μ, iterations).
+    pub mesh: TaubinParams,
     /// Frames per model batch.
     pub batch: usize,
 }
@@ -77,6 +83,7 @@ impl Default for MapConfig {
             mask_obstacles: true,
             obstacles: None,
             costmap: CostmapConfig::default(),
+            mesh: TaubinParams::default(),
             batch: 8,
         }
     }
@@ -382,34 +389,122 @@ pub fn build_map(
         summaries.push(summary);
     }
 
-    store::write(&out.join(files::CELLS), &map)?;
-    export::write_rasters(out, &map, &cfg.costmap)?;
-    let (mesh_vertices, mesh_faces) = (0, 0);
-    manifest.complete = true;
+    let rate = |n: u64| {
+        if built_time > 0.0 {
+            n as f64 / built_time
+        } else {
+            0.0
+        }
+    };
+    let throughput = (rate(built_pixels), rate(built_obs));
+    finish(out, &map, manifest, summaries, cfg, start, throughput)
+}
+
+/// Writes the merged cells, every export and the mesh, then `map.json` and the manifest
+/// marked complete (last, so an interrupted run is never taken for a finished one).
+fn finish(
+    out: &Path,
+    map: &TiledMap,
+    mut manifest: Manifest,
+    recordings: Vec<RecordingSummary>,
+    cfg: &MapConfig,
+    start: Instant,
+    (fused_pixels_per_second, cell_observations_per_second): (f64, f64),
+) -> Result<MapSummary, MapError> {
+    store::write(&out.join(files::CELLS), map)?;
+    export::write_rasters(out, map, &cfg.costmap)?;
+    let mesh = semantic_mesh(map, &cfg.mesh)?;
+    write_ply(&out.join(files::MESH), &mesh)?;
     let summary = MapSummary {
-        recordings: summaries,
+        recordings,
         cells: map.observed_count(),
         tiles: map.tile_count(),
-        mesh_vertices,
-        mesh_faces,
+        mesh_vertices: mesh.positions.len(),
+        mesh_faces: mesh.faces.len(),
         seconds: start.elapsed().as_secs_f64(),
-        fused_pixels_per_second: if built_time > 0.0 {
-            built_pixels as f64 / built_time
-        } else {
-            0.0
-        },
-        cell_observations_per_second: if built_time > 0.0 {
-            built_obs as f64 / built_time
-        } else {
-            0.0
-        },
+        fused_pixels_per_second,
+        cell_observations_per_second,
         config: cfg.clone(),
     };
     let json = serde_json::to_string_pretty(&summary)
         .map_err(|e| MapError::invalid(out.join(files::SUMMARY), e.to_string()))?;
     crate::fsutil::write_bytes_atomic(&out.join(files::SUMMARY), json.as_bytes())?;
+    manifest.complete = true;
     write_manifest(out, &manifest)?;
     Ok(summary)
+}
+
+/// Merges finished map directories — shards built separately, e.g. on other machines — in
+/// the order given into `out` (the core's log-odds merge, [`TiledMap::merge`]): the result
+/// equals one `map` run over all their recordings in that order. Each input's merged
+/// cells become one shard of `out`.
+pub fn merge_maps(inputs: &[PathBuf], out: &Path, cfg: &MapConfig) -> Result<MapSummary, MapError> {
+    let start = Instant::now();
+    let grid = cfg.grid()?;
+    if inputs.is_empty() {
+        return Err(MapError::Config("no maps to merge".into()));
+    }
+    std::fs::create_dir_all(out.join(files::SHARDS))
+        .map_err(|e| MapError::invalid(out, format!("cannot create the map directory: {e}")))?;
+    let mut merged = TiledMap::new(cfg.cell_size_m, grid);
+    let mut manifest = Manifest {
+        format_version: FORMAT_VERSION,
+        cell_size_m: cfg.cell_size_m,
+        clamp: cfg.clamp,
+        source: String::new(),
+        recordings: Vec::new(),
+        complete: false,
+    };
+    let mut summaries = Vec::new();
+    for (i, dir) in inputs.iter().enumerate() {
+        let (m, map) = read_map(dir)?;
+        merged
+            .merge(&map)
+            .map_err(|e| MapError::invalid(dir, e.to_string()))?;
+        let shard = PathBuf::from(files::SHARDS).join(format!("{i:03}-merged.bin"));
+        store::write(&out.join(&shard), &map)?;
+        let keys: Vec<&str> = m.recordings.iter().map(|e| e.key.as_str()).collect();
+        for e in &m.recordings {
+            summaries.push(RecordingSummary {
+                recording: e.recording.clone(),
+                built: false,
+                ..Default::default()
+            });
+        }
+        manifest.recordings.push(ShardEntry {
+            recording: dir.clone(),
+            shard,
+            key: format!("{:016x}", fnv1a(0, keys.join(",").as_bytes())),
+        });
+        if manifest.source.is_empty() {
+            manifest.source = m.source;
+        } else if manifest.source != m.source {
+            manifest.source = format!("{} + {}", manifest.source, m.source);
+        }
+    }
+    finish(out, &merged, manifest, summaries, cfg, start, (0.0, 0.0))
+}
+
+/// The map's observed cells at their ground heights as a smoothed semantic mesh.
+pub fn semantic_mesh(map: &TiledMap, smoothing: &TaubinParams) -> Result<SemanticMesh, MapError> {
+    let cells: Vec<MeshCell> = map
+        .observed()
+        .filter_map(|c| {
+            Some(MeshCell {
+                cell: c.cell,
+                height_m: f64::from(c.height?.0) / 1000.0,
+                probabilities: c.state.probabilities()?,
+            })
+        })
+        .collect();
+    let frame = GridFrame {
+        origin_x: 0.0,
+        origin_y: 0.0,
+        cell_size: map.cell_size(),
+    };
+    let mut mesh = triangulate(&cells, &frame)?;
+    smoothing.apply(&mut mesh)?;
+    Ok(mesh)
 }
 
 /// One frame's observations, or why it has none.
@@ -472,7 +567,10 @@ fn map_recording(
         ..Default::default()
     };
     progress.step(&format!("map {}", rec.root.display()), frames as u64);
-    let batch = cfg.batch.max(1);
+    let batch = segmenter
+        .as_ref()
+        .map_or(cfg.batch, |s| s.batch_size(cfg.batch))
+        .max(1);
     for first in (0..frames).step_by(batch) {
         let ids: Vec<usize> = (first..(first + batch).min(frames)).collect();
         let images = ids

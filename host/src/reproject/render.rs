@@ -787,7 +787,12 @@ pub fn render(
 
     let scratch = &mut target.scratch;
     let cap = mesh.max_chunk_vertices;
-    for buf in [&mut scratch.cx, &mut scratch.cy, &mut scratch.cz, &mut scratch.w] {
+    for buf in [
+        &mut scratch.cx,
+        &mut scratch.cy,
+        &mut scratch.cz,
+        &mut scratch.w,
+    ] {
         buf.resize(cap, 0.0);
     }
     scratch.sx.resize(cap, 0);
@@ -995,14 +1000,7 @@ mod tests {
     fn draw(mesh: &SemanticMesh, pose: &Isometry3<f64>) -> (RenderTarget, RenderStats) {
         let rm = RenderMesh::new(mesh, 8.0);
         let mut target = RenderTarget::new();
-        let stats = render(
-            &rm,
-            &camera(),
-            pose,
-            &RenderOptions::default(),
-            &mut target,
-        )
-        .unwrap();
+        let stats = render(&rm, &camera(), pose, &RenderOptions::default(), &mut target).unwrap();
         (target, stats)
     }
 
