@@ -505,9 +505,29 @@ struct Lens {
     p1: f32,
     p2: f32,
     k3: f32,
+    /// Any distortion coefficient non-zero (then large triangles are subdivided).
+    distorted: bool,
 }
 
+/// With distortion, a triangle spanning more than this many pixels (bounding box side) is
+/// split at its camera-space edge midpoints before rasterising: the straight-edge and
+/// screen-space interpolation error grows with the square of the size (≈ 0.03 px at 16 px
+/// for the default camera).
+const SUBDIVIDE_PX: i64 = 16;
+/// Subdivision depth limit (a triangle becomes at most 4^5 = 1024 pieces).
+const SUBDIVIDE_LEVELS: u32 = 5;
+
 impl Lens {
+    #[inline(always)]
+    fn needs_subdivision(&self, v: &[ScreenVertex; 3]) -> bool {
+        if !self.distorted {
+            return false;
+        }
+        let extent = |a: i64, b: i64, c: i64| a.max(b).max(c) - a.min(b).min(c);
+        let limit = SUBDIVIDE_PX << SUBPIXEL_BITS;
+        extent(v[0].x, v[1].x, v[2].x) > limit || extent(v[0].y, v[1].y, v[2].y) > limit
+    }
+
     /// Pixel coordinates (fixed point) and 1/z of a camera-frame point in front of the
     /// near plane.
     #[inline(always)]
@@ -634,6 +654,47 @@ impl Frame<'_> {
             row1 += dy1;
             row2 += dy2;
         }
+    }
+}
+
+impl Frame<'_> {
+    /// Draws a camera-frame triangle in front of the near plane and inside the guard:
+    /// projects it and rasterises it, or splits it into four at its edge midpoints (exact
+    /// camera-space points, so the pieces follow the lens) while it is large on screen.
+    fn camera_triangle(
+        &mut self,
+        lens: &Lens,
+        near: f32,
+        t: [ClipVertex; 3],
+        uniform: Option<u8>,
+        level: u32,
+    ) {
+        let screen = t.map(|v| {
+            // Clipped vertices satisfy z ≥ near; guard against rounding anyway.
+            let (x, y, w) = lens.project(v.p[0], v.p[1], v.p[2].max(near));
+            ScreenVertex {
+                x: i64::from(x),
+                y: i64::from(y),
+                w,
+            }
+        });
+        if level < SUBDIVIDE_LEVELS && lens.needs_subdivision(&screen) {
+            let mid = |a: &ClipVertex, b: &ClipVertex| ClipVertex {
+                p: std::array::from_fn(|k| 0.5 * (a.p[k] + b.p[k])),
+                prob: std::array::from_fn(|k| 0.5 * (a.prob[k] + b.prob[k])),
+            };
+            let [a, b, c] = &t;
+            let (ab, bc, ca) = (mid(a, b), mid(b, c), mid(c, a));
+            for piece in [[*a, ab, ca], [ab, *b, bc], [ca, bc, *c], [ab, bc, ca]] {
+                self.camera_triangle(lens, near, piece, uniform, level + 1);
+            }
+            return;
+        }
+        let label = match uniform {
+            Some(l) => Label::Uniform(l),
+            None => Label::Mixed([&t[0].prob, &t[1].prob, &t[2].prob]),
+        };
+        self.triangle(screen, label);
     }
 }
 
@@ -774,6 +835,7 @@ pub fn render(
         p1,
         p2,
         k3,
+        distorted: camera.distortion.iter().any(|&c| c != 0.0),
     };
     let near = opts.near_m as f32;
     let range2 = if opts.max_range_m.is_finite() {
@@ -787,7 +849,12 @@ pub fn render(
 
     let scratch = &mut target.scratch;
     let cap = mesh.max_chunk_vertices;
-    for buf in [&mut scratch.cx, &mut scratch.cy, &mut scratch.cz, &mut scratch.w] {
+    for buf in [
+        &mut scratch.cx,
+        &mut scratch.cy,
+        &mut scratch.cz,
+        &mut scratch.w,
+    ] {
         buf.resize(cap, 0.0);
     }
     scratch.sx.resize(cap, 0);
@@ -891,26 +958,32 @@ pub fn render(
             stats.triangles_drawn += 1;
             let (la, lb, lc) = (chunk.class[ia], chunk.class[ib], chunk.class[ic]);
             let uniform = la == lb && lb == lc;
-            if (ca | cb | cc) & CLIP_MASK == 0 {
+            let crossed = (ca | cb | cc) & CLIP_MASK;
+            if crossed == 0 {
                 let vertex = |i: usize| ScreenVertex {
                     x: i64::from(sx[i]),
                     y: i64::from(sy[i]),
                     w: sw[i],
                 };
-                let label = if uniform {
-                    Label::Uniform(la)
-                } else {
-                    Label::Mixed([
-                        &chunk.probabilities[ia],
-                        &chunk.probabilities[ib],
-                        &chunk.probabilities[ic],
-                    ])
-                };
-                frame.triangle([vertex(ia), vertex(ib), vertex(ic)], label);
-                continue;
+                let screen = [vertex(ia), vertex(ib), vertex(ic)];
+                if !lens.needs_subdivision(&screen) {
+                    let label = if uniform {
+                        Label::Uniform(la)
+                    } else {
+                        Label::Mixed([
+                            &chunk.probabilities[ia],
+                            &chunk.probabilities[ib],
+                            &chunk.probabilities[ic],
+                        ])
+                    };
+                    frame.triangle(screen, label);
+                    continue;
+                }
+            } else {
+                stats.triangles_clipped += 1;
             }
-            // Clipping path: only against the planes some vertex is outside of.
-            stats.triangles_clipped += 1;
+            // General path: clip against the planes some vertex is outside of, then draw
+            // the pieces, subdivided where they are large on screen.
             let clip_vertex = |i: usize| ClipVertex {
                 p: [ox[i], oy[i], oz[i]],
                 prob: chunk.probabilities[i],
@@ -921,7 +994,6 @@ pub fn render(
             poly[1] = clip_vertex(ib);
             poly[2] = clip_vertex(ic);
             let mut len = 3usize;
-            let crossed = (ca | cb | cc) & CLIP_MASK;
             for bit in [OUT_NEAR, OUT_LEFT, OUT_RIGHT, OUT_TOP, OUT_BOTTOM] {
                 if crossed & bit == 0 || len == 0 {
                     continue;
@@ -932,23 +1004,15 @@ pub fn render(
             if len < 3 {
                 continue;
             }
-            let mut screen = [ScreenVertex { x: 0, y: 0, w: 0.0 }; CLIP_CAPACITY];
-            for (s, v) in screen.iter_mut().zip(&poly[..len]) {
-                // Clipped vertices satisfy z ≥ near; guard against rounding anyway.
-                let (u, vv, w) = lens.project(v.p[0], v.p[1], v.p[2].max(near));
-                *s = ScreenVertex {
-                    x: i64::from(u),
-                    y: i64::from(vv),
-                    w,
-                };
-            }
+            let uniform_label = uniform.then_some(la);
             for k in 1..len - 1 {
-                let label = if uniform {
-                    Label::Uniform(la)
-                } else {
-                    Label::Mixed([&poly[0].prob, &poly[k].prob, &poly[k + 1].prob])
-                };
-                frame.triangle([screen[0], screen[k], screen[k + 1]], label);
+                frame.camera_triangle(
+                    &lens,
+                    near,
+                    [poly[0], poly[k], poly[k + 1]],
+                    uniform_label,
+                    0,
+                );
             }
         }
     }
@@ -995,14 +1059,7 @@ mod tests {
     fn draw(mesh: &SemanticMesh, pose: &Isometry3<f64>) -> (RenderTarget, RenderStats) {
         let rm = RenderMesh::new(mesh, 8.0);
         let mut target = RenderTarget::new();
-        let stats = render(
-            &rm,
-            &camera(),
-            pose,
-            &RenderOptions::default(),
-            &mut target,
-        )
-        .unwrap();
+        let stats = render(&rm, &camera(), pose, &RenderOptions::default(), &mut target).unwrap();
         (target, stats)
     }
 
