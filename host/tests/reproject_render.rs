@@ -284,7 +284,7 @@ fn triangle_crossing_the_near_plane_is_clipped_not_exploded() {
             let z = 1.0 / y;
             let d = f64::from(t.depth[i]);
             assert!(
-                d >= 0.1 - 1e-6 && d <= 5.0 + 1e-3,
+                (0.1 - 1e-6..=5.0 + 1e-3).contains(&d),
                 "pixel {u},{v} depth {d}"
             );
             assert!(

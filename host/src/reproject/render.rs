@@ -894,13 +894,14 @@ pub fn render(
             let c = rotation.inverse() * (-(rotation * o + t));
             [c.x as f32, c.y as f32, c.z as f32]
         };
-        let mut gap2 = 0.0f32;
-        for k in 0..3 {
-            let d = (chunk.box_min[k] - centre[k])
-                .max(centre[k] - chunk.box_max[k])
-                .max(0.0);
-            gap2 += d * d;
-        }
+        let gap2: f32 = centre
+            .iter()
+            .zip(chunk.box_min.iter().zip(&chunk.box_max))
+            .map(|(c, (lo, hi))| {
+                let d = (lo - c).max(c - hi).max(0.0);
+                d * d
+            })
+            .sum();
         if !(gap2 <= range2) {
             continue;
         }
