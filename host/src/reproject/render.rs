@@ -31,6 +31,7 @@
 //!    the near plane keeps triangles that cross it from "exploding"; clipping against
 //!    the side planes keeps vertices far outside the view out of the distortion
 //!    polynomial, which folds back beyond its radius of validity.
+//!    Triangles large on screen are subdivided first (see *Approximation*).
 //! 3. **Rasterisation**: integer edge functions on the 1/256 px grid with the top-left
 //!    fill rule (a pixel is covered when its centre — integer coordinates, OpenCV
 //!    convention — is inside), so triangles sharing an edge are watertight with no
@@ -49,14 +50,19 @@
 //!
 //! ## Approximation
 //! Edges between the distorted vertices are drawn straight, whereas the true image of a
-//! straight 3-D edge is slightly curved. With the mesh's 0.2 m cells a triangle spans a
-//! few pixels, and the error is the distortion's second-order change across it: for the
-//! default camera (k1 = −0.05, 320×240) under 0.01 px for a 10 px triangle, growing to
-//! ~0.1 px for a 50 px triangle at the image corner. Depth and barycentrics use the
-//! 1/z interpolation of the undistorted projection on the distorted positions, which is
-//! exact without distortion and off by the same relative amount with it. The reference
-//! test (exact per-pixel ray casting, `scripts/reference/render_trimesh.py`) measures the
-//! effect: disagreements only on silhouette and class edges.
+//! straight 3-D edge is slightly curved, and depth / barycentrics are interpolated
+//! (1/z-linear) on the distorted screen positions, which is exact only without
+//! distortion. Both errors grow with the square of a triangle's size on screen: the
+//! largest deviation of a straight edge from the curved one (measured numerically) is
+//! 0.002 px for an 8 px edge and 0.009 px for a 16 px edge with the default camera
+//! (k1 = −0.05, k2 = 0.01, 320×240), 0.009 / 0.035 px with the test lens (k1 = −0.1).
+//! The map's 0.2 m triangles span a few pixels from the robot's camera, but a camera close
+//! to the surface sees triangles spanning most of the image, so with distortion a
+//! triangle whose bounding box is wider or taller than [`SUBDIVIDE_PX`] (16 px) is split at
+//! its camera-space edge midpoints (projected exactly) until it is not: the error stays
+//! at the 16 px figures for any view. The reference test (exact per-pixel ray casting,
+//! `scripts/reference/render_trimesh.py`) measures the rest: disagreement only on
+//! silhouette and class edges.
 //!
 //! ## Range
 //! A triangle is drawn whole when any of its vertices is within
@@ -511,9 +517,9 @@ struct Lens {
 
 /// With distortion, a triangle spanning more than this many pixels (bounding box side) is
 /// split at its camera-space edge midpoints before rasterising: the straight-edge and
-/// screen-space interpolation error grows with the square of the size (≈ 0.03 px at 16 px
+/// screen-space interpolation error grows with the square of the size (≈ 0.01 px at 16 px
 /// for the default camera).
-const SUBDIVIDE_PX: i64 = 16;
+pub const SUBDIVIDE_PX: i64 = 16;
 /// Subdivision depth limit (a triangle becomes at most 4^5 = 1024 pieces).
 const SUBDIVIDE_LEVELS: u32 = 5;
 
