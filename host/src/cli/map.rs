@@ -3,10 +3,10 @@
 
 use std::path::PathBuf;
 
-use anyhow::{bail, Context};
+use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 
-use trackletmapper::map::stage::{build_map, merge_maps, MapConfig, PixelSource};
+use trackletmapper::map::stage::{build_map, merge_maps, MapConfig, ModelSource, PixelSource};
 use trackletmapper::segment::infer::parse_class_map;
 
 #[derive(Debug, clap::Args)]
@@ -15,7 +15,7 @@ pub struct MapArgs {
     #[arg(required = true)]
     pub recordings: Vec<PathBuf>,
     /// ONNX segmentation model (with its MODEL.json sidecar if it has one).
-    #[arg(long, required_unless_present = "labels", conflicts_with = "labels")]
+    #[arg(long, required_unless_present = "labels")]
     pub model: Option<PathBuf>,
     /// Model sidecar JSON (default: MODEL with .json).
     #[arg(long)]
@@ -23,8 +23,9 @@ pub struct MapArgs {
     /// For a model with K ≠ 4 outputs: K comma-separated train ids (255 drop).
     #[arg(long)]
     pub class_map: Option<String>,
-    /// Fuse label images instead of a model (a label dataset relative to each recording,
-    /// e.g. annotation/d0; `gt` is the oracle ablation that isolates fusion from the model).
+    /// Fuse label images (a label dataset relative to each recording, e.g. annotation/d0;
+    /// `gt` is the oracle ablation that isolates fusion from the model). With --model, a
+    /// labelled pixel takes its label instead of the model's prediction.
     #[arg(long)]
     pub labels: Option<PathBuf>,
     /// Map directory (created; a rerun resumes it).
@@ -62,15 +63,17 @@ pub fn run(args: MapArgs) -> anyhow::Result<()> {
     if let Some(s) = args.cell_size {
         cfg.cell_size_m = s;
     }
-    let source = match (&args.model, &args.labels) {
-        (Some(model), None) => PixelSource::Model {
-            model: model.clone(),
-            sidecar: args.sidecar.clone(),
-            class_map: args.class_map.as_deref().map(parse_class_map).transpose()?,
-            threads: args.threads,
+    let source = PixelSource {
+        model: match &args.model {
+            Some(model) => Some(ModelSource {
+                model: model.clone(),
+                sidecar: args.sidecar.clone(),
+                class_map: args.class_map.as_deref().map(parse_class_map).transpose()?,
+                threads: args.threads,
+            }),
+            None => None,
         },
-        (None, Some(dir)) => PixelSource::Labels(dir.clone()),
-        _ => bail!("give either --model or --labels"),
+        labels: args.labels.clone(),
     };
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(args.threads)

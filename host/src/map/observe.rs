@@ -141,6 +141,8 @@ pub struct PixelCounts {
     pub masked: u64,
     /// Pixels whose argmax class is Obstacle (not ground).
     pub obstacle_class: u64,
+    /// Pixels without any class information (unlabelled pixels of a label source).
+    pub unlabelled: u64,
 }
 
 impl PixelCounts {
@@ -151,6 +153,7 @@ impl PixelCounts {
         self.unmapped_ground += o.unmapped_ground;
         self.masked += o.masked;
         self.obstacle_class += o.obstacle_class;
+        self.unlabelled += o.unlabelled;
     }
 }
 
@@ -262,6 +265,10 @@ pub fn observe_frame(
             continue;
         }
         let p = &probabilities.data[i * NUM_CLASSES..(i + 1) * NUM_CLASSES];
+        if p.iter().all(|&q| q == 0) {
+            counts.unlabelled += 1;
+            continue;
+        }
         if !cfg.keep_obstacle_pixels && p.iter().skip(1).all(|&q| q < p[OBSTACLE]) {
             counts.obstacle_class += 1;
             continue;
@@ -316,17 +323,23 @@ pub fn observe_frame(
     }
 }
 
-/// One-hot probabilities of a label image (255 = unknown → uniform), for fusing label
-/// images such as the ground truth (the oracle check) through the same code path.
+/// One-hot probabilities of a label image, for fusing label images such as the ground
+/// truth (the oracle check) through the same code path. Unknown (255) pixels get all-zero
+/// probabilities: no information, skipped by [`observe_frame`].
 pub fn one_hot(labels: &[u8]) -> Vec<u8> {
-    let mut out = vec![0u8; labels.len() * NUM_CLASSES];
-    for (px, &l) in out.chunks_exact_mut(NUM_CLASSES).zip(labels) {
-        match px.get_mut(usize::from(l)) {
-            Some(p) => *p = 255,
-            None => px.fill((255 / NUM_CLASSES) as u8),
+    labels_over(vec![0u8; labels.len() * NUM_CLASSES], labels)
+}
+
+/// `probabilities` with every labelled pixel of `labels` replaced by its one-hot label
+/// (unlabelled, 255, pixels keep theirs).
+pub fn labels_over(mut probabilities: Vec<u8>, labels: &[u8]) -> Vec<u8> {
+    for (px, &l) in probabilities.chunks_exact_mut(NUM_CLASSES).zip(labels) {
+        if usize::from(l) < NUM_CLASSES {
+            px.fill(0);
+            px[usize::from(l)] = 255;
         }
     }
-    out
+    probabilities
 }
 
 #[cfg(test)]

@@ -23,8 +23,8 @@ use trackletmapper_core::grid::GridConfig;
 
 use super::export::{self, CostmapConfig};
 use super::observe::{
-    observe_frame, one_hot, FrameObservations, ObserveConfig, PixelCounts, PixelProbabilities,
-    PixelRays,
+    labels_over, observe_frame, one_hot, FrameObservations, ObserveConfig, PixelCounts,
+    PixelProbabilities, PixelRays,
 };
 use super::store;
 use super::tiles::TiledMap;
@@ -112,20 +112,41 @@ impl MapConfig {
     }
 }
 
-/// Where the per-pixel class probabilities come from.
+/// An ONNX segmentation model (ours or a user's, through `ort`).
 #[derive(Clone, Debug)]
-pub enum PixelSource {
-    /// An ONNX segmentation model (ours or a user's, through `ort`).
-    Model {
-        model: PathBuf,
-        sidecar: Option<PathBuf>,
-        class_map: Option<Vec<u8>>,
-        threads: usize,
-    },
+pub struct ModelSource {
+    pub model: PathBuf,
+    pub sidecar: Option<PathBuf>,
+    pub class_map: Option<Vec<u8>>,
+    pub threads: usize,
+}
+
+/// Where the per-pixel class probabilities come from: a model, label images, or both.
+#[derive(Clone, Debug, Default)]
+pub struct PixelSource {
+    pub model: Option<ModelSource>,
     /// Label images (one-hot), relative to each recording: a label dataset such as
     /// `annotation/d0`, or `gt` — the **oracle ablation** that isolates back-projection
-    /// and fusion from the model (the only way ground truth reaches this stage).
-    Labels(PathBuf),
+    /// and fusion from the model (the only way ground truth reaches this stage). With a
+    /// model, a labelled pixel takes its label instead of the prediction; alone, the
+    /// unlabelled (255) pixels are skipped.
+    pub labels: Option<PathBuf>,
+}
+
+impl PixelSource {
+    pub fn model(model: ModelSource) -> PixelSource {
+        PixelSource {
+            model: Some(model),
+            labels: None,
+        }
+    }
+
+    pub fn labels(dir: impl Into<PathBuf>) -> PixelSource {
+        PixelSource {
+            model: None,
+            labels: Some(dir.into()),
+        }
+    }
 }
 
 /// The manifest `map.toml`.
@@ -198,30 +219,32 @@ fn fnv1a(mut h: u64, bytes: &[u8]) -> u64 {
 
 fn source_digest(source: &PixelSource) -> Result<(String, u64), MapError> {
     const SEED: u64 = 0xcbf2_9ce4_8422_2325;
-    match source {
-        PixelSource::Model {
-            model,
-            sidecar,
-            class_map,
-            ..
-        } => {
-            let bytes = std::fs::read(model)
-                .map_err(|e| MapError::invalid(model, format!("cannot read the model: {e}")))?;
-            let mut h = fnv1a(SEED, &bytes);
-            let side = sidecar
-                .clone()
-                .unwrap_or_else(|| crate::segment::ModelSidecar::path_for(model));
-            if let Ok(s) = std::fs::read(&side) {
-                h = fnv1a(h, &s);
-            }
-            h = fnv1a(h, format!("{class_map:?}").as_bytes());
-            Ok((model.display().to_string(), h))
+    let mut h = SEED;
+    let mut names = Vec::new();
+    if let Some(m) = &source.model {
+        let bytes = std::fs::read(&m.model)
+            .map_err(|e| MapError::invalid(&m.model, format!("cannot read the model: {e}")))?;
+        h = fnv1a(h, &bytes);
+        let side = m
+            .sidecar
+            .clone()
+            .unwrap_or_else(|| crate::segment::ModelSidecar::path_for(&m.model));
+        if let Ok(s) = std::fs::read(&side) {
+            h = fnv1a(h, &s);
         }
-        PixelSource::Labels(dir) => Ok((
-            format!("labels:{}", dir.display()),
-            fnv1a(SEED, dir.to_string_lossy().as_bytes()),
-        )),
+        h = fnv1a(h, format!("{:?}", m.class_map).as_bytes());
+        names.push(m.model.display().to_string());
     }
+    if let Some(dir) = &source.labels {
+        h = fnv1a(h, dir.to_string_lossy().as_bytes());
+        names.push(format!("labels:{}", dir.display()));
+    }
+    if names.is_empty() {
+        return Err(MapError::Config(
+            "no pixel source: give a model and/or labels".into(),
+        ));
+    }
+    Ok((names.join(" + "), h))
 }
 
 fn read_manifest(out: &Path) -> Result<Option<Manifest>, MapError> {
@@ -308,19 +331,14 @@ pub fn build_map(
     }
     let (source_name, source_key) = source_digest(source)?;
     let cfg_json = serde_json::to_string(cfg).unwrap_or_default();
-    let mut segmenter = match source {
-        PixelSource::Model {
-            model,
-            sidecar,
-            class_map,
-            threads,
-        } => Some(Segmenter::load(
-            model,
-            sidecar.as_deref(),
-            class_map.clone(),
-            *threads,
+    let mut segmenter = match &source.model {
+        Some(m) => Some(Segmenter::load(
+            &m.model,
+            m.sidecar.as_deref(),
+            m.class_map.clone(),
+            m.threads,
         )?),
-        PixelSource::Labels(_) => None,
+        None => None,
     };
 
     let mut manifest = Manifest {
@@ -545,11 +563,7 @@ fn map_recording(
         .clone()
         .unwrap_or_else(|| ObstacleConfig::for_focal_length(cam.fx, cam.fy));
     let (w, h) = (cam.width as usize, cam.height as usize);
-    let label_dir = match source {
-        PixelSource::Labels(d) if d.is_absolute() => Some(d.clone()),
-        PixelSource::Labels(d) => Some(rec.root.join(d)),
-        PixelSource::Model { .. } => None,
-    };
+    let label_dir = source.labels.as_ref().map(|d| rec.root.join(d));
     if let Some(d) = &label_dir {
         if !d.is_dir() {
             return Err(MapError::invalid(
@@ -578,21 +592,29 @@ fn map_recording(
             .map(|&i| rec.image(i))
             .collect::<Result<Vec<_>, _>>()?;
         let t_source = Instant::now();
-        let probabilities: Vec<Vec<u8>> = match (&mut segmenter, &label_dir) {
-            (Some(seg), _) => {
+        let labels = match &label_dir {
+            Some(dir) => Some(
+                ids.par_iter()
+                    .map(|&i| read_label_png(&LabelSource::frame_path(dir, i), w as u32, h as u32))
+                    .collect::<Result<Vec<_>, _>>()?,
+            ),
+            None => None,
+        };
+        let predicted = match &mut segmenter {
+            Some(seg) => {
                 let raw: Vec<&[u8]> = images.iter().map(|im| im.as_raw().as_slice()).collect();
-                seg.predict(&raw, w, h)?
-                    .into_iter()
-                    .map(|p| p.data)
-                    .collect()
+                Some(seg.predict(&raw, w, h)?)
             }
-            (None, Some(dir)) => ids
-                .par_iter()
-                .map(|&i| {
-                    read_label_png(&LabelSource::frame_path(dir, i), w as u32, h as u32)
-                        .map(|l| one_hot(&l))
-                })
-                .collect::<Result<Vec<_>, _>>()?,
+            None => None,
+        };
+        let probabilities: Vec<Vec<u8>> = match (predicted, labels) {
+            (Some(p), None) => p.into_iter().map(|p| p.data).collect(),
+            (None, Some(l)) => l.iter().map(|l| one_hot(l)).collect(),
+            (Some(p), Some(l)) => p
+                .into_iter()
+                .zip(&l)
+                .map(|(p, l)| labels_over(p.data, l))
+                .collect(),
             (None, None) => return Err(MapError::Config("no pixel source".into())),
         };
         summary.seconds_source += t_source.elapsed().as_secs_f64();

@@ -31,6 +31,7 @@
 //!    the near plane keeps triangles that cross it from "exploding"; clipping against
 //!    the side planes keeps vertices far outside the view out of the distortion
 //!    polynomial, which folds back beyond its radius of validity.
+//!    Triangles large on screen are subdivided first (see *Approximation*).
 //! 3. **Rasterisation**: integer edge functions on the 1/256 px grid with the top-left
 //!    fill rule (a pixel is covered when its centre — integer coordinates, OpenCV
 //!    convention — is inside), so triangles sharing an edge are watertight with no
@@ -49,14 +50,19 @@
 //!
 //! ## Approximation
 //! Edges between the distorted vertices are drawn straight, whereas the true image of a
-//! straight 3-D edge is slightly curved. With the mesh's 0.2 m cells a triangle spans a
-//! few pixels, and the error is the distortion's second-order change across it: for the
-//! default camera (k1 = −0.05, 320×240) under 0.01 px for a 10 px triangle, growing to
-//! ~0.1 px for a 50 px triangle at the image corner. Depth and barycentrics use the
-//! 1/z interpolation of the undistorted projection on the distorted positions, which is
-//! exact without distortion and off by the same relative amount with it. The reference
-//! test (exact per-pixel ray casting, `scripts/reference/render_trimesh.py`) measures the
-//! effect: disagreements only on silhouette and class edges.
+//! straight 3-D edge is slightly curved, and depth / barycentrics are interpolated
+//! (1/z-linear) on the distorted screen positions, which is exact only without
+//! distortion. Both errors grow with the square of a triangle's size on screen: the
+//! largest deviation of a straight edge from the curved one (measured numerically) is
+//! 0.002 px for an 8 px edge and 0.009 px for a 16 px edge with the default camera
+//! (k1 = −0.05, k2 = 0.01, 320×240), 0.009 / 0.035 px with the test lens (k1 = −0.1).
+//! The map's 0.2 m triangles span a few pixels from the robot's camera, but a camera close
+//! to the surface sees triangles spanning most of the image, so with distortion a
+//! triangle whose bounding box is wider or taller than [`SUBDIVIDE_PX`] (16 px) is split at
+//! its camera-space edge midpoints (projected exactly) until it is not: the error stays
+//! at the 16 px figures for any view. The reference test (exact per-pixel ray casting,
+//! `scripts/reference/render_trimesh.py`) measures the rest: disagreement only on
+//! silhouette and class edges.
 //!
 //! ## Range
 //! A triangle is drawn whole when any of its vertices is within
@@ -505,9 +511,29 @@ struct Lens {
     p1: f32,
     p2: f32,
     k3: f32,
+    /// Any distortion coefficient non-zero (then large triangles are subdivided).
+    distorted: bool,
 }
 
+/// With distortion, a triangle spanning more than this many pixels (bounding box side) is
+/// split at its camera-space edge midpoints before rasterising: the straight-edge and
+/// screen-space interpolation error grows with the square of the size (≈ 0.01 px at 16 px
+/// for the default camera).
+pub const SUBDIVIDE_PX: i64 = 16;
+/// Subdivision depth limit (a triangle becomes at most 4^5 = 1024 pieces).
+const SUBDIVIDE_LEVELS: u32 = 5;
+
 impl Lens {
+    #[inline(always)]
+    fn needs_subdivision(&self, v: &[ScreenVertex; 3]) -> bool {
+        if !self.distorted {
+            return false;
+        }
+        let extent = |a: i64, b: i64, c: i64| a.max(b).max(c) - a.min(b).min(c);
+        let limit = SUBDIVIDE_PX << SUBPIXEL_BITS;
+        extent(v[0].x, v[1].x, v[2].x) > limit || extent(v[0].y, v[1].y, v[2].y) > limit
+    }
+
     /// Pixel coordinates (fixed point) and 1/z of a camera-frame point in front of the
     /// near plane.
     #[inline(always)]
@@ -634,6 +660,47 @@ impl Frame<'_> {
             row1 += dy1;
             row2 += dy2;
         }
+    }
+}
+
+impl Frame<'_> {
+    /// Draws a camera-frame triangle in front of the near plane and inside the guard:
+    /// projects it and rasterises it, or splits it into four at its edge midpoints (exact
+    /// camera-space points, so the pieces follow the lens) while it is large on screen.
+    fn camera_triangle(
+        &mut self,
+        lens: &Lens,
+        near: f32,
+        t: [ClipVertex; 3],
+        uniform: Option<u8>,
+        level: u32,
+    ) {
+        let screen = t.map(|v| {
+            // Clipped vertices satisfy z ≥ near; guard against rounding anyway.
+            let (x, y, w) = lens.project(v.p[0], v.p[1], v.p[2].max(near));
+            ScreenVertex {
+                x: i64::from(x),
+                y: i64::from(y),
+                w,
+            }
+        });
+        if level < SUBDIVIDE_LEVELS && lens.needs_subdivision(&screen) {
+            let mid = |a: &ClipVertex, b: &ClipVertex| ClipVertex {
+                p: std::array::from_fn(|k| 0.5 * (a.p[k] + b.p[k])),
+                prob: std::array::from_fn(|k| 0.5 * (a.prob[k] + b.prob[k])),
+            };
+            let [a, b, c] = &t;
+            let (ab, bc, ca) = (mid(a, b), mid(b, c), mid(c, a));
+            for piece in [[*a, ab, ca], [ab, *b, bc], [ca, bc, *c], [ab, bc, ca]] {
+                self.camera_triangle(lens, near, piece, uniform, level + 1);
+            }
+            return;
+        }
+        let label = match uniform {
+            Some(l) => Label::Uniform(l),
+            None => Label::Mixed([&t[0].prob, &t[1].prob, &t[2].prob]),
+        };
+        self.triangle(screen, label);
     }
 }
 
@@ -774,6 +841,7 @@ pub fn render(
         p1,
         p2,
         k3,
+        distorted: camera.distortion.iter().any(|&c| c != 0.0),
     };
     let near = opts.near_m as f32;
     let range2 = if opts.max_range_m.is_finite() {
@@ -832,13 +900,14 @@ pub fn render(
             let c = rotation.inverse() * (-(rotation * o + t));
             [c.x as f32, c.y as f32, c.z as f32]
         };
-        let mut gap2 = 0.0f32;
-        for k in 0..3 {
-            let d = (chunk.box_min[k] - centre[k])
-                .max(centre[k] - chunk.box_max[k])
-                .max(0.0);
-            gap2 += d * d;
-        }
+        let gap2: f32 = centre
+            .iter()
+            .zip(chunk.box_min.iter().zip(&chunk.box_max))
+            .map(|(c, (lo, hi))| {
+                let d = (lo - c).max(c - hi).max(0.0);
+                d * d
+            })
+            .sum();
         if !(gap2 <= range2) {
             continue;
         }
@@ -896,26 +965,32 @@ pub fn render(
             stats.triangles_drawn += 1;
             let (la, lb, lc) = (chunk.class[ia], chunk.class[ib], chunk.class[ic]);
             let uniform = la == lb && lb == lc;
-            if (ca | cb | cc) & CLIP_MASK == 0 {
+            let crossed = (ca | cb | cc) & CLIP_MASK;
+            if crossed == 0 {
                 let vertex = |i: usize| ScreenVertex {
                     x: i64::from(sx[i]),
                     y: i64::from(sy[i]),
                     w: sw[i],
                 };
-                let label = if uniform {
-                    Label::Uniform(la)
-                } else {
-                    Label::Mixed([
-                        &chunk.probabilities[ia],
-                        &chunk.probabilities[ib],
-                        &chunk.probabilities[ic],
-                    ])
-                };
-                frame.triangle([vertex(ia), vertex(ib), vertex(ic)], label);
-                continue;
+                let screen = [vertex(ia), vertex(ib), vertex(ic)];
+                if !lens.needs_subdivision(&screen) {
+                    let label = if uniform {
+                        Label::Uniform(la)
+                    } else {
+                        Label::Mixed([
+                            &chunk.probabilities[ia],
+                            &chunk.probabilities[ib],
+                            &chunk.probabilities[ic],
+                        ])
+                    };
+                    frame.triangle(screen, label);
+                    continue;
+                }
+            } else {
+                stats.triangles_clipped += 1;
             }
-            // Clipping path: only against the planes some vertex is outside of.
-            stats.triangles_clipped += 1;
+            // General path: clip against the planes some vertex is outside of, then draw
+            // the pieces, subdivided where they are large on screen.
             let clip_vertex = |i: usize| ClipVertex {
                 p: [ox[i], oy[i], oz[i]],
                 prob: chunk.probabilities[i],
@@ -926,7 +1001,6 @@ pub fn render(
             poly[1] = clip_vertex(ib);
             poly[2] = clip_vertex(ic);
             let mut len = 3usize;
-            let crossed = (ca | cb | cc) & CLIP_MASK;
             for bit in [OUT_NEAR, OUT_LEFT, OUT_RIGHT, OUT_TOP, OUT_BOTTOM] {
                 if crossed & bit == 0 || len == 0 {
                     continue;
@@ -937,23 +1011,15 @@ pub fn render(
             if len < 3 {
                 continue;
             }
-            let mut screen = [ScreenVertex { x: 0, y: 0, w: 0.0 }; CLIP_CAPACITY];
-            for (s, v) in screen.iter_mut().zip(&poly[..len]) {
-                // Clipped vertices satisfy z ≥ near; guard against rounding anyway.
-                let (u, vv, w) = lens.project(v.p[0], v.p[1], v.p[2].max(near));
-                *s = ScreenVertex {
-                    x: i64::from(u),
-                    y: i64::from(vv),
-                    w,
-                };
-            }
+            let uniform_label = uniform.then_some(la);
             for k in 1..len - 1 {
-                let label = if uniform {
-                    Label::Uniform(la)
-                } else {
-                    Label::Mixed([&poly[0].prob, &poly[k].prob, &poly[k + 1].prob])
-                };
-                frame.triangle([screen[0], screen[k], screen[k + 1]], label);
+                frame.camera_triangle(
+                    &lens,
+                    near,
+                    [poly[0], poly[k], poly[k + 1]],
+                    uniform_label,
+                    0,
+                );
             }
         }
     }
