@@ -121,23 +121,41 @@ fn bench_mesh(c: &mut Criterion) {
     let (tri_min, _) = fastest(runs, || {
         black_box(triangulate(black_box(&cells), &FRAME).unwrap());
     });
+    // Our smoothing runs vertex chunks on rayon's pool; trimesh is single-threaded, so time
+    // ours both ways.
+    let one_thread = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
     let mut smoothed = SemanticMesh::default();
-    let mut times = Vec::with_capacity(runs);
-    for _ in 0..runs {
-        let mut m = mesh.clone(); // fresh input, outside the timer (as in the script)
-        let t0 = Instant::now();
-        taubin(&mut m, 0.5, -0.53, ITERATIONS).unwrap();
-        times.push(t0.elapsed().as_secs_f64());
-        smoothed = black_box(m);
-    }
-    times.sort_by(f64::total_cmp);
-    let (taubin_min, taubin_med) = (times[0], times[runs / 2]);
+    let mut time_taubin = |pool: Option<&rayon::ThreadPool>| {
+        let mut times = Vec::with_capacity(runs);
+        for _ in 0..runs {
+            let mut m = mesh.clone(); // fresh input, outside the timer (as in the script)
+            let t0 = Instant::now();
+            match pool {
+                Some(pool) => pool.install(|| taubin(&mut m, 0.5, -0.53, ITERATIONS)),
+                None => taubin(&mut m, 0.5, -0.53, ITERATIONS),
+            }
+            .unwrap();
+            times.push(t0.elapsed().as_secs_f64());
+            smoothed = black_box(m);
+        }
+        times.sort_by(f64::total_cmp);
+        (times[0], times[runs / 2])
+    };
+    let (serial_min, serial_med) = time_taubin(Some(&one_thread));
+    let (taubin_min, taubin_med) = time_taubin(None);
     println!(
-        "ours: triangulate {:.2} ms, taubin x{ITERATIONS} {:.2} ms (median {:.2}), build+smooth {:.2} ms",
+        "ours: triangulate {:.2} ms; taubin x{ITERATIONS}: 1 thread {:.2} ms (median {:.2}), \
+         {} threads {:.2} ms (median {:.2}); build+smooth (1 thread) {:.2} ms",
         tri_min * 1e3,
+        serial_min * 1e3,
+        serial_med * 1e3,
+        rayon::current_num_threads(),
         taubin_min * 1e3,
         taubin_med * 1e3,
-        (tri_min + taubin_min) * 1e3
+        (tri_min + serial_min) * 1e3
     );
 
     let Some(py) = python() else {
@@ -177,14 +195,16 @@ fn bench_mesh(c: &mut Criterion) {
                     let tmed: f64 = parts[5].parse().unwrap_or(f64::NAN);
                     println!(
                         "trimesh filter_taubin x{ITERATIONS} {:.2} ms (median {:.2}), max |trimesh - ours| {} m; \
-                         ratio trimesh/ours (taubin only) = {:.1}x (medians {:.1}x), \
-                         trimesh taubin / our build+smooth = {:.1}x",
+                         ratio trimesh/ours, taubin only: 1 thread {:.1}x (medians {:.1}x), \
+                         all threads {:.1}x (medians {:.1}x); trimesh taubin / our build+smooth (1 thread) {:.1}x",
                         tmin * 1e3,
                         tmed * 1e3,
                         parts[7],
+                        tmin / serial_min,
+                        tmed / serial_med,
                         tmin / taubin_min,
                         tmed / taubin_med,
-                        tmin / (tri_min + taubin_min)
+                        tmin / (tri_min + serial_min)
                     );
                 }
             }

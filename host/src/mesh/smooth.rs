@@ -27,8 +27,11 @@
 //!
 //! The operator is built once as CSR (row offsets + neighbour indices, `1/degree` per row),
 //! then each iteration is one pass over it into a second buffer: O(iterations · edges),
-//! no allocation inside the loop. Probabilities and faces are untouched.
+//! no allocation inside the loop, vertices in parallel chunks (rayon; every vertex reads
+//! only the previous iteration, so the result is the same for any thread count).
+//! Probabilities and faces are untouched.
 
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::{MeshError, SemanticMesh};
@@ -113,6 +116,39 @@ impl Neighbours {
     }
 }
 
+/// Vertices per parallel task: large enough to amortise scheduling, small enough to balance.
+const CHUNK: usize = 8192;
+
+/// One Laplacian step for vertex `v`: `p + step · (mean of neighbours − p)`, with the
+/// neighbour mean accumulated as `Σ (1/d) · q` in neighbour-index order, as scipy's sparse
+/// product does (so results equal trimesh's to the last bit on our meshes).
+#[inline]
+fn smoothed_vertex(
+    source: &[[f64; 3]],
+    graph: &Neighbours,
+    weight: f64,
+    v: usize,
+    step: f64,
+) -> [f64; 3] {
+    let (lo, hi) = (graph.offsets[v] as usize, graph.offsets[v + 1] as usize);
+    let p = source[v];
+    if lo == hi {
+        return p; // in no face: stays put (module doc)
+    }
+    let mut sum = [0.0f64; 3];
+    for &t in &graph.targets[lo..hi] {
+        let q = source[t as usize];
+        sum[0] += weight * q[0];
+        sum[1] += weight * q[1];
+        sum[2] += weight * q[2];
+    }
+    [
+        p[0] + step * (sum[0] - p[0]),
+        p[1] + step * (sum[1] - p[1]),
+        p[2] + step * (sum[2] - p[2]),
+    ]
+}
+
 /// Taubin smoothing, in place: `iterations` alternating steps `λ, μ, λ, …` (module doc).
 /// Errors if the mesh is inconsistent (see [`SemanticMesh::validate`]) or too large for
 /// u32 edge offsets; non-finite parameters are refused as well.
@@ -159,27 +195,18 @@ pub fn taubin(
     let mut next = current.clone();
     for k in 0..iterations {
         let step = if k % 2 == 0 { lambda } else { mu };
-        for v in 0..n {
-            let (lo, hi) = (graph.offsets[v] as usize, graph.offsets[v + 1] as usize);
-            let p = current[v];
-            if lo == hi {
-                next[v] = p; // in no face: stays put (module doc)
-                continue;
-            }
-            let w = inverse_degree[v];
-            let mut sum = [0.0f64; 3];
-            for &t in &graph.targets[lo..hi] {
-                let q = current[t as usize];
-                sum[0] += w * q[0];
-                sum[1] += w * q[1];
-                sum[2] += w * q[2];
-            }
-            next[v] = [
-                p[0] + step * (sum[0] - p[0]),
-                p[1] + step * (sum[1] - p[1]),
-                p[2] + step * (sum[2] - p[2]),
-            ];
-        }
+        let source = &current;
+        // Each vertex reads only `source`, so chunks run in parallel and the result does not
+        // depend on the thread count.
+        next.par_chunks_mut(CHUNK)
+            .enumerate()
+            .for_each(|(chunk, out)| {
+                let first = chunk * CHUNK;
+                for (i, slot) in out.iter_mut().enumerate() {
+                    let v = first + i;
+                    *slot = smoothed_vertex(source, &graph, inverse_degree[v], v, step);
+                }
+            });
         std::mem::swap(&mut current, &mut next);
     }
     mesh.positions = current;
