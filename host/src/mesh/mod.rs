@@ -9,10 +9,10 @@
 //! metres), per-vertex class probabilities in train-id order, and triangles.
 //!
 //! The three steps live in their own files, each with its reasons:
-//! - [`triangulate`]: observed cells → mesh, regular-grid triangulation (linear, never
+//! - [`mod@triangulate`]: observed cells → mesh, regular-grid triangulation (linear, never
 //!   bridges an unobserved gap);
-//! - [`smooth`]: Taubin λ|μ smoothing, equal to `trimesh.smoothing.filter_taubin`;
-//! - [`ply`]: the `mesh.ply` file (binary little endian) and its strict reader.
+//! - [`mod@smooth`]: Taubin λ|μ smoothing, equal to `trimesh.smoothing.filter_taubin`;
+//! - [`mod@ply`]: the `mesh.ply` file (binary little endian) and its strict reader.
 
 pub mod ply;
 pub mod smooth;

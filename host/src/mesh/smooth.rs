@@ -17,7 +17,7 @@
 //!   boundary vertex only. That is trimesh's behaviour, kept deliberately.
 //!
 //! Two cases where trimesh misbehaves and we do not (neither arises from a well-formed
-//! [`triangulate`](super::triangulate) output except the first):
+//! [`triangulate`](super::triangulate()) output except the first):
 //! - a vertex in no face (an observed cell without an observed 2 × 2 neighbourhood): trimesh
 //!   gives it an empty row, so it is pulled towards the world origin (and a trailing one
 //!   makes the operator too small to apply at all); we leave it where it is;
