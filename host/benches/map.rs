@@ -57,7 +57,16 @@ fn bench(c: &mut Criterion) {
         data: &probs,
     };
     let cfg = ObserveConfig::default();
-    let frame = observe_frame(&rays, &world_from_camera, 0.06, &ground, &p, None, 0.2, &cfg);
+    let frame = observe_frame(
+        &rays,
+        &world_from_camera,
+        0.06,
+        &ground,
+        &p,
+        None,
+        0.2,
+        &cfg,
+    );
     println!(
         "frame: {} pixels fused, {} cells",
         frame.pixel_counts.fused,
@@ -68,11 +77,24 @@ fn bench(c: &mut Criterion) {
     g.sample_size(20);
     g.throughput(Throughput::Elements((w * h) as u64));
     g.bench_function("observe_frame_320x240", |b| {
-        b.iter(|| observe_frame(&rays, &world_from_camera, 0.06, &ground, &p, None, 0.2, &cfg))
+        b.iter(|| {
+            observe_frame(
+                &rays,
+                &world_from_camera,
+                0.06,
+                &ground,
+                &p,
+                None,
+                0.2,
+                &cfg,
+            )
+        })
     });
     g.throughput(Throughput::Elements(frame.cells.len() as u64));
     let mut map = TiledMap::new(0.2, GridConfig::DEFAULT);
-    g.bench_function("fuse_frame_cells", |b| b.iter(|| map.fuse_all(&frame.cells)));
+    g.bench_function("fuse_frame_cells", |b| {
+        b.iter(|| map.fuse_all(&frame.cells))
+    });
     g.finish();
 }
 

@@ -115,9 +115,16 @@ fn map_and_reproject_read_no_ground_truth() {
     copy_dir(&with_gt, &without_gt, &["gt", "pictures"]);
     let cfg = MapConfig::default();
     let (a, b) = (tmp.path().join("map-a"), tmp.path().join("map-b"));
-    let sa = build_map(&[with_gt.clone()], &fixture_model(), &a, &cfg, &NoProgress).expect("map");
+    let sa = build_map(
+        std::slice::from_ref(&with_gt),
+        &fixture_model(),
+        &a,
+        &cfg,
+        &NoProgress,
+    )
+    .expect("map");
     build_map(
-        &[without_gt.clone()],
+        std::slice::from_ref(&without_gt),
         &fixture_model(),
         &b,
         &cfg,
@@ -186,7 +193,7 @@ fn fusing_ground_truth_labels_reproduces_the_ground_truth_map() {
     let rec = world().join("train");
     let out = tmp.path().join("oracle");
     let s = build_map(
-        &[rec.clone()],
+        std::slice::from_ref(&rec),
         &PixelSource::labels("gt"),
         &out,
         &MapConfig::default(),
@@ -230,8 +237,22 @@ fn shards_merge_to_the_map_of_one_run_and_an_interrupted_run_resumes() {
     .expect("map");
     assert!(s.recordings.iter().all(|r| r.built));
     let (a, b) = (tmp.path().join("shard-a"), tmp.path().join("shard-b"));
-    build_map(&[train.clone()], &d0_labels(), &a, &cfg, &NoProgress).expect("map");
-    build_map(&[eval.clone()], &d0_labels(), &b, &cfg, &NoProgress).expect("map");
+    build_map(
+        std::slice::from_ref(&train),
+        &d0_labels(),
+        &a,
+        &cfg,
+        &NoProgress,
+    )
+    .expect("map");
+    build_map(
+        std::slice::from_ref(&eval),
+        &d0_labels(),
+        &b,
+        &cfg,
+        &NoProgress,
+    )
+    .expect("map");
     let merged = tmp.path().join("merged");
     merge_maps(&[a.clone(), b.clone()], &merged, &cfg).expect("merge");
     assert_eq!(map_data(&merged), map_data(&one));
@@ -283,7 +304,7 @@ fn bad_inputs_get_clear_errors() {
         threads: 1,
     });
     let e = build_map(
-        &[train.clone()],
+        std::slice::from_ref(&train),
         &five,
         &tmp.path().join("m5"),
         &cfg,
@@ -295,16 +316,29 @@ fn bad_inputs_get_clear_errors() {
 
     // A map directory of another cell size, for map and for merge.
     let map = tmp.path().join("map");
-    build_map(&[train.clone()], &d0_labels(), &map, &cfg, &NoProgress).expect("map");
+    build_map(
+        std::slice::from_ref(&train),
+        &d0_labels(),
+        &map,
+        &cfg,
+        &NoProgress,
+    )
+    .expect("map");
     let coarse = MapConfig {
         cell_size_m: 0.4,
         ..MapConfig::default()
     };
-    let e = build_map(&[train.clone()], &d0_labels(), &map, &coarse, &NoProgress)
-        .expect_err("cell size")
-        .to_string();
+    let e = build_map(
+        std::slice::from_ref(&train),
+        &d0_labels(),
+        &map,
+        &coarse,
+        &NoProgress,
+    )
+    .expect_err("cell size")
+    .to_string();
     assert!(e.contains("cell size 0.2") && e.contains("0.4"), "{e}");
-    let e = merge_maps(&[map.clone()], &tmp.path().join("m"), &coarse)
+    let e = merge_maps(std::slice::from_ref(&map), &tmp.path().join("m"), &coarse)
         .expect_err("cell size")
         .to_string();
     assert!(e.contains("cell size"), "{e}");
@@ -367,7 +401,7 @@ fn bad_inputs_get_clear_errors() {
     let e = match Recording::open(&empty) {
         Err(e) => e.to_string(),
         Ok(_) => build_map(
-            &[empty.clone()],
+            std::slice::from_ref(&empty),
             &d0_labels(),
             &tmp.path().join("me"),
             &cfg,

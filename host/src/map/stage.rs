@@ -18,7 +18,6 @@ use std::time::Instant;
 
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use trackletmapper_core::classes::NUM_CLASSES;
 use trackletmapper_core::grid::GridConfig;
 
 use super::export::{self, CostmapConfig};
@@ -637,7 +636,6 @@ fn map_recording(
         }
     }
     summary.cells = map.observed_count();
-    debug_assert!(NUM_CLASSES == 4);
     Ok((map, summary))
 }
 

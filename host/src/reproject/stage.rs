@@ -294,7 +294,7 @@ fn reproject_frame(
             }
         })
         .collect();
-    if cfg.overlay_every > 0 && i % cfg.overlay_every == 0 {
+    if cfg.overlay_every > 0 && i.is_multiple_of(cfg.overlay_every) {
         let rgb = rec.image(i)?;
         let blended = crate::segment::infer::overlay(rgb.as_raw(), &labels);
         crate::segment::infer::write_png(
