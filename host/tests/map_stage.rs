@@ -415,3 +415,42 @@ fn bad_inputs_get_clear_errors() {
         "{e}"
     );
 }
+
+/// The oracle figure on the default world (≥ 99 % of observed cells agree with
+/// `gt/bev.png`; docs/BENCHMARKS.md): `trackletmapper synth --world worlds/default.toml
+/// --out out/default && trackletmapper annotate out/default/train`, then
+/// `cargo test --release -p trackletmapper --test map_stage -- --ignored --nocapture`.
+#[test]
+#[ignore = "reads the default world's recordings (out/default, annotated); run with --release"]
+fn default_world_oracle_fusion_agrees_on_99_percent_of_cells() {
+    let rec = std::env::var_os("TRACKLETMAPPER_DEFAULT_DATA")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../out/default")))
+        .join("train");
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let out = tmp.path().join("oracle");
+    build_map(
+        std::slice::from_ref(&rec),
+        &PixelSource::labels("gt"),
+        &out,
+        &MapConfig::default(),
+        &NoProgress,
+    )
+    .expect("map");
+    let ids = BevMap::read(
+        &out.join(exports::BEV_TOML),
+        &out.join(exports::BEV_TRAIN_IDS),
+    )
+    .expect("bev");
+    let gt = Recording::open(&rec)
+        .expect("open")
+        .gt_bev()
+        .expect("gt bev");
+    let q = bev_quality(&ids, &gt);
+    println!(
+        "{} cells compared, {:.2} % agree",
+        q.compared_cells,
+        100.0 * q.agreement
+    );
+    assert!(q.agreement >= 0.99, "agreement {:.4}", q.agreement);
+}

@@ -9,9 +9,10 @@
 //!
 //! Resume: after each recording its shard is written and the manifest `map.toml` records
 //! the shard's key — a digest of the recording's path, the pixel source (model bytes) and
-//! the configuration. A rerun reuses every shard whose key still matches and rebuilds the
-//! rest, so an interrupted run restarts at the recording it was working on and a changed
-//! model or configuration never mixes into an old map. Every file is written atomically.
+//! the fusion settings (not the costmap or mesh ones, which only change exports). A rerun
+//! reuses every shard whose key still matches and rebuilds the rest, so an interrupted run
+//! restarts at the recording it was working on and a changed model or fusion setting
+//! never mixes into an old map. Every file is written atomically.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -329,7 +330,16 @@ pub fn build_map(
         }
     }
     let (source_name, source_key) = source_digest(source)?;
-    let cfg_json = serde_json::to_string(cfg).unwrap_or_default();
+    // Only what changes a shard's cells goes into its key: a new costmap or mesh setting
+    // re-exports the map without re-fusing it.
+    let cfg_json = serde_json::to_string(&(
+        cfg.cell_size_m,
+        cfg.clamp,
+        &cfg.observe,
+        cfg.mask_obstacles,
+        &cfg.obstacles,
+    ))
+    .unwrap_or_default();
     let mut segmenter = match &source.model {
         Some(m) => Some(Segmenter::load(
             &m.model,
