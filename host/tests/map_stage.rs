@@ -369,6 +369,10 @@ fn bad_inputs_get_clear_errors() {
     .expect_err("outside")
     .to_string();
     assert!(e.contains("not visible from any camera pose"), "{e}");
+    assert!(
+        !tmp.path().join("d1").exists(),
+        "refused before writing anything"
+    );
     let e = reproject(
         &rec,
         &tmp.path().join("nope"),

@@ -164,6 +164,7 @@ pub fn reproject(
             ));
         }
     }
+    check_poses_near_mesh(rec, &mesh, map_dir, cfg.max_range_m)?;
     for kind in ["labels", "sources", "color", "overlays"] {
         std::fs::create_dir_all(out.join(kind))
             .map_err(|e| MapError::invalid(out.join(kind), format!("cannot create: {e}")))?;
@@ -217,6 +218,46 @@ pub fn reproject(
         .map_err(|e| MapError::invalid(out, format!("stats.json: {e}")))?;
     crate::fsutil::write_bytes_atomic(&out.join(annotation_files::STATS), json.as_bytes())?;
     Ok(stats)
+}
+
+/// Refuses, before anything is written, a recording none of whose camera positions comes
+/// within `range` of the mesh's bounding box (another area's map, or poses in another
+/// frame).
+fn check_poses_near_mesh(
+    rec: &Recording,
+    mesh: &crate::mesh::SemanticMesh,
+    map_dir: &Path,
+    range: f64,
+) -> Result<(), MapError> {
+    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+    for p in &mesh.positions {
+        for k in 0..2 {
+            lo[k] = lo[k].min(p[k]);
+            hi[k] = hi[k].max(p[k]);
+        }
+    }
+    let near = rec.camera_times.iter().any(|&t| {
+        world_from_camera(rec, t).is_some_and(|pose| {
+            let c = pose.translation.vector;
+            let dx = (lo[0] - c.x).max(c.x - hi[0]).max(0.0);
+            let dy = (lo[1] - c.y).max(c.y - hi[1]).max(0.0);
+            dx.hypot(dy) <= range
+        })
+    });
+    if near {
+        return Ok(());
+    }
+    Err(MapError::invalid(
+        map_dir,
+        format!(
+            "the map's mesh (x {:.1}…{:.1} m, y {:.1}…{:.1} m) is not visible from any camera pose of {}: its poses are all farther than {range} m from it (another area's map?)",
+            lo[0],
+            hi[0],
+            lo[1],
+            hi[1],
+            rec.root.display()
+        ),
+    ))
 }
 
 #[allow(clippy::too_many_arguments)]
