@@ -1,5 +1,6 @@
-//! `trackletmapper eval REC --labels DIR…`: how good a stage's outputs are, against the
-//! recording's ground truth (`gt/`) — the only stage that reads it.
+//! `trackletmapper eval REC [--model M.onnx…] [--predictions DIR…] [--labels DIR…] [--tracks
+//! FILE…] [--map DIR…] [--out DIR]`: how good a stage's outputs are, against the recording's
+//! ground truth (`gt/`) — the only stage that reads it — or a user's label directory (`--gt`).
 
 use std::path::PathBuf;
 
@@ -7,9 +8,13 @@ use anyhow::{bail, Context};
 use serde_json::json;
 
 use trackletmapper::eval::bev::{bev_quality, table_h};
+use trackletmapper::eval::images::{
+    image_iou, iou_table, write_confusion, GroundTruth, ImageEval, Predictions,
+};
 use trackletmapper::eval::labels::label_quality;
 use trackletmapper::map::export;
 use trackletmapper::recording::{read_mot, BevMap, Detection, MotClass, Recording};
+use trackletmapper::segment::infer::{parse_class_map, Segmenter};
 use trackletmapper::track::metrics::{evaluate, MetricsConfig, TrackingMetrics};
 
 /// Tracking metrics of one class, or of all (`None`) with boxes of different classes never
@@ -35,9 +40,28 @@ fn evaluate_per_class(
 
 #[derive(Debug, clap::Args)]
 pub struct EvalArgs {
-    /// Recording with ground truth (gt/).
+    /// Recording to grade against: its gt/ (or --gt for image IoU).
     pub recording: PathBuf,
-    /// Label datasets to grade (relative to the recording, or absolute), e.g. annotation/d0.
+    /// ONNX models whose predictions to grade: image IoU per class and mean, confusion
+    /// matrix (each with its MODEL.json sidecar if it has one).
+    #[arg(long, num_args = 1..)]
+    pub model: Vec<PathBuf>,
+    /// For models with K ≠ 4 outputs: K comma-separated train ids (255 drop).
+    #[arg(long)]
+    pub class_map: Option<String>,
+    /// Directories of train-id PNGs to grade as predictions (image IoU), relative to the
+    /// recording or absolute, e.g. segmentation/labels or annotation/d1.
+    #[arg(long, num_args = 1..)]
+    pub predictions: Vec<PathBuf>,
+    /// Ground truth for image IoU: a Cityscapes-style train-id directory (labels/ or flat,
+    /// {frame:06}.png) instead of the recording's gt/labels.
+    #[arg(long)]
+    pub gt: Option<PathBuf>,
+    /// Grade every n-th frame for image IoU.
+    #[arg(long, default_value_t = 1)]
+    pub stride: usize,
+    /// Label datasets to grade (relative to the recording, or absolute), e.g. annotation/d0:
+    /// precision, recall and share per class and per annotation source.
     #[arg(long, num_args = 1..)]
     pub labels: Vec<PathBuf>,
     /// MOT track files to grade against gt/tracks.txt (relative to the recording, or
@@ -48,21 +72,42 @@ pub struct EvalArgs {
     /// precision and recall over the observed cells (the paper's Table H).
     #[arg(long, num_args = 1..)]
     pub map: Vec<PathBuf>,
-    /// Write the figures as JSON (default: print only).
+    /// Output directory: eval.json, eval.md and the confusion matrices (CSV + PNG).
     #[arg(long)]
     pub out: Option<PathBuf>,
 }
 
+/// A file-name-safe name for a graded thing.
+fn stem(p: &std::path::Path) -> String {
+    let s: String = p
+        .to_string_lossy()
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' || c == '_' || c == '.' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    s.trim_matches('_').to_string()
+}
+
 pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     let rec = Recording::open(&args.recording)?;
-    if !rec.has_ground_truth() {
+    let images = !args.model.is_empty() || !args.predictions.is_empty();
+    if !images && args.labels.is_empty() && args.tracks.is_empty() && args.map.is_empty() {
+        bail!("nothing to evaluate: pass --model M.onnx, --predictions DIR, --labels DIR, --tracks FILE and/or --map DIR");
+    }
+    let needs_gt = !args.labels.is_empty()
+        || !args.tracks.is_empty()
+        || !args.map.is_empty()
+        || (images && args.gt.is_none());
+    if needs_gt && !rec.has_ground_truth() {
         bail!(
-            "{}: has no ground truth (gt/); eval compares against it",
+            "{}: has no ground truth (gt/); eval compares against it (for image IoU, --gt DIR takes your own label directory)",
             args.recording.display()
         );
-    }
-    if args.labels.is_empty() && args.tracks.is_empty() && args.map.is_empty() {
-        bail!("nothing to evaluate: pass --labels DIR, --tracks FILE and/or --map DIR");
     }
     let resolve = |p: &PathBuf| {
         if p.is_absolute() {
@@ -71,12 +116,58 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
             rec.root.join(p)
         }
     };
+    if let Some(out) = &args.out {
+        std::fs::create_dir_all(out)
+            .with_context(|| format!("{}: cannot create", out.display()))?;
+    }
+    let mut md = format!("# Evaluation of {}\n\n", args.recording.display());
+
+    let gt = match &args.gt {
+        Some(d) => GroundTruth::Dir(resolve(d)),
+        None => GroundTruth::Recording,
+    };
+    let mut image_rows: Vec<(String, ImageEval)> = Vec::new();
+    let class_map = args.class_map.as_deref().map(parse_class_map).transpose()?;
+    for model in &args.model {
+        let mut seg = Segmenter::load(model, None, class_map.clone(), 0)?;
+        let e = image_iou(&rec, Predictions::Model(&mut seg), &gt, args.stride, &|| {})
+            .with_context(|| format!("grading model {}", model.display()))?;
+        image_rows.push((model.display().to_string(), e));
+    }
+    for dir in &args.predictions {
+        let e = image_iou(
+            &rec,
+            Predictions::Labels(resolve(dir)),
+            &gt,
+            args.stride,
+            &|| {},
+        )
+        .with_context(|| format!("grading predictions {}", dir.display()))?;
+        image_rows.push((dir.display().to_string(), e));
+    }
+    let mut image_json = serde_json::Map::new();
+    if !image_rows.is_empty() {
+        let rows: Vec<(String, &ImageEval)> =
+            image_rows.iter().map(|(n, e)| (n.clone(), e)).collect();
+        md.push_str(&format!("## Image IoU (%)\n\n{}\n", iou_table(&rows)));
+        for (name, e) in &image_rows {
+            if let Some(out) = &args.out {
+                write_confusion(out, &stem(std::path::Path::new(name)), &e.confusion)?;
+            }
+            image_json.insert(name.clone(), json!(e));
+        }
+    }
+
     let mut report = serde_json::Map::new();
     for dir in &args.labels {
         let path = resolve(dir);
         let q = label_quality(&rec, &path)
             .with_context(|| format!("grading labels {}", path.display()))?;
-        println!("## labels {}\n\n{}", dir.display(), q.markdown());
+        md.push_str(&format!(
+            "## labels {}\n\n{}\n",
+            dir.display(),
+            q.markdown()
+        ));
         report.insert(dir.display().to_string(), json!(q));
     }
     let mut tracking = serde_json::Map::new();
@@ -85,24 +176,24 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         for file in &args.tracks {
             let pred = read_mot(&resolve(file))?;
             let mut per_class = serde_json::Map::new();
-            println!("## tracks {}\n\n| class | MOTA % | MOTP (1−IoU) | IDF1 % | ID switches | HOTA % |\n|---|---:|---:|---:|---:|---:|", file.display());
+            md.push_str(&format!("## tracks {}\n\n| class | MOTA % | MOTP (1−IoU) | IDF1 % | ID switches | HOTA % |\n|---|---:|---:|---:|---:|---:|\n", file.display()));
             for (name, class) in [
                 ("pedestrian", Some(MotClass::Pedestrian)),
                 ("vehicle", Some(MotClass::Car)),
                 ("all", None),
             ] {
                 let m = evaluate_per_class(&gt, &pred, class);
-                println!(
-                    "| {name} | {:.2} | {:.4} | {:.2} | {} | {:.2} |",
+                md.push_str(&format!(
+                    "| {name} | {:.2} | {:.4} | {:.2} | {} | {:.2} |\n",
                     100.0 * m.mota,
                     m.motp,
                     100.0 * m.idf1,
                     m.id_switches,
                     100.0 * m.hota
-                );
+                ));
                 per_class.insert(name.to_string(), json!(m));
             }
-            println!();
+            md.push('\n');
             tracking.insert(file.display().to_string(), json!(per_class));
         }
     }
@@ -115,21 +206,27 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
                 &dir.join(export::files::BEV_TRAIN_IDS),
             )?;
             let q = bev_quality(&ids, &gt);
-            println!(
-                "## map {} ({} observed cells, {:.1} % agree with gt/bev.png)\n\n{}\n",
+            md.push_str(&format!(
+                "## map {} ({} observed cells, {:.1} % agree with gt/bev.png)\n\n{}\n\n",
                 dir.display(),
                 q.compared_cells,
                 100.0 * q.agreement,
                 table_h(&dir.display().to_string(), &q)
-            );
+            ));
             maps.insert(dir.display().to_string(), json!(q));
         }
     }
+    print!("{md}");
     if let Some(out) = &args.out {
-        let text = serde_json::to_string_pretty(
-            &json!({ "labels": report, "tracking": tracking, "maps": maps }),
-        )?;
-        trackletmapper::fsutil::write_bytes_atomic(out, text.as_bytes())?;
+        let text = serde_json::to_string_pretty(&json!({
+            "recording": args.recording,
+            "images": image_json,
+            "labels": report,
+            "tracking": tracking,
+            "maps": maps,
+        }))?;
+        trackletmapper::fsutil::write_bytes_atomic(&out.join("eval.json"), text.as_bytes())?;
+        trackletmapper::fsutil::write_bytes_atomic(&out.join("eval.md"), md.as_bytes())?;
     }
     Ok(())
 }

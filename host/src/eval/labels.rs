@@ -8,7 +8,8 @@
 //!
 //! With the annotation stage's `sources/` images beside the labels, the same counts are
 //! split by what produced each label (ego footprint, pedestrian or vehicle tracklet, their
-//! crossing, LiDAR or box obstacle), which says where the wrong labels come from.
+//! crossing, LiDAR or box obstacle, the reprojected map of D1), which says where the wrong
+//! labels come from.
 
 use std::path::Path;
 
@@ -20,6 +21,7 @@ use trackletmapper_core::footprint::SourceFlags;
 
 use crate::annotate::labels::BOX_OBSTACLE_BIT;
 use crate::recording::Recording;
+use crate::reproject::stage::MAP_BIT;
 use crate::segment::dataset::{read_label_png, LabelSource};
 use crate::segment::metrics::Confusion;
 use crate::segment::SegmentError;
@@ -40,16 +42,19 @@ pub enum Origin {
     LidarObstacle,
     /// A tracked box only (→ obstacle).
     BoxObstacle,
+    /// The map's mesh, reprojected (D1: the map's class).
+    Map,
 }
 
 impl Origin {
-    pub const ALL: [Origin; 6] = [
+    pub const ALL: [Origin; 7] = [
         Origin::Ego,
         Origin::PedestrianTracklet,
         Origin::VehicleTracklet,
         Origin::WalkerAndVehicle,
         Origin::LidarObstacle,
         Origin::BoxObstacle,
+        Origin::Map,
     ];
 
     /// The origin of a labelled pixel's source bits (`None`: no source bit set).
@@ -70,6 +75,8 @@ impl Origin {
             Origin::PedestrianTracklet
         } else if has(SourceFlags::EGO) {
             Origin::Ego
+        } else if bits & MAP_BIT != 0 {
+            Origin::Map
         } else {
             return None;
         })

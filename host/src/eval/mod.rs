@@ -2,7 +2,9 @@
 //!
 //! * [`oracle`] — ground-truth-shaped labels for the named ablations (`oracle-d0`).
 //! * [`bev`] — a fused map's classes against `gt/bev.png` (the paper's Table H).
+//! * [`images`] — image IoU and confusion matrices of predictions or label images.
 //! * [`labels`] — precision / recall / share of a label dataset against `gt/labels`.
 pub mod bev;
+pub mod images;
 pub mod labels;
 pub mod oracle;
