@@ -4,6 +4,11 @@
 //! map equals the host's; under 1 % flipped + 0.5 % dropped bytes in both directions the
 //! stream completes with zero corrupted cells and every rejected frame counted.
 //!
+//! The onboard replay of a recording (segment with the model, back-project with the
+//! mapping stage's code, stream) gives the same: plans equal, the board's map equal to the
+//! host's, the window equal to the `map` stage's fusion of the same samples, and the same
+//! map under faults.
+//!
 //! The QEMU tests build the firmware ELF with cargo (its own workspace in
 //! `firmware_sim/cortex_m4`), start `qemu-system-arm` on a free port, and kill it when done
 //! or after a timeout.
@@ -15,12 +20,17 @@ use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex, OnceLock};
 use std::time::{Duration, Instant};
 
+use trackletmapper::annotate::stage::{annotate, AnnotateConfig, NoProgress};
 use trackletmapper::coproc::mirror::Mirror;
+use trackletmapper::coproc::replay::{RecordingReplay, ReplayOptions};
 use trackletmapper::coproc::scenario::ScenarioConfig;
 use trackletmapper::coproc::{
-    plan_and_check, run_session_with_mirror, CoprocClient, LinkConfig, SessionOptions,
+    plan_and_check, run_session_with_mirror, run_source, CoprocClient, LinkConfig, SessionOptions,
     SessionReport,
 };
+use trackletmapper::map::tiles::TiledMap;
+use trackletmapper::recording::Recording;
+use trackletmapper::segment::infer::Segmenter;
 use trackletmapper_core::grid::CellCoord;
 use trackletmapper_firmware::board::{self, BoardConfig, FaultProxy, Faults};
 use trackletmapper_firmware::DefaultCoprocessor;
@@ -328,4 +338,128 @@ fn qemu_cortex_m4_survives_faults_with_zero_corrupted_cells() {
         "qemu faulty: injected {f:?}; firmware rejected {}, {} duplicates; link {:?}; {} ms",
         s.frames_rejected, s.duplicates, report.link, report.elapsed_ms
     );
+}
+
+// ---------------------------------------------------------------------------------------
+// Onboard replay of a recording (segment → back-project → stream), small world
+
+/// The small world's eval run, synthesised and annotated once.
+fn replay_recording() -> &'static Path {
+    static DIR: OnceLock<tempfile::TempDir> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        let world = trackletmapper::synth::world::World::parse(
+            Path::new("worlds/small.toml"),
+            trackletmapper::synth::world::SMALL_WORLD,
+        )
+        .unwrap();
+        trackletmapper::synth::synthesize(&world, dir.path(), &|| {}).unwrap();
+        let rec = Recording::open(dir.path().join("eval")).unwrap();
+        let cfg = AnnotateConfig {
+            overlay_every: 0,
+            ..AnnotateConfig::default()
+        };
+        annotate(&rec, &rec.root.join("annotation"), &cfg, &NoProgress).unwrap();
+        dir
+    })
+    .path()
+}
+
+/// The committed fixture model (5 outputs, mapped onto our 4 classes).
+fn replay_model() -> Segmenter {
+    let model = workspace_root().join("host/tests/fixtures/segment/model.onnx");
+    Segmenter::load(&model, None, Some(vec![0, 1, 2, 3, 255]), 1).unwrap()
+}
+
+fn replay_options() -> SessionOptions {
+    SessionOptions {
+        plan_every: 4,
+        tiles: 6,
+        ..SessionOptions::default()
+    }
+}
+
+fn replay(addr: SocketAddr, link: LinkConfig) -> (SessionReport, Mirror, TiledMap) {
+    let rec = Recording::open(replay_recording().join("eval")).unwrap();
+    let mut source = RecordingReplay::new(&rec, replay_model(), &ReplayOptions::default()).unwrap();
+    let mut client = CoprocClient::connect(addr, link).expect("connect");
+    let mut log = |l: String| eprintln!("  {l}");
+    let (report, mirror) = run_source(
+        &mut client,
+        &replay_options(),
+        &mut source,
+        &mut |_, _| {},
+        &mut log,
+    )
+    .expect("replay");
+    (report, mirror, source.host_map)
+}
+
+/// The coprocessor's window (through the mirror, which equals it) against the `map`
+/// stage's fusion of the same samples, over every cell the window holds.
+fn assert_window_equals_host_map(mirror: &Mirror, host: &TiledMap) {
+    let mut compared = 0;
+    for (cell, state) in mirror.grid().cells() {
+        match host.cell(cell) {
+            Some(h) => {
+                assert_eq!(h.state, state, "cell {cell:?}");
+                compared += 1;
+            }
+            None => assert_eq!(state.count, 0, "cell {cell:?} only in the window"),
+        }
+    }
+    assert!(compared > 500, "only {compared} observed cells");
+}
+
+#[test]
+fn replay_of_a_recording_on_the_host_native_board_equals_the_host_map() {
+    let b = board::spawn(BoardConfig::default(), 1).unwrap();
+    let (report, mirror, host_map) = replay(b.addr, LinkConfig::default());
+    let (core, _) = b.join().unwrap();
+    assert!(report.plans.len() >= 2);
+    assert!(report.plans.iter().all(|p| p.equal), "{:?}", report.plans);
+    assert!(report.map_equal && report.tiles_equal);
+    assert_eq!(
+        report.coproc_stats.cells_fused as usize,
+        report.observations
+    );
+    assert_same_map(&core, &mirror);
+    assert_window_equals_host_map(&mirror, &host_map);
+    assert_eq!(report.frame_timings.len(), report.frames);
+    eprintln!("replay (host-native): {:?}", report.latency);
+
+    // The same replay through 1 % flipped + 0.5 % dropped bytes both ways: same map.
+    let config = BoardConfig {
+        to_firmware: FAULTS,
+        to_host: FAULTS,
+        seed: 0x5EED,
+        ..BoardConfig::default()
+    };
+    let faulty = board::spawn(config, 1).unwrap();
+    let link = LinkConfig {
+        timeout: Duration::from_millis(40),
+        ..LinkConfig::default()
+    };
+    let (faulty_report, faulty_mirror, _) = replay(faulty.addr, link);
+    let (faulty_core, board_report) = faulty.join().unwrap();
+    assert!(board_report.faults.flipped > 0 && board_report.faults.dropped > 0);
+    assert!(faulty_report.plans.iter().all(|p| p.equal));
+    assert_same_map(&faulty_core, &faulty_mirror);
+    let a: Vec<_> = faulty_core.grid().cells().collect();
+    let b: Vec<_> = core.grid().cells().collect();
+    assert!(
+        a == b,
+        "the map under faults differs from the fault-free one"
+    );
+}
+
+#[test]
+fn replay_of_a_recording_under_qemu_has_the_host_digest() {
+    let qemu = Qemu::start(Duration::from_secs(240));
+    let (report, mirror, host_map) = replay(qemu.addr, qemu_link());
+    assert!(report.plans.iter().all(|p| p.equal), "{:?}", report.plans);
+    assert!(report.map_equal && report.tiles_equal, "{report:?}");
+    assert_eq!(report.digest_coproc, mirror.digest(&mirror.window()).crc);
+    assert_window_equals_host_map(&mirror, &host_map);
+    eprintln!("replay (QEMU): {:?}", report.latency);
 }

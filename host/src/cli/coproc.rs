@@ -1,4 +1,5 @@
-//! `trackletmapper coproc`: stream the built-in scenario to a map coprocessor and check it.
+//! `trackletmapper coproc`: stream the built-in scenario, or replay a recording as the
+//! robot would live, to a map coprocessor and check every answer.
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -7,8 +8,11 @@ use std::time::Duration;
 use anyhow::{bail, Context};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
+use trackletmapper::coproc::replay::{RecordingReplay, ReplayOptions};
 use trackletmapper::coproc::scenario::ScenarioConfig;
-use trackletmapper::coproc::{run_session, CoprocClient, LinkConfig, SessionOptions};
+use trackletmapper::coproc::{run_session, run_source, CoprocClient, LinkConfig, SessionOptions};
+use trackletmapper::recording::Recording;
+use trackletmapper::segment::infer::{parse_class_map, Segmenter};
 
 /// Stream observations to a map coprocessor, request plans, check every answer.
 ///
@@ -45,6 +49,19 @@ pub struct CoprocArgs {
     /// Write the session report as JSON here (atomically).
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
+    /// Replay this recording instead of the built-in scenario: per camera frame segment
+    /// (--model), back-project onto its LiDAR ground (annotated first), stream.
+    #[arg(long, requires = "model")]
+    recording: Option<PathBuf>,
+    /// ONNX segmentation model for --recording.
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// For a model with K ≠ 4 outputs: K comma-separated train ids (255 drop).
+    #[arg(long)]
+    class_map: Option<String>,
+    /// Replay: plan to the robot's cell this many frames ahead.
+    #[arg(long, default_value_t = 25)]
+    goal_ahead: usize,
 }
 
 pub fn run(args: CoprocArgs) -> anyhow::Result<()> {
@@ -84,7 +101,20 @@ pub fn run(args: CoprocArgs) -> anyhow::Result<()> {
                 bar_l.println(line);
             }
         };
-        run_session(&mut client, &options, &mut progress, &mut log)?
+        match (&args.recording, &args.model) {
+            (Some(path), Some(model)) => {
+                let rec = Recording::open(path)?;
+                let class_map = args.class_map.as_deref().map(parse_class_map).transpose()?;
+                let seg = Segmenter::load(model, None, class_map, 0)?;
+                let replay_options = ReplayOptions {
+                    goal_ahead: args.goal_ahead,
+                    ..ReplayOptions::default()
+                };
+                let mut source = RecordingReplay::new(&rec, seg, &replay_options)?;
+                run_source(&mut client, &options, &mut source, &mut progress, &mut log)?.0
+            }
+            _ => run_session(&mut client, &options, &mut progress, &mut log)?,
+        }
     };
     bar.finish_and_clear();
     let l = report.link;
@@ -99,6 +129,12 @@ pub fn run(args: CoprocArgs) -> anyhow::Result<()> {
         "link: {} requests, {} frames sent ({} retransmissions: {} timeouts, {} NAKs, {} corrupted answers), {} stale answers, {} bytes sent, {} received",
         l.requests, l.frames_sent, l.retransmissions, l.timeouts, l.naks, l.rx_rejected, l.stale,
         l.bytes_sent, l.bytes_received
+    );
+    let t = report.latency;
+    println!(
+        "per frame: source (segment + back-project) {:.2} ms mean / {:.2} p95, link {:.2} ms mean / {:.2} p95 -> {:.1} frames/s; {:.0} bytes = {:.2} ms at 921,600 baud",
+        t.source_ms_mean, t.source_ms_p95, t.link_ms_mean, t.link_ms_p95, t.frames_per_second,
+        t.wire_bytes_mean, t.wire_ms_at_921600_mean
     );
     if let Some(path) = &args.json {
         let json = serde_json::to_vec_pretty(&report).context("serialising the report")?;

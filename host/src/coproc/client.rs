@@ -43,6 +43,9 @@ pub enum CoprocError {
     },
     #[error("frame encoding failed: {0}")]
     Encode(trackletmapper_core::wire::FrameError),
+    /// The frames to stream could not be produced (a recording or model problem).
+    #[error("{0}")]
+    Source(String),
 }
 
 /// Retry policy.

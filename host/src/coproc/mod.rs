@@ -7,12 +7,16 @@
 //! same cost.
 //!
 //! * [`client`]: the link (TCP), stop-and-wait retries, exactly-once requests, counters.
-//! * [`scenario`]: the built-in scripted street scene (until recordings exist).
+//! * [`scenario`]: the built-in scripted street scene.
+//! * [`replay`]: a recording replayed as the robot would live — segment, back-project (the
+//!   mapping stage's code), stream.
 //! * [`mirror`]: the host-side reference computation.
-//! * [`run_session`]: the whole exchange, as `trackletmapper coproc` runs it.
+//! * [`run_source`]: the whole exchange for any [`FrameSource`], as `trackletmapper coproc`
+//!   runs it ([`run_session`]: the built-in scenario).
 
 pub mod client;
 pub mod mirror;
+pub mod replay;
 pub mod scenario;
 
 use std::time::Instant;
@@ -27,7 +31,98 @@ use trackletmapper_core::wire::{
 use client::response_name;
 pub use client::{CoprocClient, CoprocError, LinkConfig, LinkStats};
 use mirror::Mirror;
-use scenario::ScenarioConfig;
+use scenario::{Frame, ScenarioConfig};
+
+/// Where a session's frames come from: the built-in scenario or a recording replay.
+pub trait FrameSource {
+    /// Number of frames.
+    fn len(&self) -> usize;
+    /// Frame `i`, computed when it is streamed (a replay segments and back-projects here,
+    /// so its time is part of the per-frame latency).
+    fn frame(&mut self, i: usize) -> Result<Frame, CoprocError>;
+    /// The goal of a plan requested after frame `i` (robot at `robot`, window at `origin`).
+    fn goal(&self, i: usize, robot: CellCoord, origin: CellCoord) -> CellCoord;
+}
+
+/// The built-in scenario as a [`FrameSource`].
+struct ScenarioFrames(Vec<Frame>);
+
+impl FrameSource for ScenarioFrames {
+    fn len(&self) -> usize {
+        self.0.len()
+    }
+    fn frame(&mut self, i: usize) -> Result<Frame, CoprocError> {
+        self.0
+            .get(i)
+            .cloned()
+            .ok_or(CoprocError::Source(format!("no scenario frame {i}")))
+    }
+    fn goal(&self, _: usize, robot: CellCoord, origin: CellCoord) -> CellCoord {
+        goal_for(robot, origin)
+    }
+}
+
+/// Time and link traffic of one streamed frame.
+#[derive(Clone, Copy, Debug, Default, serde::Serialize)]
+pub struct FrameTiming {
+    /// Producing the frame's observations (segmentation + back-projection for a replay).
+    pub source_us: u64,
+    /// Streaming it: pose and observation batches, acknowledged.
+    pub link_us: u64,
+    /// Bytes on the wire both ways for it.
+    pub wire_bytes: u64,
+}
+
+/// The per-frame latency of a session.
+#[derive(Clone, Copy, Debug, Default, serde::Serialize)]
+pub struct LatencySummary {
+    pub source_ms_mean: f64,
+    pub source_ms_p95: f64,
+    pub link_ms_mean: f64,
+    pub link_ms_p95: f64,
+    pub total_ms_mean: f64,
+    pub total_ms_p95: f64,
+    /// Frames per second of source + link (1 / mean total).
+    pub frames_per_second: f64,
+    pub wire_bytes_mean: f64,
+    /// What a frame's bytes take on a UART at 921,600 baud (8N1: 10 bits per byte).
+    pub wire_ms_at_921600_mean: f64,
+}
+
+impl LatencySummary {
+    pub fn of(frames: &[FrameTiming]) -> LatencySummary {
+        if frames.is_empty() {
+            return LatencySummary::default();
+        }
+        let stats = |f: &dyn Fn(&FrameTiming) -> u64| {
+            let mut v: Vec<u64> = frames.iter().map(f).collect();
+            v.sort_unstable();
+            let mean = v.iter().sum::<u64>() as f64 / v.len() as f64 / 1000.0;
+            let p95 = v[((v.len() - 1) as f64 * 0.95).round() as usize] as f64 / 1000.0;
+            (mean, p95)
+        };
+        let (source_ms_mean, source_ms_p95) = stats(&|t| t.source_us);
+        let (link_ms_mean, link_ms_p95) = stats(&|t| t.link_us);
+        let (total_ms_mean, total_ms_p95) = stats(&|t| t.source_us + t.link_us);
+        let wire_bytes_mean =
+            frames.iter().map(|t| t.wire_bytes).sum::<u64>() as f64 / frames.len() as f64;
+        LatencySummary {
+            source_ms_mean,
+            source_ms_p95,
+            link_ms_mean,
+            link_ms_p95,
+            total_ms_mean,
+            total_ms_p95,
+            frames_per_second: if total_ms_mean > 0.0 {
+                1000.0 / total_ms_mean
+            } else {
+                0.0
+            },
+            wire_bytes_mean,
+            wire_ms_at_921600_mean: wire_bytes_mean * 10.0 / 921_600.0 * 1000.0,
+        }
+    }
+}
 
 /// What a session does.
 #[derive(Clone, Copy, Debug)]
@@ -75,7 +170,10 @@ pub struct PlanCheck {
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct SessionReport {
     pub frames: usize,
+    /// Observations streamed (inside the window).
     pub observations: usize,
+    /// Observations of cells outside the window at the time, not sent.
+    pub observations_outside_window: usize,
     pub batches: usize,
     pub plans: Vec<PlanCheck>,
     pub digest_coproc: u32,
@@ -94,6 +192,9 @@ pub struct SessionReport {
     /// (peak stack bytes, stack size) if the firmware measures it.
     pub stack: Option<(u32, u32)>,
     pub elapsed_ms: u64,
+    pub latency: LatencySummary,
+    #[serde(skip)]
+    pub frame_timings: Vec<FrameTiming>,
 }
 
 impl SessionReport {
@@ -209,6 +310,21 @@ pub fn run_session_with_mirror(
     progress: &mut dyn FnMut(usize, usize),
     log: &mut dyn FnMut(String),
 ) -> Result<(SessionReport, Mirror), CoprocError> {
+    let mut source = ScenarioFrames(scenario::frames(&options.scenario));
+    run_source(client, options, &mut source, progress, log)
+}
+
+/// Streams every frame of `source` to a connected coprocessor (window following the
+/// robot, plans every `options.plan_every` frames and after the last, each checked
+/// against the host's mirror), then compares the map by digest and tile readback.
+/// Returns the report and the host's mirror.
+pub fn run_source(
+    client: &mut CoprocClient,
+    options: &SessionOptions,
+    source: &mut dyn FrameSource,
+    progress: &mut dyn FnMut(usize, usize),
+    log: &mut dyn FnMut(String),
+) -> Result<(SessionReport, Mirror), CoprocError> {
     let t0 = Instant::now();
     match client.call(Request::Hello {
         version: PROTOCOL_VERSION,
@@ -227,15 +343,22 @@ pub fn run_session_with_mirror(
         )),
         r => return Err(unexpected("hello", &r)),
     }
-    let frames = scenario::frames(&options.scenario);
-    let first = frames.first().map(|f| f.robot).unwrap_or_default();
+    let n = source.len();
+    if n == 0 {
+        return Err(CoprocError::Source("no frames to stream".into()));
+    }
+    let t_first = Instant::now();
+    let mut next = Some(source.frame(0)?);
+    let mut first_source_us = t_first.elapsed().as_micros() as u64;
+    let first = next.as_ref().map(|f| f.robot).unwrap_or_default();
     let mut origin = CellCoord::new(first.x - MAP_W as i32 / 2, first.y - MAP_H as i32 / 2);
     client.call(Request::Reset)?;
     client.call(Request::SetOrigin { origin })?;
     let mut mirror = Mirror::new(origin);
     let mut report = SessionReport {
-        frames: frames.len(),
+        frames: n,
         observations: 0,
+        observations_outside_window: 0,
         batches: 0,
         plans: Vec::new(),
         digest_coproc: 0,
@@ -252,9 +375,22 @@ pub fn run_session_with_mirror(
         coproc_duplicates: 0,
         stack: None,
         elapsed_ms: 0,
+        latency: LatencySummary::default(),
+        frame_timings: Vec::with_capacity(n),
     };
     let mut observed_cells: Vec<CellCoord> = Vec::new();
-    for (i, frame) in frames.iter().enumerate() {
+    for i in 0..n {
+        let t_src = Instant::now();
+        let frame = match next.take() {
+            Some(f) => f,
+            None => source.frame(i)?,
+        };
+        let source_us = std::mem::take(&mut first_source_us) + t_src.elapsed().as_micros() as u64;
+        let t_link = Instant::now();
+        let bytes_before = {
+            let l = client.stats();
+            l.bytes_sent + l.bytes_received
+        };
         if let Some(o) = scenario::follow(
             origin,
             frame.robot,
@@ -270,7 +406,19 @@ pub fn run_session_with_mirror(
             cell: frame.robot,
             yaw_mrad: frame.yaw_mrad,
         })?;
-        for batch in frame.observations.chunks(MAX_BATCH_CELLS) {
+        // Cells outside the window would only be counted and dropped by the coprocessor:
+        // keep them off the link (a replay's 20 m view reaches beyond the 25.6 m window).
+        let in_window: Vec<CellObservation> = frame
+            .observations
+            .iter()
+            .filter(|o| {
+                let (dx, dy) = (o.cell.x - origin.x, o.cell.y - origin.y);
+                (0..MAP_W as i32).contains(&dx) && (0..MAP_H as i32).contains(&dy)
+            })
+            .copied()
+            .collect();
+        report.observations_outside_window += frame.observations.len() - in_window.len();
+        for batch in in_window.chunks(MAX_BATCH_CELLS) {
             let cells: heapless::Vec<CellObservation, MAX_BATCH_CELLS> =
                 batch.iter().copied().collect();
             let r = client.call(Request::Observe(ObservationBatch { cells }))?;
@@ -291,12 +439,21 @@ pub fn run_session_with_mirror(
             report.batches += 1;
             report.observations += batch.len();
         }
-        if let Some(o) = frame.observations.last() {
+        if let Some(o) = in_window.last() {
             observed_cells.push(o.cell);
         }
-        let last = i + 1 == frames.len();
+        let bytes_after = {
+            let l = client.stats();
+            l.bytes_sent + l.bytes_received
+        };
+        report.frame_timings.push(FrameTiming {
+            source_us,
+            link_us: t_link.elapsed().as_micros() as u64,
+            wire_bytes: bytes_after - bytes_before,
+        });
+        let last = i + 1 == n;
         if last || (options.plan_every > 0 && (i + 1) % options.plan_every == 0) {
-            let goal = goal_for(frame.robot, origin);
+            let goal = source.goal(i, frame.robot, origin);
             let check = plan_and_check(client, &mut mirror, frame.robot, goal)?;
             log(format!(
                 "plan {:?} -> {:?}: {} cost {} len {} | host {} cost {} len {} | {} | rtt {:.2} ms, with path {:.2} ms",
@@ -314,8 +471,9 @@ pub fn run_session_with_mirror(
             ));
             report.plans.push(check);
         }
-        progress(i + 1, frames.len());
+        progress(i + 1, n);
     }
+    report.latency = LatencySummary::of(&report.frame_timings);
     // Whole-window digest.
     let region: Region = mirror.window();
     match client.call(Request::Digest(region))? {

@@ -535,10 +535,12 @@ pub fn semantic_mesh(map: &TiledMap, smoothing: &TaubinParams) -> Result<Semanti
 }
 
 /// One frame's observations, or why it has none.
-struct FrameResult {
-    observations: FrameObservations,
-    no_pose: bool,
-    no_lidar: bool,
+pub struct FrameResult {
+    pub observations: FrameObservations,
+    /// No SLAM pose at the frame's time: nothing observed.
+    pub no_pose: bool,
+    /// No LiDAR scan near the frame's time: observed without the obstacle mask.
+    pub no_lidar: bool,
 }
 
 /// Fuses one recording into its own shard.
@@ -557,20 +559,8 @@ fn map_recording(
             "the recording has no camera frames: nothing to map",
         ));
     }
-    let annotation = rec.root.join(crate::annotate::stage::DEFAULT_DIR);
-    if !annotation.join("ground.toml").is_file() {
-        return Err(MapError::invalid(
-            &annotation,
-            "no ground map (ground.toml): run `trackletmapper annotate` on this recording first (mapping back-projects onto its LiDAR ground)",
-        ));
-    }
-    let ground = GroundMap::read(&annotation)?;
+    let observer = FrameObserver::new(rec, cfg)?;
     let cam = &rec.calibration.camera;
-    let rays = PixelRays::new(cam);
-    let obstacle_cfg = cfg
-        .obstacles
-        .clone()
-        .unwrap_or_else(|| ObstacleConfig::for_focal_length(cam.fx, cam.fy));
     let (w, h) = (cam.width as usize, cam.height as usize);
     let label_dir = source.labels.as_ref().map(|d| rec.root.join(d));
     if let Some(d) = &label_dir {
@@ -632,7 +622,7 @@ fn map_recording(
             .zip(images.par_iter())
             .zip(probabilities.par_iter())
             .map(|((&i, image), probs)| {
-                let r = observe_one(rec, i, image, probs, &ground, &rays, &obstacle_cfg, cfg);
+                let r = observer.observe(i, image, probs);
                 progress.inc();
                 r
             })
@@ -649,63 +639,97 @@ fn map_recording(
     Ok((map, summary))
 }
 
-#[allow(clippy::too_many_arguments)]
-fn observe_one(
-    rec: &Recording,
-    i: usize,
-    image: &image::RgbImage,
-    probabilities: &[u8],
-    ground: &GroundMap,
-    rays: &PixelRays,
-    obstacle_cfg: &ObstacleConfig,
-    cfg: &MapConfig,
-) -> Result<FrameResult, MapError> {
-    let t = rec.camera_times.get(i).copied().unwrap_or(f64::NAN);
-    let (Some(world_from_cam), Some(world_from_base)) =
-        (world_from_camera(rec, t), rec.world_from_base(t))
-    else {
-        return Ok(FrameResult {
-            observations: FrameObservations::default(),
-            no_pose: true,
-            no_lidar: false,
-        });
-    };
-    let mut no_lidar = false;
-    let mask = if cfg.mask_obstacles {
-        match frame_lidar(rec, i)? {
-            Some(lidar) => {
-                Some(frame_geometry(rec, &lidar, ground, Some(image), obstacle_cfg)?.obstacle)
-            }
-            None => {
-                no_lidar = true;
-                None
-            }
+/// Everything needed to turn one camera frame of a recording into cell samples: its
+/// LiDAR ground map, the pixel rays and the obstacle-mask settings. `map` fuses what it
+/// returns; `coproc --recording` streams the same samples to the coprocessor.
+pub struct FrameObserver<'a> {
+    rec: &'a Recording,
+    ground: GroundMap,
+    rays: PixelRays,
+    obstacles: ObstacleConfig,
+    cfg: MapConfig,
+}
+
+impl<'a> FrameObserver<'a> {
+    /// Reads the recording's ground map (`annotation/ground.toml`).
+    pub fn new(rec: &'a Recording, cfg: &MapConfig) -> Result<FrameObserver<'a>, MapError> {
+        cfg.grid()?;
+        let annotation = rec.root.join(crate::annotate::stage::DEFAULT_DIR);
+        if !annotation.join("ground.toml").is_file() {
+            return Err(MapError::invalid(
+                &annotation,
+                "no ground map (ground.toml): run `trackletmapper annotate` on this recording first (mapping back-projects onto its LiDAR ground)",
+            ));
         }
-    } else {
-        None
-    };
-    let c = world_from_cam.translation.vector;
-    let z_below = ground
-        .height_near(c.x, c.y, 2.0)
-        .unwrap_or(world_from_base.translation.vector.z);
-    let (w, h) = (rays.width, rays.height);
-    let observations = observe_frame(
-        rays,
-        &world_from_cam,
-        z_below,
-        ground,
-        &PixelProbabilities {
-            width: w,
-            height: h,
-            data: probabilities,
-        },
-        mask.as_deref(),
-        cfg.cell_size_m,
-        &cfg.observe,
-    );
-    Ok(FrameResult {
-        observations,
-        no_pose: false,
-        no_lidar,
-    })
+        let cam = &rec.calibration.camera;
+        Ok(FrameObserver {
+            rec,
+            ground: GroundMap::read(&annotation)?,
+            rays: PixelRays::new(cam),
+            obstacles: cfg
+                .obstacles
+                .clone()
+                .unwrap_or_else(|| ObstacleConfig::for_focal_length(cam.fx, cam.fy)),
+            cfg: cfg.clone(),
+        })
+    }
+
+    /// The cell samples of frame `i` from its image and per-pixel probabilities.
+    pub fn observe(
+        &self,
+        i: usize,
+        image: &image::RgbImage,
+        probabilities: &[u8],
+    ) -> Result<FrameResult, MapError> {
+        let rec = self.rec;
+        let t = rec.camera_times.get(i).copied().unwrap_or(f64::NAN);
+        let (Some(world_from_cam), Some(world_from_base)) =
+            (world_from_camera(rec, t), rec.world_from_base(t))
+        else {
+            return Ok(FrameResult {
+                observations: FrameObservations::default(),
+                no_pose: true,
+                no_lidar: false,
+            });
+        };
+        let mut no_lidar = false;
+        let mask = if self.cfg.mask_obstacles {
+            match frame_lidar(rec, i)? {
+                Some(lidar) => Some(
+                    frame_geometry(rec, &lidar, &self.ground, Some(image), &self.obstacles)?
+                        .obstacle,
+                ),
+                None => {
+                    no_lidar = true;
+                    None
+                }
+            }
+        } else {
+            None
+        };
+        let c = world_from_cam.translation.vector;
+        let z_below = self
+            .ground
+            .height_near(c.x, c.y, 2.0)
+            .unwrap_or(world_from_base.translation.vector.z);
+        let observations = observe_frame(
+            &self.rays,
+            &world_from_cam,
+            z_below,
+            &self.ground,
+            &PixelProbabilities {
+                width: self.rays.width,
+                height: self.rays.height,
+                data: probabilities,
+            },
+            mask.as_deref(),
+            self.cfg.cell_size_m,
+            &self.cfg.observe,
+        );
+        Ok(FrameResult {
+            observations,
+            no_pose: false,
+            no_lidar,
+        })
+    }
 }
