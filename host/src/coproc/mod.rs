@@ -36,7 +36,7 @@ use scenario::{Frame, ScenarioConfig};
 /// Where a session's frames come from: the built-in scenario or a recording replay.
 pub trait FrameSource {
     /// Number of frames.
-    fn len(&self) -> usize;
+    fn frame_count(&self) -> usize;
     /// Frame `i`, computed when it is streamed (a replay segments and back-projects here,
     /// so its time is part of the per-frame latency).
     fn frame(&mut self, i: usize) -> Result<Frame, CoprocError>;
@@ -48,7 +48,7 @@ pub trait FrameSource {
 struct ScenarioFrames(Vec<Frame>);
 
 impl FrameSource for ScenarioFrames {
-    fn len(&self) -> usize {
+    fn frame_count(&self) -> usize {
         self.0.len()
     }
     fn frame(&mut self, i: usize) -> Result<Frame, CoprocError> {
@@ -343,7 +343,7 @@ pub fn run_source(
         )),
         r => return Err(unexpected("hello", &r)),
     }
-    let n = source.len();
+    let n = source.frame_count();
     if n == 0 {
         return Err(CoprocError::Source("no frames to stream".into()));
     }

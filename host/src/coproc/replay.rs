@@ -110,7 +110,7 @@ impl<'a> RecordingReplay<'a> {
 }
 
 impl FrameSource for RecordingReplay<'_> {
-    fn len(&self) -> usize {
+    fn frame_count(&self) -> usize {
         self.rec.camera_times.len()
     }
 
