@@ -6,7 +6,9 @@ use std::path::PathBuf;
 use anyhow::{bail, Context};
 
 use trackletmapper::plan::map_server::PixelMeaning;
-use trackletmapper::plan::route::{plan_routes, MapSource, PlanSettings, RouteRequest, RouteStatus};
+use trackletmapper::plan::route::{
+    plan_routes, MapSource, PlanSettings, RouteRequest, RouteStatus,
+};
 
 /// Plan routes on a map and write routes.json, routes.png and the costmap used.
 ///
@@ -25,16 +27,30 @@ use trackletmapper::plan::route::{plan_routes, MapSource, PlanSettings, RouteReq
 #[command(verbatim_doc_comment)]
 pub struct PlanArgs {
     /// A map directory written by `trackletmapper map`.
-    #[arg(long, conflicts_with = "map_server", required_unless_present = "map_server")]
+    #[arg(
+        long,
+        conflicts_with = "map_server",
+        required_unless_present = "map_server"
+    )]
     pub map: Option<PathBuf>,
     /// A ROS map_server map: the YAML (image PGM or PNG; modes trinary, scale, raw).
     #[arg(long, value_name = "YAML")]
     pub map_server: Option<PathBuf>,
     /// Start of the routes given with --goal, "x,y" in metres.
-    #[arg(long, value_name = "X,Y", allow_hyphen_values = true, requires = "goal")]
+    #[arg(
+        long,
+        value_name = "X,Y",
+        allow_hyphen_values = true,
+        requires = "goal"
+    )]
     pub start: Option<String>,
     /// A goal "x,y" in metres; repeat for several routes from --start.
-    #[arg(long, value_name = "X,Y", allow_hyphen_values = true, requires = "start")]
+    #[arg(
+        long,
+        value_name = "X,Y",
+        allow_hyphen_values = true,
+        requires = "start"
+    )]
     pub goal: Vec<String>,
     /// One more route "x0,y0:x1,y1" (start:goal, metres); repeatable.
     #[arg(long, value_name = "X0,Y0:X1,Y1", allow_hyphen_values = true)]
@@ -64,9 +80,9 @@ pub struct PlanArgs {
 }
 
 fn point(s: &str, what: &str) -> anyhow::Result<(f64, f64)> {
-    let parsed = s.split_once(',').and_then(|(x, y)| {
-        Some((x.trim().parse::<f64>().ok()?, y.trim().parse::<f64>().ok()?))
-    });
+    let parsed = s
+        .split_once(',')
+        .and_then(|(x, y)| Some((x.trim().parse::<f64>().ok()?, y.trim().parse::<f64>().ok()?)));
     match parsed {
         Some((x, y)) if x.is_finite() && y.is_finite() => Ok((x, y)),
         _ => bail!("{what}: expected \"x,y\" in metres, found {s:?}"),
@@ -94,7 +110,9 @@ fn settings(args: &PlanArgs) -> anyhow::Result<PlanSettings> {
             .split(',')
             .map(|t| t.trim().parse::<u8>())
             .collect::<Result<_, _>>()
-            .map_err(|_| anyhow::anyhow!("--class-costs: expected 4 numbers 0..=254, found {c:?}"))?;
+            .map_err(|_| {
+                anyhow::anyhow!("--class-costs: expected 4 numbers 0..=254, found {c:?}")
+            })?;
         s.costmap.class_costs = v
             .try_into()
             .map_err(|_| anyhow::anyhow!("--class-costs: expected 4 numbers, found {c:?}"))?;

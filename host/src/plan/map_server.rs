@@ -236,7 +236,9 @@ pub fn read_yaml(path: &Path) -> Result<MapYaml, PlanError> {
         match get(key) {
             Some(YamlValue::Scalar(s)) if !s.is_empty() => Ok(s.clone()),
             Some(YamlValue::Scalar(_)) => Err(bad(path, key, "empty value")),
-            Some(YamlValue::List(_)) => Err(bad(path, key, "expected a single value, found a list")),
+            Some(YamlValue::List(_)) => {
+                Err(bad(path, key, "expected a single value, found a list"))
+            }
             None => Err(bad(path, key, "missing (a required map_server key)")),
         }
     };
@@ -275,7 +277,11 @@ pub fn read_yaml(path: &Path) -> Result<MapYaml, PlanError> {
             ))
         }
         Some(YamlValue::Scalar(s)) => {
-            return Err(bad(path, "origin", format!("expected [x, y, yaw], found {s:?}")))
+            return Err(bad(
+                path,
+                "origin",
+                format!("expected [x, y, yaw], found {s:?}"),
+            ))
         }
         None => return Err(bad(path, "origin", "missing (a required map_server key)")),
     };
@@ -343,7 +349,9 @@ pub fn read_yaml(path: &Path) -> Result<MapYaml, PlanError> {
         return Err(bad(
             path,
             "free_thresh",
-            format!("expected a number in 0..=occupied_thresh ({occupied_thresh}), found {free_thresh}"),
+            format!(
+                "expected a number in 0..=occupied_thresh ({occupied_thresh}), found {free_thresh}"
+            ),
         ));
     }
     if mode == MapMode::Scale && free_thresh >= occupied_thresh {
@@ -375,7 +383,11 @@ fn pgm_token(bytes: &[u8], pos: &mut usize, comments: &mut Vec<String>) -> Optio
             while *pos < bytes.len() && bytes[*pos] != b'\n' && bytes[*pos] != b'\r' {
                 *pos += 1;
             }
-            comments.push(String::from_utf8_lossy(&bytes[start..*pos]).trim().to_string());
+            comments.push(
+                String::from_utf8_lossy(&bytes[start..*pos])
+                    .trim()
+                    .to_string(),
+            );
             continue;
         }
         break;
@@ -394,14 +406,23 @@ fn read_pgm(path: &Path, bytes: &[u8]) -> Result<MapImage, PlanError> {
     let mut field = |name: &str| -> Result<usize, PlanError> {
         let t = pgm_token(bytes, &mut pos, &mut comments)
             .ok_or_else(|| bad(path, name, "the PGM header ends early"))?;
-        t.parse::<usize>()
-            .map_err(|_| bad(path, name, format!("expected a positive integer, found {t:?}")))
+        t.parse::<usize>().map_err(|_| {
+            bad(
+                path,
+                name,
+                format!("expected a positive integer, found {t:?}"),
+            )
+        })
     };
     let width = field("PGM width")?;
     let height = field("PGM height")?;
     let maxval = field("PGM maxval")?;
     if width == 0 || height == 0 {
-        return Err(bad(path, "PGM size", format!("{width} × {height}: empty image")));
+        return Err(bad(
+            path,
+            "PGM size",
+            format!("{width} × {height}: empty image"),
+        ));
     }
     if maxval != 255 {
         return Err(bad(
@@ -409,7 +430,11 @@ fn read_pgm(path: &Path, bytes: &[u8]) -> Result<MapImage, PlanError> {
             "PGM maxval",
             format!(
                 "{maxval}: unsupported depth (only 8-bit PGMs, maxval 255, are read{})",
-                if maxval > 255 { "; this is a 16-bit PGM" } else { "" }
+                if maxval > 255 {
+                    "; this is a 16-bit PGM"
+                } else {
+                    ""
+                }
             ),
         ));
     }
@@ -424,7 +449,10 @@ fn read_pgm(path: &Path, bytes: &[u8]) -> Result<MapImage, PlanError> {
             return Err(bad(
                 path,
                 "PGM raster",
-                format!("{width} × {height} = {n} bytes expected, found {}", raster.len()),
+                format!(
+                    "{width} × {height} = {n} bytes expected, found {}",
+                    raster.len()
+                ),
             ));
         }
         raster[..n].to_vec()
@@ -432,13 +460,19 @@ fn read_pgm(path: &Path, bytes: &[u8]) -> Result<MapImage, PlanError> {
         let mut data = Vec::with_capacity(n);
         for i in 0..n {
             let t = pgm_token(bytes, &mut pos, &mut comments).ok_or_else(|| {
-                bad(path, "PGM raster", format!("{n} values expected, found {i}"))
+                bad(
+                    path,
+                    "PGM raster",
+                    format!("{n} values expected, found {i}"),
+                )
             })?;
-            let v = t
-                .parse::<u16>()
-                .ok()
-                .filter(|v| *v <= 255)
-                .ok_or_else(|| bad(path, "PGM raster", format!("value {i}: {t:?} is not 0..=255")))?;
+            let v = t.parse::<u16>().ok().filter(|v| *v <= 255).ok_or_else(|| {
+                bad(
+                    path,
+                    "PGM raster",
+                    format!("value {i}: {t:?} is not 0..=255"),
+                )
+            })?;
             data.push(v as u8);
         }
         data
@@ -455,8 +489,8 @@ fn read_pgm(path: &Path, bytes: &[u8]) -> Result<MapImage, PlanError> {
 
 /// Reads a map image: PGM (P5/P2, maxval 255) or PNG (8-bit L, LA, RGB, RGBA).
 pub fn read_image(path: &Path) -> Result<MapImage, PlanError> {
-    let bytes =
-        std::fs::read(path).map_err(|e| bad(path, "file", format!("cannot read the map image: {e}")))?;
+    let bytes = std::fs::read(path)
+        .map_err(|e| bad(path, "file", format!("cannot read the map image: {e}")))?;
     if bytes.starts_with(b"P5") || bytes.starts_with(b"P2") {
         return read_pgm(path, &bytes);
     }
@@ -470,8 +504,13 @@ pub fn read_image(path: &Path) -> Result<MapImage, PlanError> {
             ),
         ));
     }
-    let img = image::load_from_memory(&bytes)
-        .map_err(|e| bad(path, "image", format!("cannot decode (PGM or PNG expected): {e}")))?;
+    let img = image::load_from_memory(&bytes).map_err(|e| {
+        bad(
+            path,
+            "image",
+            format!("cannot decode (PGM or PNG expected): {e}"),
+        )
+    })?;
     let (width, height) = (img.width() as usize, img.height() as usize);
     let (colour_channels, has_alpha, data) = match img {
         image::DynamicImage::ImageLuma8(i) => (1, false, i.into_raw()),
@@ -568,7 +607,10 @@ pub fn cost_of_occupancy(v: i8) -> u8 {
 pub fn read_map_server(yaml_path: &Path, meaning: PixelMeaning) -> Result<MapServerMap, PlanError> {
     let yaml = read_yaml(yaml_path)?;
     let img = read_image(&yaml.image)?;
-    let ours = img.comments.iter().any(|c| c.contains(TRACKLETMAPPER_PGM_COMMENT));
+    let ours = img
+        .comments
+        .iter()
+        .any(|c| c.contains(TRACKLETMAPPER_PGM_COMMENT));
     let as_costs = match meaning {
         PixelMeaning::Occupancy => false,
         PixelMeaning::Costs => true,

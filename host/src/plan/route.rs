@@ -154,9 +154,18 @@ fn unknown_cost_checked(cost: u8, field: &str) -> Result<u8, PlanError> {
 }
 
 /// The core's Gaussian smoothing of a row-major grid (any row order: the filter is symmetric).
-fn smooth(costs: &mut [u8], w: usize, h: usize, sigma: f32, truncate: f32) -> Result<(), PlanError> {
-    let kernel = GaussianKernel::new(sigma, truncate)
-        .map_err(|e| PlanError::Config(format!("smoothing sigma {sigma}, truncate {truncate}: {e:?}")))?;
+fn smooth(
+    costs: &mut [u8],
+    w: usize,
+    h: usize,
+    sigma: f32,
+    truncate: f32,
+) -> Result<(), PlanError> {
+    let kernel = GaussianKernel::new(sigma, truncate).map_err(|e| {
+        PlanError::Config(format!(
+            "smoothing sigma {sigma}, truncate {truncate}: {e:?}"
+        ))
+    })?;
     let mut ring = vec![0u16; RING_ROWS * w];
     let mut acc = vec![0u32; w];
     smooth_in_place(costs, w, h, &kernel, &mut ring, &mut acc)
@@ -201,10 +210,22 @@ impl CostGrid {
             .iter()
             .map(|&id| table.cost_of((id != UNKNOWN_ID).then_some(id)))
             .collect();
-        smooth(&mut costs, w, h, cfg.smooth_sigma_cells, cfg.smooth_truncate)?;
+        smooth(
+            &mut costs,
+            w,
+            h,
+            cfg.smooth_sigma_cells,
+            cfg.smooth_truncate,
+        )?;
         let background: Vec<[u8; 3]> = ids
             .iter()
-            .map(|&id| if id == UNKNOWN_ID { [0; 3] } else { train_id_colour(id) })
+            .map(|&id| {
+                if id == UNKNOWN_ID {
+                    [0; 3]
+                } else {
+                    train_id_colour(id)
+                }
+            })
             .collect();
         Ok(CostGrid {
             frame: CellFrame::Pipeline,
@@ -348,7 +369,11 @@ impl CostGrid {
         let cell = self.cell_of(x, y).ok_or_else(outside)?;
         let cost = self.cost(cell).ok_or_else(outside)?;
         if cost >= COST_INSCRIBED {
-            let kind = if cost >= COST_LETHAL { "lethal" } else { "inscribed" };
+            let kind = if cost >= COST_LETHAL {
+                "lethal"
+            } else {
+                "inscribed"
+            };
             return Err(err(format!(
                 "in an obstacle: cell ({}, {}) has cost {cost} ({kind}, impassable)",
                 cell.x, cell.y
@@ -431,7 +456,14 @@ impl Planner {
         let view = grid.view()?;
         let mut scratch = ScratchMut::new(&mut self.g, &mut self.open);
         let t = Instant::now();
-        let result = core_plan(&view, start, goal, &self.config, &mut scratch, &mut self.path);
+        let result = core_plan(
+            &view,
+            start,
+            goal,
+            &self.config,
+            &mut scratch,
+            &mut self.path,
+        );
         let seconds = t.elapsed().as_secs_f64();
         let mut route = Route {
             start: [req.start.0, req.start.1],
