@@ -406,26 +406,39 @@ fn default_world_routes() {
     };
     let rec = Recording::open(&rec_dir).expect("open");
     let gt = rec.gt_bev().expect("gt bev");
-    let p = rec.poses.poses();
-    let n = p.len();
-    let at = |i: usize| (p[i].pose.translation.x, p[i].pose.translation.y);
+    let settings = PlanSettings::default();
+    let source = MapSource::Pipeline(map_dir.clone());
+    let grid = CostGrid::open(&source, &settings).expect("grid");
+    // The robot's poses that lie on a passable cell of the map (the first ones may be
+    // behind the camera's first view).
+    let on_map: Vec<(usize, (f64, f64))> = rec
+        .poses
+        .poses()
+        .iter()
+        .enumerate()
+        .map(|(i, p)| (i, (p.pose.translation.x, p.pose.translation.y)))
+        .filter(|(_, (x, y))| grid.endpoint("pose", *x, *y).is_ok())
+        .collect();
+    let k = on_map.len();
+    assert!(k >= 10, "only {k} poses on the map");
     let pairs = [
-        (0, n / 3),
-        (n / 3, 2 * n / 3),
-        (2 * n / 3, n - 1),
-        (0, n - 1),
-        (n / 6, n / 2),
+        (0, k / 3),
+        (0, 2 * k / 3),
+        (0, k - 1),
+        (k / 2, 5 * k / 6),
+        (k / 6, 3 * k / 4),
     ];
     let requests: Vec<RouteRequest> = pairs
         .iter()
         .map(|&(a, b)| RouteRequest {
-            start: at(a),
-            goal: at(b),
+            start: on_map[a].1,
+            goal: on_map[b].1,
         })
         .collect();
-    let settings = PlanSettings::default();
-    let source = MapSource::Pipeline(map_dir.clone());
-    let grid = CostGrid::open(&source, &settings).expect("grid");
+    let pairs: Vec<(usize, usize)> = pairs
+        .iter()
+        .map(|&(a, b)| (on_map[a].0, on_map[b].0))
+        .collect();
     let report =
         plan_routes(&source, &requests, &settings, &tmp.path().join("plan")).expect("plan");
     let names = ["obstacle", "road", "pedestrian", "crossing", "unknown"];

@@ -577,9 +577,10 @@ pub fn render(grid: &CostGrid, routes: &[Route]) -> image::RgbImage {
         }
     }
     let marker = (w.max(h) as i64 * i64::from(k) / 200).max(2);
+    let route_radius = i64::from(k == 1);
     for r in routes {
         for c in &r.cells {
-            paint(*c, ROUTE_COLOUR, 0);
+            paint(*c, ROUTE_COLOUR, route_radius);
         }
     }
     for r in routes {
