@@ -657,19 +657,32 @@ pub fn read_map_server(yaml_path: &Path, meaning: PixelMeaning) -> Result<MapSer
     })
 }
 
-/// Writes `costs` (row 0 = bottom, nav2 costs) as a `mode: raw` map_server map
-/// `dir/NAME.pgm` + `dir/NAME.yaml` whose pixels are the costs (the format of
-/// `trackletmapper map`'s `costmap.pgm`, read back as costs by [`PixelMeaning::Auto`]).
+/// A grid of nav2 costs to export (row 0 = bottom, `origin` = its south-west corner).
+#[derive(Clone, Copy, Debug)]
+pub struct CostLayer<'a> {
+    pub costs: &'a [u8],
+    pub width: usize,
+    pub height: usize,
+    pub resolution: f64,
+    pub origin: (f64, f64),
+}
+
+/// Writes a [`CostLayer`] as a `mode: raw` map_server map `dir/NAME.pgm` + `dir/NAME.yaml`
+/// whose pixels are the costs (the format of `trackletmapper map`'s `costmap.pgm`, read
+/// back as costs by [`PixelMeaning::Auto`]); `what` goes into the YAML's comment.
 pub fn write_cost_map(
     dir: &Path,
     name: &str,
-    costs: &[u8],
-    width: usize,
-    height: usize,
-    resolution: f64,
-    origin: (f64, f64),
+    layer: &CostLayer<'_>,
     what: &str,
 ) -> Result<(), PlanError> {
+    let CostLayer {
+        costs,
+        width,
+        height,
+        resolution,
+        origin,
+    } = *layer;
     let mut pgm = format!(
         "P5\n# {TRACKLETMAPPER_PGM_COMMENT} (nav2 costs, mode raw)\n{width} {height}\n255\n"
     )

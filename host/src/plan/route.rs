@@ -34,7 +34,7 @@ use trackletmapper_core::plan::{
     ScratchMut, DEFAULT_BASE, MAX_BASE,
 };
 
-use super::map_server::{read_map_server, write_cost_map, MapServerMap, PixelMeaning};
+use super::map_server::{read_map_server, write_cost_map, CostLayer, MapServerMap, PixelMeaning};
 use super::PlanError;
 use crate::map::export::{CostmapConfig, Raster};
 
@@ -620,11 +620,13 @@ pub fn plan_routes(
     write_cost_map(
         out,
         files::COSTMAP,
-        &grid.costs,
-        grid.width,
-        grid.height,
-        grid.resolution,
-        grid.origin,
+        &CostLayer {
+            costs: &grid.costs,
+            width: grid.width,
+            height: grid.height,
+            resolution: grid.resolution,
+            origin: grid.origin,
+        },
         "The costs `trackletmapper plan` planned on (unknown space already at its cost).",
     )?;
     let picture = render(&grid, &routes);
