@@ -10,21 +10,30 @@ use trackletmapper::plan::route::{
     plan_routes, MapSource, PlanSettings, RouteRequest, RouteStatus,
 };
 
+const AFTER_HELP: &str = "\
+Coordinates are map metres: the world frame of the recordings for a pipeline map, the
+map_server frame for a YAML. Routes: `--start S --goal G1 --goal G2` plans S->G1 and
+S->G2; each `--route x0,y0:x1,y1` adds one more route.
+
+Example (a map built by `trackletmapper map`):
+  trackletmapper plan --map out/map --start 126.8,36.7 --goal 31.7,59.8 --out out/plan
+  trackletmapper plan --map-server other/map.yaml --route 1.0,2.0:8.5,3.0 --out out/plan2
+
+Costs: a pipeline map's classes take the paper's class costs (Obstacle 254 lethal, Road 150,
+Pedestrian 5, Crossing 10, unobserved/unknown 200: expensive but passable), then Gaussian
+smoothing (sigma 1 cell). A map_server map is read with nav2's rules (map_server + the
+costmap static layer); its unknown cells cost 200. Cells of cost >= 253 are impassable.
+Override with --config (TOML: base, [costmap], [map_server]; docs/FORMAT.md \"Plan
+outputs\") or the flags above.
+
+Writes OUT/routes.json (cells, poses, length, cost, expansions, status per route),
+OUT/routes.png (routes in magenta, starts white, goals cyan) and OUT/costmap.pgm/.yaml (the
+costs planned on). A start or goal outside the map or in an obstacle is an error; a goal
+that cannot be reached is reported (status no_path) and the command exits non-zero.";
+
 /// Plan routes on a map and write routes.json, routes.png and the costmap used.
-///
-/// Coordinates are map metres (the world frame of the recordings for a pipeline map, the
-/// map_server frame for a YAML). Routes: `--start S --goal G1 --goal G2` plans S→G1 and
-/// S→G2; each `--route x0,y0:x1,y1` adds one more route. Example:
-///
-///   trackletmapper plan --map out/map --start 126.8,26.0 --goal 60.5,80.2 --out out/plan
-///
-/// Costs: a pipeline map's classes take the paper's class costs (Obstacle 254 lethal,
-/// Road 150, Pedestrian 5, Crossing 10, unobserved/unknown 200 — expensive but passable),
-/// then Gaussian smoothing (σ 1 cell); a map_server map is read with nav2's rules (its
-/// unknown cells cost 200). Cells of cost ≥ 253 are impassable. Override with --config
-/// (TOML, docs/FORMAT.md "Plan outputs") or the flags below.
 #[derive(Debug, clap::Args)]
-#[command(verbatim_doc_comment)]
+#[command(after_help = AFTER_HELP)]
 pub struct PlanArgs {
     /// A map directory written by `trackletmapper map`.
     #[arg(
