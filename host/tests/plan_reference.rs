@@ -389,6 +389,7 @@ fn default_world_routes() {
         .unwrap_or_else(|| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../out/default")))
         .join("train");
     let tmp = tempfile::tempdir().expect("tempdir");
+    let oracle = std::env::var_os("TRACKLETMAPPER_PLAN_MAP").is_none();
     let map_dir = match std::env::var_os("TRACKLETMAPPER_PLAN_MAP") {
         Some(p) => PathBuf::from(p),
         None => {
@@ -478,4 +479,12 @@ fn default_world_routes() {
             .collect::<Vec<_>>()
             .join(", ")
     );
+    if oracle {
+        // On the oracle map the paper's costs keep the routes off the road entirely
+        // (measured 0.0 %; docs/BENCHMARKS.md): allow 1 %.
+        assert!(
+            (total[0] + total[1]) as f64 <= 0.01 * sum as f64,
+            "routes on road/obstacle: {total:?}"
+        );
+    }
 }
