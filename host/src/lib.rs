@@ -16,6 +16,7 @@ pub mod fsutil;
 pub mod kitti;
 pub mod map;
 pub mod mesh;
+pub mod plan;
 pub mod recording;
 pub mod reproject;
 pub mod segment;

@@ -9,6 +9,7 @@ mod coproc;
 mod demo;
 mod eval;
 mod map;
+mod plan;
 mod reproject;
 mod segment;
 mod synth;
@@ -42,6 +43,8 @@ enum Command {
     Reproject(reproject::ReprojectArgs),
     /// Run an ONNX segmentation model over a recording: probabilities, labels, overlays.
     Segment(segment::SegmentArgs),
+    /// Plan routes on a map (pipeline map or ROS map_server YAML) with the core's A*.
+    Plan(plan::PlanArgs),
     /// Grade stage outputs against a recording's ground truth (labels, tracks).
     Eval(eval::EvalArgs),
     /// Stream observations to a map coprocessor (board or QEMU), request plans, check them.
@@ -65,6 +68,7 @@ impl Cli {
             Command::Reproject(args) => reproject::run(args),
             Command::Synth(args) => synth::run(args),
             Command::Eval(args) => eval::run(args),
+            Command::Plan(args) => plan::run(args),
             Command::Demo(args) => demo::run(args),
         }
     }
