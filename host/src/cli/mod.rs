@@ -43,10 +43,10 @@ enum Command {
     Reproject(reproject::ReprojectArgs),
     /// Run an ONNX segmentation model over a recording: probabilities, labels, overlays.
     Segment(segment::SegmentArgs),
+    /// Grade stage outputs against ground truth: image IoU, labels, tracks, maps.
+    Eval(eval::EvalArgs),
     /// Plan routes on a map (pipeline map or ROS map_server YAML) with the core's A*.
     Plan(plan::PlanArgs),
-    /// Grade stage outputs against a recording's ground truth (labels, tracks).
-    Eval(eval::EvalArgs),
     /// Stream observations to a map coprocessor (board or QEMU), request plans, check them.
     Coproc(coproc::CoprocArgs),
     /// Run the pipeline on the built-in synthetic city and write a Markdown report.

@@ -121,8 +121,9 @@ impl Raster {
         }
     }
 
-    /// nav2 costs of the core's costmap, unobserved = 255.
-    pub fn costs(&self, cfg: &CostmapConfig) -> Result<Vec<u8>, MapError> {
+    /// The costs the planner uses: the class costs (unobserved cells take the unknown
+    /// cost, the coprocessor's `Costmap::fill_from_grid` rule), then the core's smoothing.
+    pub fn planning_costs(&self, cfg: &CostmapConfig) -> Result<Vec<u8>, MapError> {
         let table = CostTable::new(cfg.class_costs, cfg.unknown_cost).map_err(|e| {
             MapError::Config(format!(
                 "costmap: class costs must be <= 254 and the unknown cost <= 252 ({e:?})"
@@ -146,6 +147,13 @@ impl Raster {
             &mut acc,
         )
         .map_err(|e| MapError::Config(format!("costmap smoothing: {e:?}")))?;
+        Ok(costs)
+    }
+
+    /// nav2 costs of the core's costmap for export: [`Self::planning_costs`] with the
+    /// unobserved cells 255 ("no information").
+    pub fn costs(&self, cfg: &CostmapConfig) -> Result<Vec<u8>, MapError> {
+        let mut costs = self.planning_costs(cfg)?;
         for (cost, cell) in costs.iter_mut().zip(&self.cells) {
             if cell.is_none() {
                 *cost = COST_NO_INFORMATION;

@@ -25,8 +25,8 @@ use image::ImageEncoder as _;
 use serde::{Deserialize, Serialize};
 use trackletmapper_core::classes::{train_id_colour, UNKNOWN_ID};
 use trackletmapper_core::costmap::{
-    smooth_in_place, CostTable, CostView, GaussianKernel, COST_INSCRIBED, COST_LETHAL,
-    COST_MAX_PASSABLE, COST_NO_INFORMATION, RING_ROWS,
+    smooth_in_place, CostView, GaussianKernel, COST_INSCRIBED, COST_LETHAL, COST_MAX_PASSABLE,
+    COST_NO_INFORMATION, RING_ROWS,
 };
 use trackletmapper_core::grid::CellCoord;
 use trackletmapper_core::plan::{
@@ -193,30 +193,13 @@ impl CostGrid {
 
     /// The costmap of a map's raster: class costs, unobserved = unknown cost, smoothing.
     pub fn from_raster(r: &Raster, cfg: &CostmapConfig) -> Result<CostGrid, PlanError> {
-        let table = CostTable::new(cfg.class_costs, cfg.unknown_cost).map_err(|e| {
-            PlanError::Config(format!(
-                "costmap: class costs must be <= 254 and the unknown cost <= 252 ({e:?})"
-            ))
-        })?;
         let (w, h) = (r.width, r.height);
         let ids: Vec<u8> = r
             .cells
             .iter()
             .map(|c| c.and_then(|c| c.state.class()).unwrap_or(UNKNOWN_ID))
             .collect();
-        // The coprocessor's rule (`Costmap::fill_from_grid`): unobserved and unknown cells
-        // both take the unknown cost before smoothing.
-        let mut costs: Vec<u8> = ids
-            .iter()
-            .map(|&id| table.cost_of((id != UNKNOWN_ID).then_some(id)))
-            .collect();
-        smooth(
-            &mut costs,
-            w,
-            h,
-            cfg.smooth_sigma_cells,
-            cfg.smooth_truncate,
-        )?;
+        let costs = r.planning_costs(cfg)?;
         let background: Vec<[u8; 3]> = ids
             .iter()
             .map(|&id| {
