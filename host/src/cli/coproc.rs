@@ -19,10 +19,13 @@ use trackletmapper::segment::infer::{parse_class_map, Segmenter};
 /// Start a board first: the host-native one (`cargo run -p trackletmapper-firmware
 /// --features std --bin trackletmapper-board -- --port 7878`) or the Cortex-M4 firmware
 /// under QEMU (`qemu-system-arm -cpu cortex-m4 -machine mps2-an386 -nographic -monitor
-/// none -serial tcp:127.0.0.1:7878,server=on,wait=on,nodelay=on -kernel FW`). The built-in
-/// scripted street scene (road, sidewalks, zebra crossing, obstacles) is observed along a
-/// robot path and streamed frame by frame; every plan and the final map are recomputed on
-/// the host with the core and must be identical.
+/// none -serial tcp:127.0.0.1:7878,server=on,wait=on,nodelay=on -kernel FW`). By default the
+/// built-in scripted street scene (road, sidewalks, zebra crossing, obstacles) is observed
+/// along a robot path and streamed frame by frame; with `--recording REC --model M.onnx`
+/// an annotated recording is replayed as the robot would live (segment each frame,
+/// back-project onto the LiDAR ground, stream with the robot's pose, plan to where the
+/// robot will be). Every plan and the final map are recomputed on the host with the core
+/// and must be identical.
 #[derive(Debug, Args)]
 pub struct CoprocArgs {
     /// Address of the coprocessor's UART bridge.
