@@ -22,7 +22,7 @@ use std::time::{Duration, Instant};
 
 use trackletmapper::annotate::stage::{annotate, AnnotateConfig, NoProgress};
 use trackletmapper::coproc::mirror::Mirror;
-use trackletmapper::coproc::replay::{RecordingReplay, ReplayOptions};
+use trackletmapper::coproc::replay::{compare_window, RecordingReplay, ReplayOptions};
 use trackletmapper::coproc::scenario::ScenarioConfig;
 use trackletmapper::coproc::{
     plan_and_check, run_session_with_mirror, run_source, CoprocClient, LinkConfig, SessionOptions,
@@ -398,16 +398,8 @@ fn replay(addr: SocketAddr, link: LinkConfig) -> (SessionReport, Mirror, TiledMa
 /// The coprocessor's window (through the mirror, which equals it) against the `map`
 /// stage's fusion of the same samples, over every cell the window holds.
 fn assert_window_equals_host_map(mirror: &Mirror, host: &TiledMap) {
-    let mut compared = 0;
-    for (cell, state) in mirror.grid().cells() {
-        match host.cell(cell) {
-            Some(h) => {
-                assert_eq!(h.state, state, "cell {cell:?}");
-                compared += 1;
-            }
-            None => assert_eq!(state.count, 0, "cell {cell:?} only in the window"),
-        }
-    }
+    let (compared, differing) = compare_window(mirror, host);
+    assert_eq!(differing, 0, "{differing} of {compared} cells differ");
     assert!(compared > 500, "only {compared} observed cells");
 }
 

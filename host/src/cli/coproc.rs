@@ -8,7 +8,7 @@ use std::time::Duration;
 use anyhow::{bail, Context};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
-use trackletmapper::coproc::replay::{RecordingReplay, ReplayOptions};
+use trackletmapper::coproc::replay::{compare_window, RecordingReplay, ReplayOptions};
 use trackletmapper::coproc::scenario::ScenarioConfig;
 use trackletmapper::coproc::{run_session, run_source, CoprocClient, LinkConfig, SessionOptions};
 use trackletmapper::recording::Recording;
@@ -114,7 +114,16 @@ pub fn run(args: CoprocArgs) -> anyhow::Result<()> {
                     ..ReplayOptions::default()
                 };
                 let mut source = RecordingReplay::new(&rec, seg, &replay_options)?;
-                run_source(&mut client, &options, &mut source, &mut progress, &mut log)?.0
+                let (report, mirror) =
+                    run_source(&mut client, &options, &mut source, &mut progress, &mut log)?;
+                let (compared, differing) = compare_window(&mirror, &source.host_map);
+                log(format!(
+                    "window vs the map stage's fusion of the same frames: {compared} observed cells compared, {differing} differ"
+                ));
+                if differing > 0 {
+                    bail!("{differing} cells of the coprocessor's window differ from the host's fused map");
+                }
+                report
             }
             _ => run_session(&mut client, &options, &mut progress, &mut log)?,
         }

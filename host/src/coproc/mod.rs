@@ -42,6 +42,8 @@ pub trait FrameSource {
     fn frame(&mut self, i: usize) -> Result<Frame, CoprocError>;
     /// The goal of a plan requested after frame `i` (robot at `robot`, window at `origin`).
     fn goal(&self, i: usize, robot: CellCoord, origin: CellCoord) -> CellCoord;
+    /// Told which of a frame's observations were streamed (those inside the window).
+    fn streamed(&mut self, _observations: &[CellObservation]) {}
 }
 
 /// The built-in scenario as a [`FrameSource`].
@@ -418,6 +420,7 @@ pub fn run_source(
             .copied()
             .collect();
         report.observations_outside_window += frame.observations.len() - in_window.len();
+        source.streamed(&in_window);
         for batch in in_window.chunks(MAX_BATCH_CELLS) {
             let cells: heapless::Vec<CellObservation, MAX_BATCH_CELLS> =
                 batch.iter().copied().collect();

@@ -9,9 +9,10 @@
 //! goals along the route: the robot's own cell [`ReplayOptions::goal_ahead`] frames later
 //! (clamped into the window), i.e. "plan to where I will be".
 //!
-//! Beside streaming, the replay fuses the same samples into a host [`TiledMap`] (the
-//! `map` stage's fusion), so a test can check the coprocessor's window against the host's
-//! fused map cell by cell.
+//! Beside streaming, the replay fuses what was streamed (the observations inside the
+//! window) into a host [`TiledMap`] — the `map` stage's global fusion, no window — so the
+//! coprocessor's rolling window can be checked against it cell by cell
+//! ([`compare_window`]).
 
 use trackletmapper_core::grid::{cell_from_metres, CellCoord};
 use trackletmapper_core::wire::profile::{MAP_H, MAP_W};
@@ -51,7 +52,7 @@ pub struct RecordingReplay<'a> {
     /// where a frame has no pose).
     robot: Vec<(CellCoord, i16)>,
     goal_ahead: usize,
-    /// The same samples fused the `map` stage's way.
+    /// The streamed observations fused the `map` stage's way.
     pub host_map: TiledMap,
 }
 
@@ -109,6 +110,24 @@ impl<'a> RecordingReplay<'a> {
     }
 }
 
+/// The coprocessor's window (through the host's mirror of it) against the `map` stage's
+/// fusion of the same samples: `(cells compared, cells that differ)` over every cell the
+/// window holds. A cell differs only if it left the window and came back (the window
+/// forgot it, the global map did not).
+pub fn compare_window(mirror: &super::mirror::Mirror, host: &TiledMap) -> (usize, usize) {
+    let (mut compared, mut differing) = (0, 0);
+    for (cell, state) in mirror.grid().cells() {
+        match host.cell(cell) {
+            Some(h) => {
+                compared += 1;
+                differing += usize::from(h.state != state);
+            }
+            None => differing += usize::from(state.count != 0),
+        }
+    }
+    (compared, differing)
+}
+
 impl FrameSource for RecordingReplay<'_> {
     fn frame_count(&self) -> usize {
         self.rec.camera_times.len()
@@ -131,7 +150,6 @@ impl FrameSource for RecordingReplay<'_> {
             .observer
             .observe(i, &image, &p.data)
             .map_err(source_error)?;
-        self.host_map.fuse_all(&result.observations.cells);
         let (robot, yaw_mrad) = self.robot.get(i).copied().unwrap_or_default();
         Ok(Frame {
             robot,
@@ -146,6 +164,12 @@ impl FrameSource for RecordingReplay<'_> {
                 })
                 .collect(),
         })
+    }
+
+    fn streamed(&mut self, observations: &[CellObservation]) {
+        for o in observations {
+            self.host_map.fuse_codes(o.cell, &o.probs, None);
+        }
     }
 
     fn goal(&self, i: usize, _robot: CellCoord, origin: CellCoord) -> CellCoord {

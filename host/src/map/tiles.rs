@@ -99,12 +99,18 @@ impl TiledMap {
 
     /// Fuses one cell sample (its class codes and its ground height).
     pub fn fuse(&mut self, sample: &CellSample) {
-        let codes = sample.codes();
-        let z = sample.height_mm();
+        self.fuse_codes(sample.cell, &sample.codes(), Some(sample.height_mm()));
+    }
+
+    /// Fuses one observation given as wire codes (and optionally a height sample).
+    pub fn fuse_codes(
+        &mut self,
+        cell: CellCoord,
+        codes: &[u8; NUM_CLASSES],
+        height_mm: Option<i16>,
+    ) {
         // The tile is chosen to contain the cell, so this cannot fail.
-        let _ = self
-            .tile_mut(sample.cell)
-            .fuse(sample.cell, &codes, Some(z));
+        let _ = self.tile_mut(cell).fuse(cell, codes, height_mm);
     }
 
     /// Fuses a frame's samples in order.
