@@ -197,6 +197,18 @@ impl OpenEntry {
     fn before(&self, other: &OpenEntry) -> bool {
         self.0 < other.0
     }
+
+    /// Chunk header view: the next chunk.
+    #[inline(always)]
+    fn next(&self) -> u32 {
+        (self.0 >> 32) as u32
+    }
+
+    /// Chunk header view: entries in the chunk.
+    #[inline(always)]
+    fn count(&self) -> usize {
+        (self.0 & 0xFFFF_FFFF) as usize
+    }
 }
 
 /// Borrowed planner scratch (the host builds it from `Vec`s; firmware from a
@@ -256,18 +268,339 @@ pub struct PlanOutcome {
     pub max_open: u32,
 }
 
-/// Children per heap node (a 4-ary heap is shallower than a binary one; fewer cache misses).
+/// Children per node of the fallback heap (a 4-ary heap is shallower than a binary one).
 const ARITY: usize = 4;
+/// Slots per chunk of the radix queue: one header and 7 entries, 64 bytes (a cache line).
+const CHUNK: usize = 8;
+/// Entries per chunk.
+const CHUNK_ENTRIES: usize = CHUNK - 1;
+/// Radix buckets: bucket 0 holds `f == last`, bucket `b ≥ 1` the `f` whose highest bit
+/// differing from `last` is bit `b − 1`.
+const BUCKETS: usize = 33;
+/// "No chunk" in a chunk link or bucket head.
+const NIL: u32 = u32::MAX;
 
-/// 4-ary min-heap over a caller slice.
-struct Heap<'a> {
-    data: &'a mut [OpenEntry],
-    len: usize,
+/// Radix bucket of key `f` relative to the last extracted key (`f ≥ last`).
+#[inline(always)]
+fn bucket_of(f: u32, last: u32) -> usize {
+    (u32::BITS - (f ^ last).leading_zeros()) as usize
 }
 
-impl Heap<'_> {
-    fn push(&mut self, e: OpenEntry) -> bool {
-        if self.len >= self.data.len() {
+/// A chunk header: link to the next chunk of the bucket (or of the free list) and the
+/// number of entries in this chunk (0 for a free chunk).
+#[inline(always)]
+fn header(next: u32, count: usize) -> OpenEntry {
+    OpenEntry((u64::from(next) << 32) | (count as u64 & 0xFFFF_FFFF))
+}
+
+/// The goal side of the search: heuristic and the liveness test of open entries.
+#[derive(Clone, Copy)]
+struct Target {
+    config: PlanConfig,
+    gx: usize,
+    gy: usize,
+    w: u32,
+}
+
+impl Target {
+    #[inline(always)]
+    fn h(&self, x: usize, y: usize) -> Result<u32, PlanError> {
+        let dx = x.abs_diff(self.gx) as u32;
+        let dy = y.abs_diff(self.gy) as u32;
+        u32::try_from(self.config.heuristic(dx, dy)).map_err(|_| PlanError::CostOverflow)
+    }
+
+    /// True if `e` is the current entry of an open cell (its `f` is the cell's `g + h`);
+    /// false for a stale entry (the cell was closed or its `g` improved since the push).
+    fn is_live(&self, g: &[u32], e: &OpenEntry) -> bool {
+        let i = e.idx() as u32;
+        let w = self.w.max(1);
+        let Ok(h) = self.h((i % w) as usize, (i / w) as usize) else {
+            return false;
+        };
+        match g.get(e.idx()) {
+            Some(&gi) if gi & CLOSED == 0 => gi.checked_add(h) == Some(e.f()),
+            _ => false,
+        }
+    }
+}
+
+/// The open list over the caller's slots: a radix queue while it fits, then a 4-ary heap.
+///
+/// Radix mode (A*'s keys are monotone: every pushed `f` is ≥ the last popped one, since
+/// the heuristic is consistent): 33 buckets, each a singly linked list of 8-slot chunks
+/// (header + 7 entries) carved from `slots`. Push: O(1), into the head chunk of bucket
+/// `bucket_of(f, last)`. Pop: LIFO from bucket 0 (`f == last`); when it is empty, the
+/// lowest non-empty bucket `b` is redistributed: `last` becomes its minimum (tracked per
+/// bucket on insert) and each of its entries moves to a bucket `< b`. Each entry moves at
+/// most 32 times, in practice 2–4 times, over sequential memory: no sift, no compare
+/// chain, far fewer branch misses than a heap.
+///
+/// Heap mode: if chunks run out (a push finds none free, or a redistribution of bucket
+/// `b` might need more than the free ones: at most `b`), all live entries are packed
+/// into a contiguous prefix of `slots` (stale ones dropped) and heapified, and the search
+/// continues on the exact 4-ary heap, which needs only one slot per open cell. So a
+/// capacity of one slot per map cell never runs out, as before, and a smaller one
+/// fails with [`PlanError::OpenListFull`] only when the heap itself is full of live
+/// entries. Both modes pop in exact `f` order, so the cost is optimal either way.
+struct OpenList<'a> {
+    slots: &'a mut [OpenEntry],
+    /// Entries stored (live and stale).
+    len: usize,
+    radix: bool,
+    /// Head chunk of each bucket (`NIL`: empty).
+    head: [u32; BUCKETS],
+    /// Smallest `f` inserted into each bucket since it was last emptied.
+    min_f: [u32; BUCKETS],
+    /// Bit `b` set iff bucket `b` is non-empty.
+    nonempty: u64,
+    /// The last extracted key.
+    last: u32,
+    /// Chunks that fit into `slots`.
+    chunks: u32,
+    /// Chunks `fresh..chunks` were never used.
+    fresh: u32,
+    /// Free list of released chunks (linked through their headers).
+    free: u32,
+    /// Free chunks (free list + never used).
+    available: u32,
+}
+
+impl<'a> OpenList<'a> {
+    fn new(slots: &'a mut [OpenEntry]) -> Self {
+        let chunks = u32::try_from(slots.len() / CHUNK)
+            .unwrap_or(NIL - 1)
+            .min(NIL - 1);
+        OpenList {
+            slots,
+            len: 0,
+            radix: true,
+            head: [NIL; BUCKETS],
+            min_f: [u32::MAX; BUCKETS],
+            nonempty: 0,
+            last: 0,
+            chunks,
+            fresh: 0,
+            free: NIL,
+            available: chunks,
+        }
+    }
+
+    // ---- radix mode -------------------------------------------------------------------
+
+    #[inline(always)]
+    fn alloc_chunk(&mut self) -> Option<u32> {
+        if self.free != NIL {
+            let c = self.free;
+            let hdr = *self.slots.get(c as usize * CHUNK)?;
+            self.free = hdr.next();
+            self.available -= 1;
+            Some(c)
+        } else if self.fresh < self.chunks {
+            let c = self.fresh;
+            self.fresh += 1;
+            self.available -= 1;
+            Some(c)
+        } else {
+            None
+        }
+    }
+
+    #[inline(always)]
+    fn release_chunk(&mut self, c: u32) {
+        if let Some(h) = self.slots.get_mut(c as usize * CHUNK) {
+            *h = header(self.free, 0);
+            self.free = c;
+            self.available += 1;
+        }
+    }
+
+    /// Inserts `e` into bucket `b` (`len` unchanged). False if no chunk is free.
+    #[inline(always)]
+    fn insert(&mut self, e: OpenEntry, b: usize) -> bool {
+        let (Some(&first), Some(m)) = (self.head.get(b), self.min_f.get_mut(b)) else {
+            return false;
+        };
+        *m = (*m).min(e.f());
+        if first != NIL {
+            let base = first as usize * CHUNK;
+            if let Some(chunk) = self.slots.get_mut(base..base + CHUNK) {
+                if let [hdr, entries @ ..] = chunk {
+                    let count = hdr.count();
+                    if let Some(slot) = entries.get_mut(count) {
+                        *slot = e;
+                        *hdr = header(hdr.next(), count + 1);
+                        return true;
+                    }
+                }
+            }
+        }
+        let Some(c) = self.alloc_chunk() else {
+            return false;
+        };
+        let base = c as usize * CHUNK;
+        if let Some([hdr, slot]) = self.slots.get_mut(base..base + 2) {
+            *hdr = header(first, 1);
+            *slot = e;
+        }
+        if let Some(h) = self.head.get_mut(b) {
+            *h = c;
+        }
+        self.nonempty |= 1u64 << b;
+        true
+    }
+
+    /// Pops the newest entry of bucket 0, if any.
+    #[inline(always)]
+    fn pop_bucket0(&mut self) -> Option<OpenEntry> {
+        let first = self.head[0];
+        if first == NIL {
+            return None;
+        }
+        let base = first as usize * CHUNK;
+        let Some([hdr, entries @ ..]) = self.slots.get_mut(base..base + CHUNK) else {
+            self.head[0] = NIL; // unreachable: chunk indices are < slots.len() / CHUNK
+            self.nonempty &= !1;
+            return None;
+        };
+        let count = hdr.count();
+        let next = hdr.next();
+        let e = count.checked_sub(1).and_then(|i| entries.get(i)).copied();
+        if count <= 1 {
+            self.head[0] = next;
+            if next == NIL {
+                self.nonempty &= !1;
+            }
+            self.release_chunk(first);
+        } else {
+            *hdr = header(next, count - 1);
+        }
+        if e.is_some() {
+            self.len -= 1;
+        }
+        e
+    }
+
+    /// Empties bucket `b` into the buckets below it. Needs at most `b` free chunks (the
+    /// targets are empty; each ends with at most one partly filled chunk, and each source
+    /// chunk is released before its entries move). False only if that failed.
+    fn redistribute(&mut self, b: usize) -> bool {
+        let (Some(h), Some(m)) = (self.head.get_mut(b), self.min_f.get_mut(b)) else {
+            return false;
+        };
+        let mut c = core::mem::replace(h, NIL);
+        let last = core::mem::replace(m, u32::MAX);
+        self.nonempty &= !(1u64 << b);
+        self.last = last;
+        let mut buf = [OpenEntry::EMPTY; CHUNK_ENTRIES];
+        while c != NIL {
+            let base = c as usize * CHUNK;
+            let Some(chunk) = self.slots.get(base..base + CHUNK) else {
+                return false;
+            };
+            let [hdr, entries @ ..] = chunk else {
+                return false;
+            };
+            let n = hdr.count().min(CHUNK_ENTRIES);
+            let next = hdr.next();
+            let (Some(src), Some(dst)) = (entries.get(..n), buf.get_mut(..n)) else {
+                return false;
+            };
+            dst.copy_from_slice(src);
+            self.release_chunk(c);
+            for i in 0..n {
+                let Some(&e) = buf.get(i) else { break };
+                if !self.insert(e, bucket_of(e.f(), last)) {
+                    return false;
+                }
+            }
+            c = next;
+        }
+        true
+    }
+
+    /// Leaves radix mode: packs the live entries into `slots[..len]` and heapifies them.
+    fn to_heap(&mut self, g: &[u32], target: &Target) {
+        let mut w = 0usize;
+        for c in 0..self.fresh as usize {
+            let base = c * CHUNK;
+            // Writes stay below the read position: w ≤ 7·c + i < 8·c + 1 + i.
+            let Some(&hdr) = self.slots.get(base) else {
+                break;
+            };
+            for i in 0..hdr.count().min(CHUNK_ENTRIES) {
+                let Some(&e) = self.slots.get(base + 1 + i) else {
+                    break;
+                };
+                if target.is_live(g, &e) {
+                    if let Some(d) = self.slots.get_mut(w) {
+                        *d = e;
+                    }
+                    w += 1;
+                }
+            }
+        }
+        self.radix = false;
+        self.len = w;
+        self.heapify();
+    }
+
+    // ---- both modes -------------------------------------------------------------------
+
+    /// Adds `e`; compacts or changes mode when full; `OpenListFull` if even the heap of
+    /// live entries has no room.
+    #[inline(always)]
+    fn push(&mut self, e: OpenEntry, g: &[u32], target: &Target) -> Result<(), PlanError> {
+        if self.radix {
+            let f = e.f();
+            // f < last cannot happen with a consistent heuristic; the heap handles it anyway.
+            if f >= self.last && self.insert(e, bucket_of(f, self.last)) {
+                self.len += 1;
+                return Ok(());
+            }
+            self.to_heap(g, target);
+        }
+        if self.heap_push(e) {
+            return Ok(());
+        }
+        // Compact: keep only the live entry of each open cell.
+        self.heap_retain(|e| target.is_live(g, e));
+        if self.heap_push(e) {
+            Ok(())
+        } else {
+            Err(PlanError::OpenListFull)
+        }
+    }
+
+    /// Removes an entry of smallest `f` (stale entries included; the caller skips them).
+    #[inline(always)]
+    fn pop(&mut self, g: &[u32], target: &Target) -> Result<Option<OpenEntry>, PlanError> {
+        while self.radix {
+            if self.head[0] != NIL {
+                if let Some(e) = self.pop_bucket0() {
+                    return Ok(Some(e));
+                }
+                continue; // an empty chunk was released
+            }
+            if self.nonempty & !1 == 0 {
+                return Ok(None);
+            }
+            let b = (self.nonempty & !1).trailing_zeros() as usize;
+            if (self.available as usize) < b {
+                self.to_heap(g, target);
+                break;
+            }
+            if !self.redistribute(b) {
+                return Err(PlanError::OpenListFull); // unreachable: b chunks were free
+            }
+        }
+        Ok(self.heap_pop())
+    }
+
+    // ---- heap mode (4-ary min-heap on slots[..len]) -----------------------------------
+
+    fn heap_push(&mut self, e: OpenEntry) -> bool {
+        if self.len >= self.slots.len() {
             return false;
         }
         // Sift the hole up from the end, then drop the entry into it.
@@ -275,126 +608,115 @@ impl Heap<'_> {
         self.len += 1;
         while i > 0 {
             let p = (i - 1) / ARITY;
-            let Some(&pe) = self.data.get(p) else { break };
+            let Some(&pe) = self.slots.get(p) else { break };
             if !e.before(&pe) {
                 break;
             }
-            if let Some(d) = self.data.get_mut(i) {
+            if let Some(d) = self.slots.get_mut(i) {
                 *d = pe;
             }
             i = p;
         }
-        if let Some(d) = self.data.get_mut(i) {
+        if let Some(d) = self.slots.get_mut(i) {
             *d = e;
         }
         true
     }
 
+    /// The smallest child of node `i` (index and entry), if it has children.
+    #[inline(always)]
+    fn min_child(&self, i: usize, len: usize) -> Option<(usize, OpenEntry)> {
+        let first = ARITY * i + 1;
+        if first >= len {
+            return None;
+        }
+        let end = (first + ARITY).min(len);
+        let children = self.slots.get(first..end)?;
+        let (mut m, mut me) = (first, OpenEntry(u64::MAX));
+        for (j, c) in children.iter().enumerate() {
+            if c.0 < me.0 {
+                m = first + j;
+                me = *c;
+            }
+        }
+        Some((m, me))
+    }
+
     /// Places `e` at hole `i` and sifts it down.
     fn sift_down_from(&mut self, mut i: usize, e: OpenEntry) {
-        let len = self.len;
-        loop {
-            let first = ARITY * i + 1;
-            if first >= len {
-                break;
-            }
-            let end = (first + ARITY).min(len);
-            let Some(children) = self.data.get(first..end) else {
-                break;
-            };
-            let (mut m, mut me) = (first, OpenEntry(u64::MAX));
-            for (j, c) in children.iter().enumerate() {
-                if c.0 < me.0 {
-                    m = first + j;
-                    me = *c;
-                }
-            }
+        while let Some((m, me)) = self.min_child(i, self.len) {
             if !me.before(&e) {
                 break;
             }
-            if let Some(d) = self.data.get_mut(i) {
+            if let Some(d) = self.slots.get_mut(i) {
                 *d = me;
             }
             i = m;
         }
-        if let Some(d) = self.data.get_mut(i) {
+        if let Some(d) = self.slots.get_mut(i) {
             *d = e;
         }
     }
 
     /// Removes the minimum. Bottom-up: the hole at the root walks down along the smallest
-    /// children to a leaf (no comparison with the moved element on the way), then the last
-    /// element is sifted up from there — fewer comparisons and branch misses than the
-    /// classic sift-down, since the last element almost always belongs near the bottom.
-    fn pop(&mut self) -> Option<OpenEntry> {
+    /// children to a leaf, then the last element is sifted up from there.
+    fn heap_pop(&mut self) -> Option<OpenEntry> {
         if self.len == 0 {
             return None;
         }
-        let top = self.data.first().copied()?;
+        let top = self.slots.first().copied()?;
         self.len -= 1;
         let len = self.len;
         if len == 0 {
             return Some(top);
         }
-        let last = self.data.get(len).copied()?;
+        let last = self.slots.get(len).copied()?;
         let mut i = 0usize;
-        loop {
-            let first = ARITY * i + 1;
-            if first >= len {
-                break;
-            }
-            let end = (first + ARITY).min(len);
-            let Some(children) = self.data.get(first..end) else {
-                break;
-            };
-            let (mut m, mut me) = (first, OpenEntry(u64::MAX));
-            for (j, c) in children.iter().enumerate() {
-                if c.0 < me.0 {
-                    m = first + j;
-                    me = *c;
-                }
-            }
-            if let Some(d) = self.data.get_mut(i) {
+        while let Some((m, me)) = self.min_child(i, len) {
+            if let Some(d) = self.slots.get_mut(i) {
                 *d = me;
             }
             i = m;
         }
-        // Sift `last` up from the hole at leaf i.
         while i > 0 {
             let p = (i - 1) / ARITY;
-            let Some(&pe) = self.data.get(p) else { break };
+            let Some(&pe) = self.slots.get(p) else { break };
             if !last.before(&pe) {
                 break;
             }
-            if let Some(d) = self.data.get_mut(i) {
+            if let Some(d) = self.slots.get_mut(i) {
                 *d = pe;
             }
             i = p;
         }
-        if let Some(d) = self.data.get_mut(i) {
+        if let Some(d) = self.slots.get_mut(i) {
             *d = last;
         }
         Some(top)
     }
 
+    fn heapify(&mut self) {
+        for i in (0..self.len.div_ceil(ARITY)).rev() {
+            if let Some(&e) = self.slots.get(i) {
+                self.sift_down_from(i, e);
+            }
+        }
+    }
+
     /// Drops entries for which `keep` is false and restores the heap property.
-    fn retain(&mut self, mut keep: impl FnMut(&OpenEntry) -> bool) {
+    fn heap_retain(&mut self, mut keep: impl FnMut(&OpenEntry) -> bool) {
         let mut w = 0usize;
         for r in 0..self.len {
-            let Some(&e) = self.data.get(r) else { break };
+            let Some(&e) = self.slots.get(r) else { break };
             if keep(&e) {
-                if let Some(d) = self.data.get_mut(w) {
+                if let Some(d) = self.slots.get_mut(w) {
                     *d = e;
                 }
                 w += 1;
             }
         }
         self.len = w;
-        for i in (0..self.len.div_ceil(ARITY)).rev() {
-            if let Some(&e) = self.data.get(i) {
-                self.sift_down_from(i, e);
-            }
-        }
+        self.heapify();
     }
 }
 
@@ -448,22 +770,12 @@ fn neighbour(
 /// The mutable state of one search.
 struct Search<'g, 'h> {
     g: &'g mut [u32],
-    heap: Heap<'h>,
-    config: PlanConfig,
-    gx: usize,
-    gy: usize,
-    w: usize,
+    open: OpenList<'h>,
+    target: Target,
     max_open: u32,
 }
 
 impl Search<'_, '_> {
-    #[inline]
-    fn h(&self, x: usize, y: usize) -> Result<u32, PlanError> {
-        let dx = x.abs_diff(self.gx) as u32;
-        let dy = y.abs_diff(self.gy) as u32;
-        u32::try_from(self.config.heuristic(dx, dy)).map_err(|_| PlanError::CostOverflow)
-    }
-
     /// Relaxes the step from a cell with cost-so-far `gcur` into cell `ni` = (nx, ny).
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
@@ -486,7 +798,7 @@ impl Search<'_, '_> {
         if gn & CLOSED != 0 {
             return Ok(());
         }
-        let ng = gcur.saturating_add(self.config.step_cost(c, diagonal));
+        let ng = gcur.saturating_add(self.target.config.step_cost(c, diagonal));
         if ng >= UNSEEN {
             return Err(PlanError::CostOverflow);
         }
@@ -495,30 +807,11 @@ impl Search<'_, '_> {
         }
         *slot = ng;
         let f = ng
-            .checked_add(self.h(nx, ny)?)
+            .checked_add(self.target.h(nx, ny)?)
             .ok_or(PlanError::CostOverflow)?;
-        let entry = OpenEntry::new(f, ni as u32);
-        if !self.heap.push(entry) {
-            // Compact: keep only the live entry of each open cell.
-            let (g, w) = (&*self.g, self.w);
-            let this = (self.gx, self.gy, self.config);
-            self.heap.retain(|e| {
-                let i = e.idx();
-                let (dx, dy) = (
-                    (i % w).abs_diff(this.0) as u32,
-                    (i / w).abs_diff(this.1) as u32,
-                );
-                let hi = u32::try_from(this.2.heuristic(dx, dy)).unwrap_or(u32::MAX);
-                match g.get(i) {
-                    Some(&gi) if gi & CLOSED == 0 => gi.checked_add(hi) == Some(e.f()),
-                    _ => false,
-                }
-            });
-            if !self.heap.push(entry) {
-                return Err(PlanError::OpenListFull);
-            }
-        }
-        self.max_open = self.max_open.max(self.heap.len as u32);
+        self.open
+            .push(OpenEntry::new(f, ni as u32), self.g, &self.target)?;
+        self.max_open = self.max_open.max(self.open.len as u32);
         Ok(())
     }
 }
@@ -556,14 +849,13 @@ pub fn plan(
     g.fill(UNSEEN);
     let mut search = Search {
         g,
-        heap: Heap {
-            data: &mut *scratch.open,
-            len: 0,
+        open: OpenList::new(&mut *scratch.open),
+        target: Target {
+            config: *config,
+            gx,
+            gy,
+            w: w as u32,
         },
-        config: *config,
-        gx,
-        gy,
-        w,
         max_open: 1,
     };
     let s_idx = sy * w + sx;
@@ -571,14 +863,14 @@ pub fn plan(
     if let Some(gs) = search.g.get_mut(s_idx) {
         *gs = 0;
     }
-    let h0 = search.h(sx, sy)?;
-    if !search.heap.push(OpenEntry::new(h0, s_idx as u32)) {
-        return Err(PlanError::OpenListFull);
-    }
+    let h0 = search.target.h(sx, sy)?;
+    search
+        .open
+        .push(OpenEntry::new(h0, s_idx as u32), search.g, &search.target)?;
     let mut expanded = 0u32;
     let mut found = false;
     let w32 = w as u32;
-    while let Some(e) = search.heap.pop() {
+    while let Some(e) = search.open.pop(search.g, &search.target)? {
         let idx = e.idx();
         let Some(gslot) = search.g.get_mut(idx) else {
             continue;
