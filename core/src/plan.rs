@@ -268,29 +268,24 @@ pub struct PlanOutcome {
     pub max_open: u32,
 }
 
-/// Children per node of the fallback heap (a 4-ary heap is shallower than a binary one).
+/// Children per node of the heaps (a 4-ary heap is shallower than a binary one).
 const ARITY: usize = 4;
-/// Slots per chunk of the radix queue: one header and 7 entries, 64 bytes (a cache line).
-const CHUNK: usize = 8;
-/// Entries per chunk.
-const CHUNK_ENTRIES: usize = CHUNK - 1;
-/// Radix buckets: bucket 0 holds `f == last`, bucket `b ≥ 1` the `f` whose highest bit
-/// differing from `last` is bit `b − 1`.
-const BUCKETS: usize = 33;
-/// "No chunk" in a chunk link or bucket head.
-const NIL: u32 = u32::MAX;
+/// Most ring buckets.
+const MAX_RING: usize = 128;
+/// Fewest ring buckets worth splitting for.
+const MIN_RING: usize = 8;
+/// Smallest bucket region (slots).
+const MIN_REGION: usize = 64;
 
-/// Radix bucket of key `f` relative to the last extracted key (`f ≥ last`).
-#[inline(always)]
-fn bucket_of(f: u32, last: u32) -> usize {
-    (u32::BITS - (f ^ last).leading_zeros()) as usize
-}
-
-/// A chunk header: link to the next chunk of the bucket (or of the free list) and the
-/// number of entries in this chunk (0 for a free chunk).
-#[inline(always)]
-fn header(next: u32, count: usize) -> OpenEntry {
-    OpenEntry((u64::from(next) << 32) | (count as u64 & 0xFFFF_FFFF))
+/// Block size (`2^shift`) for a ring of `ring` buckets: a pushed `f` exceeds the popped
+/// one by at most one step plus the heuristic's drop over it,
+/// `spread = 1414·(base + 255) + 1414·base` (consistency), so with
+/// `2^shift ≥ spread / (ring − 2)` every push lands less than `ring` blocks ahead of the
+/// current one and the ring never wraps onto itself.
+fn block_shift(base: u32, ring: usize) -> u32 {
+    let spread = u64::from(STEP_DIAGONAL) * (2 * u64::from(base) + 255);
+    let per = spread.div_ceil(ring.saturating_sub(2).max(1) as u64).max(1);
+    (u64::BITS - (per - 1).leading_zeros()).min(31)
 }
 
 /// The goal side of the search: heuristic and the liveness test of open entries.
@@ -325,213 +320,83 @@ impl Target {
     }
 }
 
-/// The open list over the caller's slots: a radix queue while it fits, then a 4-ary heap.
-///
-/// Radix mode (A*'s keys are monotone: every pushed `f` is ≥ the last popped one, since
-/// the heuristic is consistent): 33 buckets, each a singly linked list of 8-slot chunks
-/// (header + 7 entries) carved from `slots`. Push: O(1), into the head chunk of bucket
-/// `bucket_of(f, last)`. Pop: LIFO from bucket 0 (`f == last`); when it is empty, the
-/// lowest non-empty bucket `b` is redistributed: `last` becomes its minimum (tracked per
-/// bucket on insert) and each of its entries moves to a bucket `< b`. Each entry moves at
-/// most 32 times, in practice 2–4 times, over sequential memory: no sift, no compare
-/// chain, far fewer branch misses than a heap.
-///
-/// Heap mode: if chunks run out (a push finds none free, or a redistribution of bucket
-/// `b` might need more than the free ones: at most `b`), all live entries are packed
-/// into a contiguous prefix of `slots` (stale ones dropped) and heapified, and the search
-/// continues on the exact 4-ary heap, which needs only one slot per open cell. So a
-/// capacity of one slot per map cell never runs out, as before, and a smaller one
-/// fails with [`PlanError::OpenListFull`] only when the heap itself is full of live
-/// entries. Both modes pop in exact `f` order, so the cost is optimal either way.
+/// The open list over the caller's slots. While split (see the module docs) the slots
+/// are `ring` equal regions, one per bucket of a ring of key blocks (`2^shift` wide):
+/// the current block's region is an exact 4-ary heap (every entry with
+/// `f >> shift <= block`), the regions of blocks `block + 1 .. block + ring` are
+/// unordered arrays in bucket `(f >> shift) % ring`. Unsplit: one heap over all slots.
 struct OpenList<'a> {
     slots: &'a mut [OpenEntry],
+    /// Near heap + far ring (true), or one heap over all slots (false).
+    split: bool,
+    /// Key block size `2^shift`.
+    shift: u32,
+    /// The current block.
+    block: u32,
+    /// Ring buckets (a power of two ≤ `MAX_RING`), `region` slots each.
+    ring: usize,
+    region: usize,
+    /// Entries in each bucket region (unsplit: `count[0]` is the heap's size).
+    count: [u32; MAX_RING],
+    /// Bit `b` set iff bucket `b` is non-empty (the current bucket's bit is not kept).
+    occupied: u128,
     /// Entries stored (live and stale).
     len: usize,
-    radix: bool,
-    /// Head chunk of each bucket (`NIL`: empty).
-    head: [u32; BUCKETS],
-    /// Smallest `f` inserted into each bucket since it was last emptied.
-    min_f: [u32; BUCKETS],
-    /// Bit `b` set iff bucket `b` is non-empty.
-    nonempty: u64,
-    /// The last extracted key.
-    last: u32,
-    /// Chunks that fit into `slots`.
-    chunks: u32,
-    /// Chunks `fresh..chunks` were never used.
-    fresh: u32,
-    /// Free list of released chunks (linked through their headers).
-    free: u32,
-    /// Free chunks (free list + never used).
-    available: u32,
 }
 
 impl<'a> OpenList<'a> {
-    fn new(slots: &'a mut [OpenEntry]) -> Self {
-        let chunks = u32::try_from(slots.len() / CHUNK)
-            .unwrap_or(NIL - 1)
-            .min(NIL - 1);
+    /// An empty open list whose first entry will have key `first_f`.
+    fn new(slots: &'a mut [OpenEntry], base: u32, first_f: u32) -> Self {
+        let mut ring = MAX_RING;
+        while ring >= MIN_RING && ring * MIN_REGION > slots.len() {
+            ring /= 2;
+        }
+        let split = ring >= MIN_RING && u32::try_from(slots.len()).is_ok();
+        let ring = if split { ring } else { 1 };
+        let shift = block_shift(base, ring);
         OpenList {
+            region: slots.len() / ring,
             slots,
+            split,
+            shift,
+            block: first_f >> shift,
+            ring,
+            count: [0; MAX_RING],
+            occupied: 0,
             len: 0,
-            radix: true,
-            head: [NIL; BUCKETS],
-            min_f: [u32::MAX; BUCKETS],
-            nonempty: 0,
-            last: 0,
-            chunks,
-            fresh: 0,
-            free: NIL,
-            available: chunks,
         }
     }
 
-    // ---- radix mode -------------------------------------------------------------------
-
+    /// Entries stored (live and stale).
     #[inline(always)]
-    fn alloc_chunk(&mut self) -> Option<u32> {
-        if self.free != NIL {
-            let c = self.free;
-            let hdr = *self.slots.get(c as usize * CHUNK)?;
-            self.free = hdr.next();
-            self.available -= 1;
-            Some(c)
-        } else if self.fresh < self.chunks {
-            let c = self.fresh;
-            self.fresh += 1;
-            self.available -= 1;
-            Some(c)
-        } else {
-            None
-        }
+    fn len(&self) -> usize {
+        self.len
     }
 
+    /// Bucket of the current block.
     #[inline(always)]
-    fn release_chunk(&mut self, c: u32) {
-        if let Some(h) = self.slots.get_mut(c as usize * CHUNK) {
-            *h = header(self.free, 0);
-            self.free = c;
-            self.available += 1;
-        }
+    fn current(&self) -> usize {
+        self.block as usize & (self.ring - 1)
     }
 
-    /// Inserts `e` into bucket `b` (`len` unchanged). False if no chunk is free.
+    /// The heap region of bucket `b` and its size.
     #[inline(always)]
-    fn insert(&mut self, e: OpenEntry, b: usize) -> bool {
-        let (Some(&first), Some(m)) = (self.head.get(b), self.min_f.get_mut(b)) else {
-            return false;
-        };
-        *m = (*m).min(e.f());
-        if first != NIL {
-            let base = first as usize * CHUNK;
-            if let Some(chunk) = self.slots.get_mut(base..base + CHUNK) {
-                if let [hdr, entries @ ..] = chunk {
-                    let count = hdr.count();
-                    if let Some(slot) = entries.get_mut(count) {
-                        *slot = e;
-                        *hdr = header(hdr.next(), count + 1);
-                        return true;
-                    }
-                }
-            }
-        }
-        let Some(c) = self.alloc_chunk() else {
-            return false;
-        };
-        let base = c as usize * CHUNK;
-        if let Some([hdr, slot]) = self.slots.get_mut(base..base + 2) {
-            *hdr = header(first, 1);
-            *slot = e;
-        }
-        if let Some(h) = self.head.get_mut(b) {
-            *h = c;
-        }
-        self.nonempty |= 1u64 << b;
-        true
+    fn heap_of(&mut self, b: usize) -> Option<(&mut [OpenEntry], &mut u32)> {
+        let start = b * self.region;
+        let region = self.slots.get_mut(start..start + self.region)?;
+        Some((region, self.count.get_mut(b)?))
     }
 
-    /// Pops the newest entry of bucket 0, if any.
-    #[inline(always)]
-    fn pop_bucket0(&mut self) -> Option<OpenEntry> {
-        let first = self.head[0];
-        if first == NIL {
-            return None;
-        }
-        let base = first as usize * CHUNK;
-        let Some([hdr, entries @ ..]) = self.slots.get_mut(base..base + CHUNK) else {
-            self.head[0] = NIL; // unreachable: chunk indices are < slots.len() / CHUNK
-            self.nonempty &= !1;
-            return None;
-        };
-        let count = hdr.count();
-        let next = hdr.next();
-        let e = count.checked_sub(1).and_then(|i| entries.get(i)).copied();
-        if count <= 1 {
-            self.head[0] = next;
-            if next == NIL {
-                self.nonempty &= !1;
-            }
-            self.release_chunk(first);
-        } else {
-            *hdr = header(next, count - 1);
-        }
-        if e.is_some() {
-            self.len -= 1;
-        }
-        e
-    }
-
-    /// Empties bucket `b` into the buckets below it. Needs at most `b` free chunks (the
-    /// targets are empty; each ends with at most one partly filled chunk, and each source
-    /// chunk is released before its entries move). False only if that failed.
-    fn redistribute(&mut self, b: usize) -> bool {
-        let (Some(h), Some(m)) = (self.head.get_mut(b), self.min_f.get_mut(b)) else {
-            return false;
-        };
-        let mut c = core::mem::replace(h, NIL);
-        let last = core::mem::replace(m, u32::MAX);
-        self.nonempty &= !(1u64 << b);
-        self.last = last;
-        let mut buf = [OpenEntry::EMPTY; CHUNK_ENTRIES];
-        while c != NIL {
-            let base = c as usize * CHUNK;
-            let Some(chunk) = self.slots.get(base..base + CHUNK) else {
-                return false;
-            };
-            let [hdr, entries @ ..] = chunk else {
-                return false;
-            };
-            let n = hdr.count().min(CHUNK_ENTRIES);
-            let next = hdr.next();
-            let (Some(src), Some(dst)) = (entries.get(..n), buf.get_mut(..n)) else {
-                return false;
-            };
-            dst.copy_from_slice(src);
-            self.release_chunk(c);
-            for i in 0..n {
-                let Some(&e) = buf.get(i) else { break };
-                if !self.insert(e, bucket_of(e.f(), last)) {
-                    return false;
-                }
-            }
-            c = next;
-        }
-        true
-    }
-
-    /// Leaves radix mode: packs the live entries into `slots[..len]` and heapifies them.
-    fn to_heap(&mut self, g: &[u32], target: &Target) {
+    /// Leaves the split: packs the live entries into `slots[..]` (region by region;
+    /// writes stay below the reads) and makes one heap of them over all slots.
+    #[inline(never)]
+    fn unsplit(&mut self, g: &[u32], target: &Target) {
         let mut w = 0usize;
-        for c in 0..self.fresh as usize {
-            let base = c * CHUNK;
-            // Writes stay below the read position: w ≤ 7·c + i < 8·c + 1 + i.
-            let Some(&hdr) = self.slots.get(base) else {
-                break;
-            };
-            for i in 0..hdr.count().min(CHUNK_ENTRIES) {
-                let Some(&e) = self.slots.get(base + 1 + i) else {
-                    break;
-                };
+        for b in 0..self.ring {
+            let start = b * self.region;
+            let n = self.count.get(b).copied().unwrap_or(0) as usize;
+            for r in start..start + n {
+                let Some(&e) = self.slots.get(r) else { break };
                 if target.is_live(g, &e) {
                     if let Some(d) = self.slots.get_mut(w) {
                         *d = e;
@@ -540,184 +405,227 @@ impl<'a> OpenList<'a> {
                 }
             }
         }
-        self.radix = false;
+        self.split = false;
+        self.ring = 1;
+        self.region = self.slots.len();
+        self.block = 0;
+        self.count = [0; MAX_RING];
+        self.count[0] = w as u32;
+        self.occupied = 0;
         self.len = w;
-        self.heapify();
+        if let Some((heap, _)) = self.heap_of(0) {
+            heapify(heap, w);
+        }
     }
 
-    // ---- both modes -------------------------------------------------------------------
-
-    /// Adds `e`; compacts or changes mode when full; `OpenListFull` if even the heap of
-    /// live entries has no room.
+    /// Adds `e`; leaves the split or compacts when full; `OpenListFull` if even one heap
+    /// of live entries over all slots has no room.
     #[inline(always)]
     fn push(&mut self, e: OpenEntry, g: &[u32], target: &Target) -> Result<(), PlanError> {
-        if self.radix {
-            let f = e.f();
-            // f < last cannot happen with a consistent heuristic; the heap handles it anyway.
-            if f >= self.last && self.insert(e, bucket_of(f, self.last)) {
+        if self.split {
+            let j = e.f() >> self.shift;
+            if j > self.block {
+                let ahead = (j - self.block) as usize;
+                let b = j as usize & (self.ring - 1);
+                let start = b * self.region;
+                if let Some(n) = self.count.get_mut(b) {
+                    if ahead < self.ring && (*n as usize) < self.region {
+                        if let Some(d) = self.slots.get_mut(start + *n as usize) {
+                            *d = e;
+                            *n += 1;
+                            self.occupied |= 1u128 << b;
+                            self.len += 1;
+                            return Ok(());
+                        }
+                    }
+                }
+            } else {
+                let cur = self.current();
+                if let Some((heap, n)) = self.heap_of(cur) {
+                    if heap_push(heap, n, e) {
+                        self.len += 1;
+                        return Ok(());
+                    }
+                }
+            }
+            self.unsplit(g, target);
+        }
+        if let Some((heap, n)) = self.heap_of(0) {
+            if heap_push(heap, n, e) {
                 self.len += 1;
                 return Ok(());
             }
-            self.to_heap(g, target);
-        }
-        if self.heap_push(e) {
-            return Ok(());
         }
         // Compact: keep only the live entry of each open cell.
-        self.heap_retain(|e| target.is_live(g, e));
-        if self.heap_push(e) {
+        let mut pushed = false;
+        if let Some((heap, n)) = self.heap_of(0) {
+            heap_retain(heap, n, |e| target.is_live(g, e));
+            pushed = heap_push(heap, n, e);
+        }
+        self.len = self.count[0] as usize;
+        if pushed {
             Ok(())
         } else {
             Err(PlanError::OpenListFull)
         }
     }
 
-    /// Removes an entry of smallest `f` (stale entries included; the caller skips them).
+    /// Removes the entry of smallest `(f, cell)` (stale entries included; the caller
+    /// skips them).
     #[inline(always)]
-    fn pop(&mut self, g: &[u32], target: &Target) -> Result<Option<OpenEntry>, PlanError> {
-        while self.radix {
-            if self.head[0] != NIL {
-                if let Some(e) = self.pop_bucket0() {
-                    return Ok(Some(e));
-                }
-                continue; // an empty chunk was released
+    fn pop(&mut self) -> Option<OpenEntry> {
+        let mut cur = self.current();
+        if self.count.get(cur).copied().unwrap_or(0) == 0 {
+            if self.occupied == 0 {
+                return None;
             }
-            if self.nonempty & !1 == 0 {
-                return Ok(None);
-            }
-            let b = (self.nonempty & !1).trailing_zeros() as usize;
-            if (self.available as usize) < b {
-                self.to_heap(g, target);
-                break;
-            }
-            if !self.redistribute(b) {
-                return Err(PlanError::OpenListFull); // unreachable: b chunks were free
-            }
+            // The first non-empty bucket after the current one (ring ≤ 128 bits).
+            let mask = if self.ring >= 128 {
+                u128::MAX
+            } else {
+                (1u128 << self.ring) - 1
+            };
+            let s = (cur + 1) & (self.ring - 1);
+            let rotated = ((self.occupied >> s) | (self.occupied << ((self.ring - s) % 128))) & mask;
+            let ahead = 1 + rotated.trailing_zeros() as usize;
+            self.block = self.block.wrapping_add(ahead as u32);
+            cur = self.current();
+            self.occupied &= !(1u128 << cur);
+            let (heap, n) = self.heap_of(cur)?;
+            let len = *n as usize;
+            heapify(heap, len);
         }
-        Ok(self.heap_pop())
-    }
-
-    // ---- heap mode (4-ary min-heap on slots[..len]) -----------------------------------
-
-    fn heap_push(&mut self, e: OpenEntry) -> bool {
-        if self.len >= self.slots.len() {
-            return false;
-        }
-        // Sift the hole up from the end, then drop the entry into it.
-        let mut i = self.len;
-        self.len += 1;
-        while i > 0 {
-            let p = (i - 1) / ARITY;
-            let Some(&pe) = self.slots.get(p) else { break };
-            if !e.before(&pe) {
-                break;
-            }
-            if let Some(d) = self.slots.get_mut(i) {
-                *d = pe;
-            }
-            i = p;
-        }
-        if let Some(d) = self.slots.get_mut(i) {
-            *d = e;
-        }
-        true
-    }
-
-    /// The smallest child of node `i` (index and entry), if it has children.
-    #[inline(always)]
-    fn min_child(&self, i: usize, len: usize) -> Option<(usize, OpenEntry)> {
-        let first = ARITY * i + 1;
-        if first >= len {
-            return None;
-        }
-        let end = (first + ARITY).min(len);
-        let children = self.slots.get(first..end)?;
-        let (mut m, mut me) = (first, OpenEntry(u64::MAX));
-        for (j, c) in children.iter().enumerate() {
-            if c.0 < me.0 {
-                m = first + j;
-                me = *c;
-            }
-        }
-        Some((m, me))
-    }
-
-    /// Places `e` at hole `i` and sifts it down.
-    fn sift_down_from(&mut self, mut i: usize, e: OpenEntry) {
-        while let Some((m, me)) = self.min_child(i, self.len) {
-            if !me.before(&e) {
-                break;
-            }
-            if let Some(d) = self.slots.get_mut(i) {
-                *d = me;
-            }
-            i = m;
-        }
-        if let Some(d) = self.slots.get_mut(i) {
-            *d = e;
-        }
-    }
-
-    /// Removes the minimum. Bottom-up: the hole at the root walks down along the smallest
-    /// children to a leaf, then the last element is sifted up from there.
-    fn heap_pop(&mut self) -> Option<OpenEntry> {
-        if self.len == 0 {
-            return None;
-        }
-        let top = self.slots.first().copied()?;
+        let (heap, n) = self.heap_of(cur)?;
+        let e = heap_pop(heap, n)?;
         self.len -= 1;
-        let len = self.len;
-        if len == 0 {
-            return Some(top);
-        }
-        let last = self.slots.get(len).copied()?;
-        let mut i = 0usize;
-        while let Some((m, me)) = self.min_child(i, len) {
-            if let Some(d) = self.slots.get_mut(i) {
-                *d = me;
-            }
-            i = m;
-        }
-        while i > 0 {
-            let p = (i - 1) / ARITY;
-            let Some(&pe) = self.slots.get(p) else { break };
-            if !last.before(&pe) {
-                break;
-            }
-            if let Some(d) = self.slots.get_mut(i) {
-                *d = pe;
-            }
-            i = p;
-        }
-        if let Some(d) = self.slots.get_mut(i) {
-            *d = last;
-        }
-        Some(top)
+        Some(e)
     }
+}
 
-    fn heapify(&mut self) {
-        for i in (0..self.len.div_ceil(ARITY)).rev() {
-            if let Some(&e) = self.slots.get(i) {
-                self.sift_down_from(i, e);
-            }
-        }
-    }
+// ---- 4-ary min-heaps on `heap[..*len]` ------------------------------------------------
 
-    /// Drops entries for which `keep` is false and restores the heap property.
-    fn heap_retain(&mut self, mut keep: impl FnMut(&OpenEntry) -> bool) {
-        let mut w = 0usize;
-        for r in 0..self.len {
-            let Some(&e) = self.slots.get(r) else { break };
-            if keep(&e) {
-                if let Some(d) = self.slots.get_mut(w) {
-                    *d = e;
-                }
-                w += 1;
-            }
-        }
-        self.len = w;
-        self.heapify();
+#[inline(always)]
+fn heap_push(heap: &mut [OpenEntry], len: &mut u32, e: OpenEntry) -> bool {
+    let n = *len as usize;
+    if n >= heap.len() {
+        return false;
     }
+    // Sift the hole up from the end, then drop the entry into it.
+    let mut i = n;
+    *len += 1;
+    while i > 0 {
+        let p = (i - 1) / ARITY;
+        let Some(&pe) = heap.get(p) else { break };
+        if !e.before(&pe) {
+            break;
+        }
+        if let Some(d) = heap.get_mut(i) {
+            *d = pe;
+        }
+        i = p;
+    }
+    if let Some(d) = heap.get_mut(i) {
+        *d = e;
+    }
+    true
+}
+
+/// The smallest child of node `i` (index and entry), if it has children in `heap[..len]`.
+#[inline(always)]
+fn min_child(heap: &[OpenEntry], i: usize, len: usize) -> Option<(usize, OpenEntry)> {
+    let first = ARITY * i + 1;
+    if first >= len {
+        return None;
+    }
+    let end = (first + ARITY).min(len);
+    let children = heap.get(first..end)?;
+    let (mut m, mut me) = (first, OpenEntry(u64::MAX));
+    for (j, c) in children.iter().enumerate() {
+        if c.0 < me.0 {
+            m = first + j;
+            me = *c;
+        }
+    }
+    Some((m, me))
+}
+
+/// Places `e` at hole `i` of `heap[..len]` and sifts it down.
+fn sift_down_from(heap: &mut [OpenEntry], len: usize, mut i: usize, e: OpenEntry) {
+    while let Some((m, me)) = min_child(heap, i, len) {
+        if !me.before(&e) {
+            break;
+        }
+        if let Some(d) = heap.get_mut(i) {
+            *d = me;
+        }
+        i = m;
+    }
+    if let Some(d) = heap.get_mut(i) {
+        *d = e;
+    }
+}
+
+/// Removes the minimum. Bottom-up: the hole at the root walks down along the smallest
+/// children to a leaf, then the last element is sifted up from there (fewer comparisons
+/// than the classic sift-down: the last element belongs near the bottom).
+#[inline(always)]
+fn heap_pop(heap: &mut [OpenEntry], len: &mut u32) -> Option<OpenEntry> {
+    if *len == 0 {
+        return None;
+    }
+    let top = heap.first().copied()?;
+    *len -= 1;
+    let n = *len as usize;
+    if n == 0 {
+        return Some(top);
+    }
+    let last = heap.get(n).copied()?;
+    let mut i = 0usize;
+    while let Some((m, me)) = min_child(heap, i, n) {
+        if let Some(d) = heap.get_mut(i) {
+            *d = me;
+        }
+        i = m;
+    }
+    while i > 0 {
+        let p = (i - 1) / ARITY;
+        let Some(&pe) = heap.get(p) else { break };
+        if !last.before(&pe) {
+            break;
+        }
+        if let Some(d) = heap.get_mut(i) {
+            *d = pe;
+        }
+        i = p;
+    }
+    if let Some(d) = heap.get_mut(i) {
+        *d = last;
+    }
+    Some(top)
+}
+
+fn heapify(heap: &mut [OpenEntry], len: usize) {
+    for i in (0..len.div_ceil(ARITY)).rev() {
+        if let Some(&e) = heap.get(i) {
+            sift_down_from(heap, len, i, e);
+        }
+    }
+}
+
+/// Drops entries for which `keep` is false and restores the heap property.
+fn heap_retain(heap: &mut [OpenEntry], len: &mut u32, mut keep: impl FnMut(&OpenEntry) -> bool) {
+    let mut w = 0usize;
+    for r in 0..*len as usize {
+        let Some(&e) = heap.get(r) else { break };
+        if keep(&e) {
+            if let Some(d) = heap.get_mut(w) {
+                *d = e;
+            }
+            w += 1;
+        }
+    }
+    *len = w as u32;
+    heapify(heap, w);
 }
 
 /// The 8 moves: (dx, dy, diagonal).
@@ -811,8 +719,85 @@ impl Search<'_, '_> {
             .ok_or(PlanError::CostOverflow)?;
         self.open
             .push(OpenEntry::new(f, ni as u32), self.g, &self.target)?;
-        self.max_open = self.max_open.max(self.open.len as u32);
+        self.max_open = self.max_open.max(self.open.len() as u32);
         Ok(())
+    }
+}
+
+/// Splits a cell index into (x, y) without a division on 64-bit targets (Lemire's
+/// `fastdiv`: `⌊n·M / 2^64⌋` with `M = ⌊(2^64 − 1) / w⌋ + 1` is exact for every 32-bit `n`);
+/// 32-bit targets (Cortex-M4 has a hardware divider) divide.
+#[derive(Clone, Copy)]
+struct RowSplit {
+    w: u32,
+    #[cfg(target_pointer_width = "64")]
+    magic: u64,
+}
+
+impl RowSplit {
+    /// `w ≤ u32::MAX` (the caller checked `w · h ≤ u32::MAX`).
+    fn new(w: usize) -> Self {
+        let w = (w as u32).max(1);
+        RowSplit {
+            w,
+            #[cfg(target_pointer_width = "64")]
+            magic: (u64::MAX / u64::from(w)).wrapping_add(1),
+        }
+    }
+
+    #[inline(always)]
+    fn split(&self, i: u32) -> (usize, usize) {
+        #[cfg(target_pointer_width = "64")]
+        let y = if self.w == 1 {
+            i
+        } else {
+            ((u128::from(self.magic) * u128::from(i)) >> 64) as u32
+        };
+        #[cfg(not(target_pointer_width = "64"))]
+        let y = i / self.w;
+        ((i - y * self.w) as usize, y as usize)
+    }
+}
+
+/// Precomputed step terms for expansions that cannot overflow: `None` if some `h` on the
+/// map reaches 2³¹ (then every step is checked).
+#[derive(Clone, Copy)]
+struct FastSteps {
+    /// `L · base` of a straight and a diagonal step.
+    straight_base: u32,
+    diagonal_base: u32,
+    base: u32,
+    gx: usize,
+    gy: usize,
+    /// Below this g no step (≤ 1414 · (base + 252)) reaches `UNSEEN`.
+    g_limit: u32,
+}
+
+impl FastSteps {
+    fn new(config: &PlanConfig, w: usize, h: usize, gx: usize, gy: usize) -> Option<Self> {
+        let far_x = gx.max(w.saturating_sub(1) - gx) as u32;
+        let far_y = gy.max(h.saturating_sub(1) - gy) as u32;
+        if config.heuristic(far_x, far_y) >= 1 << 31 {
+            return None;
+        }
+        let base = config.base;
+        Some(FastSteps {
+            straight_base: STEP_STRAIGHT * base,
+            diagonal_base: STEP_DIAGONAL * base,
+            base,
+            gx,
+            gy,
+            g_limit: UNSEEN.checked_sub(STEP_DIAGONAL * (base + u32::from(COST_INSCRIBED)))?,
+        })
+    }
+
+    /// The heuristic in `u32` (every value on the map is < 2³¹, see `new`).
+    #[inline(always)]
+    fn h(&self, x: usize, y: usize) -> u32 {
+        let dx = x.abs_diff(self.gx) as u32;
+        let dy = y.abs_diff(self.gy) as u32;
+        let (mx, mn) = if dx > dy { (dx, dy) } else { (dy, dx) };
+        self.base * (STEP_STRAIGHT * mx + (STEP_DIAGONAL - STEP_STRAIGHT) * mn)
     }
 }
 
@@ -847,30 +832,32 @@ pub fn plan(
         .get_mut(..n)
         .ok_or(PlanError::ScratchTooSmall { needed: n })?;
     g.fill(UNSEEN);
-    let mut search = Search {
-        g,
-        open: OpenList::new(&mut *scratch.open),
-        target: Target {
-            config: *config,
-            gx,
-            gy,
-            w: w as u32,
-        },
-        max_open: 1,
-    };
     let s_idx = sy * w + sx;
     let g_idx = gy * w + gx;
+    let target = Target {
+        config: *config,
+        gx,
+        gy,
+        w: w as u32,
+    };
+    let h0 = target.h(sx, sy)?;
+    let mut search = Search {
+        g,
+        open: OpenList::new(&mut *scratch.open, config.base, h0),
+        target,
+        max_open: 1,
+    };
     if let Some(gs) = search.g.get_mut(s_idx) {
         *gs = 0;
     }
-    let h0 = search.target.h(sx, sy)?;
     search
         .open
         .push(OpenEntry::new(h0, s_idx as u32), search.g, &search.target)?;
     let mut expanded = 0u32;
     let mut found = false;
-    let w32 = w as u32;
-    while let Some(e) = search.open.pop(search.g, &search.target)? {
+    let rows = RowSplit::new(w);
+    let fast = FastSteps::new(config, w, h, gx, gy);
+    while let Some(e) = search.open.pop() {
         let idx = e.idx();
         let Some(gslot) = search.g.get_mut(idx) else {
             continue;
@@ -885,8 +872,7 @@ pub fn plan(
             break;
         }
         expanded = expanded.saturating_add(1);
-        // n <= u32::MAX was checked: 32-bit division is several times cheaper.
-        let (x, y) = ((idx as u32 % w32) as usize, (idx as u32 / w32) as usize);
+        let (x, y) = rows.split(idx as u32);
         let has_w = x > 0;
         let has_e = x + 1 < w;
         let has_n = y > 0;
@@ -897,6 +883,70 @@ pub fn plan(
         let cs = if has_s { cost_at(idx + w) } else { u8::MAX };
         let cn = if has_n { cost_at(idx - w) } else { u8::MAX };
         let (pe, pw, ps, pn) = (passable(ce), passable(cw), passable(cs), passable(cn));
+        if let Some(fast) = fast.filter(|f| gcur < f.g_limit) {
+            // No step from here can overflow and every f fits: one signed compare per
+            // neighbour covers "closed" (top bit set: negative) and "not better".
+            macro_rules! relax {
+                ($ni:expr, $nx:expr, $ny:expr, $c:expr, $base:expr, $l:expr) => {{
+                    let ni: usize = $ni;
+                    let ng = gcur + $base + $l * u32::from($c);
+                    if let Some(slot) = search.g.get_mut(ni) {
+                        if (*slot as i32) > (ng as i32) {
+                            *slot = ng;
+                            let f = ng + fast.h($nx, $ny);
+                            search.open.push(
+                                OpenEntry::new(f, ni as u32),
+                                search.g,
+                                &search.target,
+                            )?;
+                        }
+                    }
+                }};
+            }
+            let (sb, db) = (fast.straight_base, fast.diagonal_base);
+            if pe {
+                relax!(idx + 1, x + 1, y, ce, sb, STEP_STRAIGHT);
+            }
+            if pw {
+                relax!(idx - 1, x - 1, y, cw, sb, STEP_STRAIGHT);
+            }
+            if ps {
+                relax!(idx + w, x, y + 1, cs, sb, STEP_STRAIGHT);
+            }
+            if pn {
+                relax!(idx - w, x, y - 1, cn, sb, STEP_STRAIGHT);
+            }
+            if pe && ps {
+                let i = idx + w + 1;
+                let c = cost_at(i);
+                if passable(c) {
+                    relax!(i, x + 1, y + 1, c, db, STEP_DIAGONAL);
+                }
+            }
+            if pe && pn {
+                let i = idx - w + 1;
+                let c = cost_at(i);
+                if passable(c) {
+                    relax!(i, x + 1, y - 1, c, db, STEP_DIAGONAL);
+                }
+            }
+            if pw && ps {
+                let i = idx + w - 1;
+                let c = cost_at(i);
+                if passable(c) {
+                    relax!(i, x - 1, y + 1, c, db, STEP_DIAGONAL);
+                }
+            }
+            if pw && pn {
+                let i = idx - w - 1;
+                let c = cost_at(i);
+                if passable(c) {
+                    relax!(i, x - 1, y - 1, c, db, STEP_DIAGONAL);
+                }
+            }
+            search.max_open = search.max_open.max(search.open.len() as u32);
+            continue;
+        }
         if pe {
             search.relax(gcur, idx + 1, x + 1, y, ce, false)?;
         }
