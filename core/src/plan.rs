@@ -271,7 +271,10 @@ pub struct PlanOutcome {
 /// Children per node of the heaps (a 4-ary heap is shallower than a binary one).
 const ARITY: usize = 4;
 /// Most ring buckets.
-const MAX_RING: usize = 128;
+const MAX_RING: usize = 1024;
+/// Words of the ring's occupancy bitmap.
+const RING_WORDS: usize = MAX_RING / 64;
+pub static RING_OVERRIDE: core::sync::atomic::AtomicUsize = core::sync::atomic::AtomicUsize::new(MAX_RING);
 /// Fewest ring buckets worth splitting for.
 const MIN_RING: usize = 8;
 /// Smallest bucket region (slots).
@@ -339,7 +342,7 @@ struct OpenList<'a> {
     /// Entries in each bucket region (unsplit: `count[0]` is the heap's size).
     count: [u32; MAX_RING],
     /// Bit `b` set iff bucket `b` is non-empty (the current bucket's bit is not kept).
-    occupied: u128,
+    occupied: [u64; RING_WORDS],
     /// Entries stored (live and stale).
     len: usize,
 }
@@ -347,7 +350,7 @@ struct OpenList<'a> {
 impl<'a> OpenList<'a> {
     /// An empty open list whose first entry will have key `first_f`.
     fn new(slots: &'a mut [OpenEntry], base: u32, first_f: u32) -> Self {
-        let mut ring = MAX_RING;
+        let mut ring = RING_OVERRIDE.load(core::sync::atomic::Ordering::Relaxed);
         while ring >= MIN_RING && ring * MIN_REGION > slots.len() {
             ring /= 2;
         }
@@ -362,7 +365,7 @@ impl<'a> OpenList<'a> {
             block: first_f >> shift,
             ring,
             count: [0; MAX_RING],
-            occupied: 0,
+            occupied: [0; RING_WORDS],
             len: 0,
         }
     }
@@ -411,7 +414,7 @@ impl<'a> OpenList<'a> {
         self.block = 0;
         self.count = [0; MAX_RING];
         self.count[0] = w as u32;
-        self.occupied = 0;
+        self.occupied = [0; RING_WORDS];
         self.len = w;
         if let Some((heap, _)) = self.heap_of(0) {
             heapify(heap, w);
@@ -433,7 +436,9 @@ impl<'a> OpenList<'a> {
                         if let Some(d) = self.slots.get_mut(start + *n as usize) {
                             *d = e;
                             *n += 1;
-                            self.occupied |= 1u128 << b;
+                            if let Some(word) = self.occupied.get_mut(b / 64) {
+                                *word |= 1u64 << (b % 64);
+                            }
                             self.len += 1;
                             return Ok(());
                         }
@@ -470,35 +475,78 @@ impl<'a> OpenList<'a> {
         }
     }
 
+    /// How many blocks ahead of the current one the next non-empty bucket is (≥ 1), if
+    /// any is.
+    #[inline(always)]
+    fn blocks_to_next(&self) -> Option<usize> {
+        let bits = self.ring.min(64);
+        let words = self.ring / bits;
+        let keep = if bits == 64 { u64::MAX } else { (1u64 << bits) - 1 };
+        let start = (self.current() + 1) & (self.ring - 1);
+        let (w0, s0) = (start / 64, start % 64);
+        // The start word from `start` on, the other words in ring order, then the start
+        // word below `start`.
+        let word = |k: usize| self.occupied.get(k % words).copied().unwrap_or(0) & keep;
+        let first = word(w0) >> s0;
+        if first != 0 {
+            return Some(1 + first.trailing_zeros() as usize);
+        }
+        let mut ahead = 1 + bits - s0;
+        for k in 1..words {
+            let v = word(w0 + k);
+            if v != 0 {
+                return Some(ahead + v.trailing_zeros() as usize);
+            }
+            ahead += bits;
+        }
+        let low = word(w0) & ((1u64 << s0) - 1);
+        (low != 0).then(|| ahead + low.trailing_zeros() as usize)
+    }
+
     /// Removes the entry of smallest `(f, cell)` (stale entries included; the caller
     /// skips them).
     #[inline(always)]
-    fn pop(&mut self) -> Option<OpenEntry> {
-        let mut cur = self.current();
-        if self.count.get(cur).copied().unwrap_or(0) == 0 {
-            if self.occupied == 0 {
-                return None;
-            }
-            // The first non-empty bucket after the current one (ring ≤ 128 bits).
-            let mask = if self.ring >= 128 {
-                u128::MAX
-            } else {
-                (1u128 << self.ring) - 1
-            };
-            let s = (cur + 1) & (self.ring - 1);
-            let rotated = ((self.occupied >> s) | (self.occupied << ((self.ring - s) % 128))) & mask;
-            let ahead = 1 + rotated.trailing_zeros() as usize;
-            self.block = self.block.wrapping_add(ahead as u32);
-            cur = self.current();
-            self.occupied &= !(1u128 << cur);
-            let (heap, n) = self.heap_of(cur)?;
-            let len = *n as usize;
-            heapify(heap, len);
+    fn pop(&mut self, g: &[u32]) -> Option<OpenEntry> {
+        // Each advance empties one occupied bucket: this ends.
+        while self.count.get(self.current()).copied().unwrap_or(0) == 0 {
+            self.advance(g)?;
         }
+        let cur = self.current();
         let (heap, n) = self.heap_of(cur)?;
         let e = heap_pop(heap, n)?;
         self.len -= 1;
         Some(e)
+    }
+
+    /// Moves to the next non-empty block (`None`: there is none) and makes its region a
+    /// heap. Entries of cells expanded meanwhile are dropped first (each was improved
+    /// after its push and expanded from the newer entry of an earlier block): fewer heap
+    /// operations, and the g lines of the others are loaded here together, instead of
+    /// one cache miss per pop.
+    #[inline(never)]
+    fn advance(&mut self, g: &[u32]) -> Option<()> {
+        let ahead = self.blocks_to_next()?;
+        self.block = self.block.wrapping_add(ahead as u32);
+        let cur = self.current();
+        if let Some(word) = self.occupied.get_mut(cur / 64) {
+            *word &= !(1u64 << (cur % 64));
+        }
+        let (heap, n) = self.heap_of(cur)?;
+        let mut kept = 0usize;
+        for r in 0..*n as usize {
+            let Some(&e) = heap.get(r) else { break };
+            if g.get(e.idx()).is_some_and(|&v| v & CLOSED == 0) {
+                if let Some(d) = heap.get_mut(kept) {
+                    *d = e;
+                }
+                kept += 1;
+            }
+        }
+        let dropped = *n as usize - kept;
+        *n = kept as u32;
+        heapify(heap, kept);
+        self.len -= dropped;
+        Some(())
     }
 }
 
@@ -857,7 +905,7 @@ pub fn plan(
     let mut found = false;
     let rows = RowSplit::new(w);
     let fast = FastSteps::new(config, w, h, gx, gy);
-    while let Some(e) = search.open.pop() {
+    while let Some(e) = search.open.pop(search.g) {
         let idx = e.idx();
         let Some(gslot) = search.g.get_mut(idx) else {
             continue;
