@@ -98,6 +98,12 @@ fn alternate(rounds: usize, mut a: impl FnMut(), mut b: impl FnMut()) -> (f64, f
 }
 
 fn bench_fusion(c: &mut Criterion) {
+    if !selected(&[
+        "fusion_20k_observations/core_i8_fixed_point",
+        "fusion_20k_observations/reference_f64_paper_rule",
+    ]) {
+        return;
+    }
     let mut rng = Rng(1);
     let origin = CellCoord::new(-64, -64);
     let mut obs = Vec::with_capacity(BATCH);
@@ -244,7 +250,50 @@ fn octile(base: u64, (x, y): (usize, usize), (gx, gy): (usize, usize)) -> u64 {
     base * (1000 * (mx - mn) + 1414 * mn)
 }
 
+/// True unless criterion's name filter (the first positional argument, if any; treated
+/// as a plain substring unless it holds regex syntax) selects none of `ids`, so a
+/// group's hand-timed comparison runs only with that group.
+fn selected(ids: &[&str]) -> bool {
+    let mut args = std::env::args().skip(1).filter(|a| !a.starts_with('-'));
+    args.next().is_none_or(|f| {
+        f.contains(|c: char| "^$.*+?()[]{}|\\".contains(c)) || ids.iter().any(|id| id.contains(&f))
+    })
+}
+
+/// Times `a` and `b` alternately (a, b, a, b, …) `rounds` times each; returns the
+/// sorted times of each (seconds).
+fn alternate_all(rounds: usize, mut a: impl FnMut(), mut b: impl FnMut()) -> (Vec<f64>, Vec<f64>) {
+    let (mut ta, mut tb) = (Vec::with_capacity(rounds), Vec::with_capacity(rounds));
+    for _ in 0..rounds {
+        let t0 = Instant::now();
+        a();
+        ta.push(t0.elapsed().as_secs_f64());
+        let t0 = Instant::now();
+        b();
+        tb.push(t0.elapsed().as_secs_f64());
+    }
+    ta.sort_by(f64::total_cmp);
+    tb.sort_by(f64::total_cmp);
+    (ta, tb)
+}
+
+/// Median of sorted times.
+fn median(sorted: &[f64]) -> f64 {
+    let n = sorted.len();
+    if n % 2 == 1 {
+        sorted[n / 2]
+    } else {
+        0.5 * (sorted[n / 2 - 1] + sorted[n / 2])
+    }
+}
+
+/// Alternating rounds per map in the A* comparison.
+const ASTAR_ROUNDS: usize = 21;
+
 fn bench_astar(c: &mut Criterion) {
+    if !selected(&["astar_512x512/core_astar", "astar_512x512/pathfinding_astar"]) {
+        return;
+    }
     let (w, h) = (512usize, 512usize);
     let cfg = PlanConfig::DEFAULT;
     let base = u64::from(cfg.base());
@@ -278,29 +327,40 @@ fn bench_astar(c: &mut Criterion) {
             maps.push((cells, s, t));
         }
     }
-    // Identical cost first.
-    for (cells, s, t) in &maps {
+    let ours = |cells: &[u8],
+                s: (usize, usize),
+                t: (usize, usize),
+                g: &mut [u32],
+                open: &mut [OpenEntry],
+                path: &mut [CellCoord]| {
         let view = CostView::new(CellCoord::new(0, 0), w, h, cells).unwrap();
-        let ours = plan(
+        plan(
             &view,
             CellCoord::new(s.0 as i32, s.1 as i32),
             CellCoord::new(t.0 as i32, t.1 as i32),
             &cfg,
-            &mut ScratchMut::new(&mut g, &mut open),
-            &mut path,
+            &mut ScratchMut::new(g, open),
+            path,
         )
-        .unwrap();
-        let reference = pathfinding::prelude::astar(
-            s,
+        .unwrap()
+    };
+    let reference = |cells: &[u8], s: (usize, usize), t: (usize, usize)| {
+        pathfinding::prelude::astar(
+            &s,
             |&n| successors(cells, w, h, base, n),
-            |&n| octile(base, n, *t),
-            |n| n == t,
+            |&n| octile(base, n, t),
+            |&n| n == t,
         )
-        .unwrap();
-        assert_eq!(u64::from(ours.cost), reference.1);
+        .unwrap()
+    };
+    // Identical cost first.
+    for (cells, s, t) in &maps {
+        let out = ours(cells, *s, *t, &mut g, &mut open, &mut path);
+        let r = reference(cells, *s, *t);
+        assert_eq!(u64::from(out.cost), r.1);
         println!(
             "A* 512x512: cost {} (= pathfinding::astar), {} cells, {} expanded, max open {}",
-            ours.cost, ours.len, ours.expanded, ours.max_open
+            out.cost, out.len, out.expanded, out.max_open
         );
     }
     let mut group = c.benchmark_group("astar_512x512");
@@ -309,17 +369,7 @@ fn bench_astar(c: &mut Criterion) {
         b.iter(|| {
             let mut total = 0u64;
             for (cells, s, t) in &maps {
-                let view = CostView::new(CellCoord::new(0, 0), w, h, cells).unwrap();
-                let out = plan(
-                    &view,
-                    CellCoord::new(s.0 as i32, s.1 as i32),
-                    CellCoord::new(t.0 as i32, t.1 as i32),
-                    &cfg,
-                    &mut ScratchMut::new(&mut g, &mut open),
-                    &mut path,
-                )
-                .unwrap();
-                total += u64::from(out.cost);
+                total += u64::from(ours(cells, *s, *t, &mut g, &mut open, &mut path).cost);
             }
             black_box(total)
         })
@@ -328,52 +378,44 @@ fn bench_astar(c: &mut Criterion) {
         b.iter(|| {
             let mut total = 0u64;
             for (cells, s, t) in &maps {
-                let r = pathfinding::prelude::astar(
-                    s,
-                    |&n| successors(cells, w, h, base, n),
-                    |&n| octile(base, n, *t),
-                    |n| n == t,
-                )
-                .unwrap();
-                total += r.1;
+                total += reference(cells, *s, *t).1;
             }
             black_box(total)
         })
     });
     group.finish();
-    let (ta, tb) = alternate(
-        5,
-        || {
-            for (cells, s, t) in &maps {
-                let view = CostView::new(CellCoord::new(0, 0), w, h, cells).unwrap();
-                let out = plan(
-                    &view,
-                    CellCoord::new(s.0 as i32, s.1 as i32),
-                    CellCoord::new(t.0 as i32, t.1 as i32),
-                    &cfg,
-                    &mut ScratchMut::new(&mut g, &mut open),
-                    &mut path,
-                );
-                black_box(out.unwrap().cost);
-            }
-        },
-        || {
-            for (cells, s, t) in &maps {
-                let r = pathfinding::prelude::astar(
-                    s,
-                    |&n| successors(cells, w, h, base, n),
-                    |&n| octile(base, n, *t),
-                    |n| n == t,
-                );
-                black_box(r.unwrap().1);
-            }
-        },
-    );
+    // Load-robust comparison: per map, ours and the reference alternately, min and median
+    // of each and the ratios of both (the machine is shared: the minimum is the least
+    // disturbed run, the median the typical one).
+    let (mut sum_ours, mut sum_ref) = (0.0, 0.0);
+    for (k, (cells, s, t)) in maps.iter().enumerate() {
+        let (ta, tb) = alternate_all(
+            ASTAR_ROUNDS,
+            || {
+                black_box(ours(cells, *s, *t, &mut g, &mut open, &mut path).cost);
+            },
+            || {
+                black_box(reference(cells, *s, *t).1);
+            },
+        );
+        let (amin, amed, bmin, bmed) = (ta[0], median(&ta), tb[0], median(&tb));
+        sum_ours += amin;
+        sum_ref += bmin;
+        println!(
+            "A* map {k} ({ASTAR_ROUNDS} alternating rounds): core min {:.2} ms median {:.2} ms | pathfinding::astar min {:.2} ms median {:.2} ms | ratio of mins {:.2}x, of medians {:.2}x",
+            amin * 1e3,
+            amed * 1e3,
+            bmin * 1e3,
+            bmed * 1e3,
+            bmin / amin,
+            bmed / amed
+        );
+    }
     println!(
-        "A* 3 x 512x512 (fastest of 5 alternating runs): core {:.1} ms, pathfinding::astar {:.1} ms, ratio {:.2}x",
-        ta * 1e3,
-        tb * 1e3,
-        tb / ta
+        "A* 3 x 512x512 (sum of per-map minima): core {:.1} ms, pathfinding::astar {:.1} ms, ratio {:.2}x",
+        sum_ours * 1e3,
+        sum_ref * 1e3,
+        sum_ref / sum_ours
     );
 }
 
@@ -386,6 +428,9 @@ fn python() -> Option<std::path::PathBuf> {
 }
 
 fn bench_smoothing(c: &mut Criterion) {
+    if !selected(&["smoothing_512x512_sigma2_truncate4/core_q16_blur"]) {
+        return;
+    }
     let (w, h) = (512usize, 512usize);
     let mut rng = Rng(5);
     let field: Vec<u8> = (0..w * h).map(|_| rng.below(256) as u8).collect();

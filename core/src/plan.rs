@@ -272,8 +272,6 @@ pub struct PlanOutcome {
 const ARITY: usize = 4;
 /// Most ring buckets.
 const MAX_RING: usize = 1024;
-/// Words of the ring's occupancy bitmap.
-const RING_WORDS: usize = MAX_RING / 64;
 pub static RING_OVERRIDE: core::sync::atomic::AtomicUsize = core::sync::atomic::AtomicUsize::new(MAX_RING);
 /// Fewest ring buckets worth splitting for.
 const MIN_RING: usize = 8;
@@ -341,8 +339,6 @@ struct OpenList<'a> {
     region: usize,
     /// Entries in each bucket region (unsplit: `count[0]` is the heap's size).
     count: [u32; MAX_RING],
-    /// Bit `b` set iff bucket `b` is non-empty (the current bucket's bit is not kept).
-    occupied: [u64; RING_WORDS],
     /// Entries stored (live and stale).
     len: usize,
 }
@@ -365,7 +361,6 @@ impl<'a> OpenList<'a> {
             block: first_f >> shift,
             ring,
             count: [0; MAX_RING],
-            occupied: [0; RING_WORDS],
             len: 0,
         }
     }
@@ -414,7 +409,6 @@ impl<'a> OpenList<'a> {
         self.block = 0;
         self.count = [0; MAX_RING];
         self.count[0] = w as u32;
-        self.occupied = [0; RING_WORDS];
         self.len = w;
         if let Some((heap, _)) = self.heap_of(0) {
             heapify(heap, w);
@@ -436,9 +430,6 @@ impl<'a> OpenList<'a> {
                         if let Some(d) = self.slots.get_mut(start + *n as usize) {
                             *d = e;
                             *n += 1;
-                            if let Some(word) = self.occupied.get_mut(b / 64) {
-                                *word |= 1u64 << (b % 64);
-                            }
                             self.len += 1;
                             return Ok(());
                         }
@@ -479,28 +470,15 @@ impl<'a> OpenList<'a> {
     /// any is.
     #[inline(always)]
     fn blocks_to_next(&self) -> Option<usize> {
-        let bits = self.ring.min(64);
-        let words = self.ring / bits;
-        let keep = if bits == 64 { u64::MAX } else { (1u64 << bits) - 1 };
-        let start = (self.current() + 1) & (self.ring - 1);
-        let (w0, s0) = (start / 64, start % 64);
-        // The start word from `start` on, the other words in ring order, then the start
-        // word below `start`.
-        let word = |k: usize| self.occupied.get(k % words).copied().unwrap_or(0) & keep;
-        let first = word(w0) >> s0;
-        if first != 0 {
-            return Some(1 + first.trailing_zeros() as usize);
+        if self.len == 0 {
+            return None;
         }
-        let mut ahead = 1 + bits - s0;
-        for k in 1..words {
-            let v = word(w0 + k);
-            if v != 0 {
-                return Some(ahead + v.trailing_zeros() as usize);
-            }
-            ahead += bits;
-        }
-        let low = word(w0) & ((1u64 << s0) - 1);
-        (low != 0).then(|| ahead + low.trailing_zeros() as usize)
+        let cur = self.current();
+        (1..self.ring).find(|k| {
+            self.count
+                .get((cur + k) & (self.ring - 1))
+                .is_some_and(|&n| n != 0)
+        })
     }
 
     /// Removes the entry of smallest `(f, cell)` (stale entries included; the caller
@@ -528,9 +506,6 @@ impl<'a> OpenList<'a> {
         let ahead = self.blocks_to_next()?;
         self.block = self.block.wrapping_add(ahead as u32);
         let cur = self.current();
-        if let Some(word) = self.occupied.get_mut(cur / 64) {
-            *word &= !(1u64 << (cur % 64));
-        }
         let (heap, n) = self.heap_of(cur)?;
         let mut kept = 0usize;
         for r in 0..*n as usize {
