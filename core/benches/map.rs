@@ -291,7 +291,10 @@ fn median(sorted: &[f64]) -> f64 {
 const ASTAR_ROUNDS: usize = 21;
 
 fn bench_astar(c: &mut Criterion) {
-    if !selected(&["astar_512x512/core_astar", "astar_512x512/pathfinding_astar"]) {
+    if !selected(&[
+        "astar_512x512/core_astar",
+        "astar_512x512/pathfinding_astar",
+    ]) {
         return;
     }
     let (w, h) = (512usize, 512usize);

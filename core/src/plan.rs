@@ -17,23 +17,55 @@
 //! consistent (a move changes the octile distance by at most its own `L`), so each cell
 //! is expanded at most once and the returned cost is optimal.
 //!
+//! Expansion: when no step from the cell can overflow (g below `UNSEEN` minus the largest
+//! step) and every `h` on the map is below 2³¹ (checked once), a neighbour is relaxed
+//! without checked arithmetic, and one signed compare of its g covers both "closed" (top
+//! bit set: negative) and "not better"; otherwise every step is checked. On 64-bit targets
+//! the cell index is split into (x, y) by a multiplication (Lemire's exact `fastdiv`), not
+//! a division.
+//!
 //! # Memory (caller-provided, sized at compile time)
 //!
-//! [`PlanScratch<CELLS, OPEN>`] holds one `u32` g-cost per cell and a 4-ary min-heap of at
-//! most `OPEN` entries (8 bytes: `f << 32 | cell`). No parent pointers are stored: the path is
+//! [`PlanScratch<CELLS, OPEN>`] holds one `u32` g-cost per cell and `OPEN` open-list slots
+//! of 8 bytes ([`OpenEntry`]: `f << 32 | cell`). No parent pointers are stored: the path is
 //! recovered by walking back from the goal to any neighbour `p` with
 //! `g[p] + step(p → cur) == g[cur]` — such a neighbour is on an optimal path because every
 //! finite `g` is the cost of a real path, and the cell that last improved `cur` satisfies
 //! it — saving a per-cell parent array. The top bit of a cell's g marks it expanded
 //! (closed), so path costs must stay below 2³¹ − 1 ([`PlanError::CostOverflow`]; a
-//! max-cost diagonal step is 4·10⁵, so that is > 5000 such steps). Stale heap entries (a
-//! cell whose `g` improved after the push) are skipped on pop by that bit and compacted
-//! away when the heap fills; if the heap is still full the search fails with
-//! [`PlanError::OpenListFull`] rather than returning a
-//! wrong answer. For the default coprocessor map (128 × 128) with
-//! `OPEN = `[`DEFAULT_OPEN_CAPACITY`]` = 2048` this is 64 KiB + 16 KiB (random 128 × 128
-//! costmaps need at most ~1000 live entries, see `core/tests/map_plan.rs`). The path goes into a caller's `&mut [CellCoord]` (start first);
+//! max-cost diagonal step is 4·10⁵, so that is > 5000 such steps). For the default
+//! coprocessor map (128 × 128) with `OPEN = `[`DEFAULT_OPEN_CAPACITY`]` = 2048` this is
+//! 64 KiB + 16 KiB. The path goes into a caller's `&mut [CellCoord]` (start first);
 //! [`PlanError::PathTooLong`] says how long it would have been.
+//!
+//! # Open list: a ring of key blocks over an exact heap
+//!
+//! The heuristic is consistent, so the popped `f` never decreases and a pushed `f` is at
+//! most `spread = 1414·(2·base + 255)` (one step plus the heuristic's drop over it) above
+//! the popped one. The open slots are cut into `ring` equal regions (`ring` ≤ 256, a power
+//! of two, ≥ 64 slots each), one per bucket of a ring of key *blocks* `2^shift` wide, with
+//! `2^shift ≥ spread / (ring − 2)` so every push lands less than `ring` blocks ahead and the
+//! ring never wraps onto itself:
+//!
+//! - the current block's region is an exact 4-ary min-heap on `(f, cell)`; every entry with
+//!   `f >> shift <= block` goes there;
+//! - an entry of a later block is appended, unordered, to its bucket `(f >> shift) % ring`:
+//!   one store, no sift (most pushes; a block holds ~15 entries on the 512 × 512
+//!   benchmark maps, so the heap stays 2 levels deep instead of 6);
+//! - when the current heap is empty, the next non-empty bucket becomes the current block:
+//!   entries of cells already expanded (their `g` improved after the push, and the newer
+//!   entry, of an earlier block, was expanded) are dropped — this removes almost all stale
+//!   entries before they cost a heap pop, and loads the g lines of the others together
+//!   instead of one cache miss per pop — and the rest is heapified in place.
+//!
+//! So entries come out in exactly the order of one heap on `(f, cell)`, as before this
+//! design: the same expansions, path, cost and `expanded` count. If a region fills up (or
+//! the slots are too few to split: < 8 · 64), all live entries are packed into one heap
+//! over all the slots and the search goes on with it (stale entries are compacted away when
+//! it fills); only if that heap is full of live entries does the search fail with
+//! [`PlanError::OpenListFull`] rather than return a wrong answer. One slot per map cell
+//! therefore always suffices, and random 128 × 128 costmaps need at most ~1400 (see
+//! `core/tests/map_plan.rs`).
 //!
 //! Ties in `f` are broken by the lower cell index (deterministic).
 //!
@@ -65,7 +97,7 @@ pub const STEP_STRAIGHT: u32 = 1000;
 pub const STEP_DIAGONAL: u32 = 1414;
 /// Default price of distance, added to every cell cost.
 pub const DEFAULT_BASE: u32 = 30;
-/// Heap capacity recommended for the 128 × 128 coprocessor map (16 KiB).
+/// Open-list capacity recommended for the 128 × 128 coprocessor map (16 KiB).
 pub const DEFAULT_OPEN_CAPACITY: usize = 2048;
 /// Largest accepted `base` (keeps a single step within `u32`).
 pub const MAX_BASE: u32 = 1_000_000;
@@ -142,7 +174,7 @@ pub enum PlanError {
     ScratchTooSmall {
         needed: usize,
     },
-    /// The open list (heap) capacity was exhausted.
+    /// The open list's capacity was exhausted (by live entries).
     OpenListFull,
     /// A path cost reached 2³¹ − 1 (the top bit of a g-cost marks expanded cells).
     CostOverflow,
@@ -197,18 +229,6 @@ impl OpenEntry {
     fn before(&self, other: &OpenEntry) -> bool {
         self.0 < other.0
     }
-
-    /// Chunk header view: the next chunk.
-    #[inline(always)]
-    fn next(&self) -> u32 {
-        (self.0 >> 32) as u32
-    }
-
-    /// Chunk header view: entries in the chunk.
-    #[inline(always)]
-    fn count(&self) -> usize {
-        (self.0 & 0xFFFF_FFFF) as usize
-    }
 }
 
 /// Borrowed planner scratch (the host builds it from `Vec`s; firmware from a
@@ -219,13 +239,13 @@ pub struct ScratchMut<'a> {
 }
 
 impl<'a> ScratchMut<'a> {
-    /// `g` needs one element per map cell; `open` is the heap capacity.
+    /// `g` needs one element per map cell; `open` is the open list's capacity.
     pub fn new(g: &'a mut [u32], open: &'a mut [OpenEntry]) -> Self {
         ScratchMut { g, open }
     }
 }
 
-/// Planner scratch owned in static memory: `CELLS` g-costs and an `OPEN`-entry heap.
+/// Planner scratch owned in static memory: `CELLS` g-costs and `OPEN` open-list slots.
 #[derive(Clone)]
 pub struct PlanScratch<const CELLS: usize, const OPEN: usize> {
     g: [u32; CELLS],
@@ -264,15 +284,14 @@ pub struct PlanOutcome {
     pub len: usize,
     /// Cells expanded.
     pub expanded: u32,
-    /// Largest heap size reached.
+    /// Largest number of open-list entries held (live and stale).
     pub max_open: u32,
 }
 
 /// Children per node of the heaps (a 4-ary heap is shallower than a binary one).
 const ARITY: usize = 4;
-/// Most ring buckets.
-const MAX_RING: usize = 1024;
-pub static RING_OVERRIDE: core::sync::atomic::AtomicUsize = core::sync::atomic::AtomicUsize::new(MAX_RING);
+/// Most ring buckets (their counts live on the stack: 1 KiB).
+const MAX_RING: usize = 256;
 /// Fewest ring buckets worth splitting for.
 const MIN_RING: usize = 8;
 /// Smallest bucket region (slots).
@@ -346,11 +365,17 @@ struct OpenList<'a> {
 impl<'a> OpenList<'a> {
     /// An empty open list whose first entry will have key `first_f`.
     fn new(slots: &'a mut [OpenEntry], base: u32, first_f: u32) -> Self {
-        let mut ring = RING_OVERRIDE.load(core::sync::atomic::Ordering::Relaxed);
+        // Counts are u32: use at most u32::MAX slots.
+        let usable = slots.len().min(u32::MAX as usize);
+        let slots = match slots.get_mut(..usable) {
+            Some(s) => s,
+            None => &mut [],
+        };
+        let mut ring = MAX_RING;
         while ring >= MIN_RING && ring * MIN_REGION > slots.len() {
             ring /= 2;
         }
-        let split = ring >= MIN_RING && u32::try_from(slots.len()).is_ok();
+        let split = ring >= MIN_RING;
         let ring = if split { ring } else { 1 };
         let shift = block_shift(base, ring);
         OpenList {
@@ -492,7 +517,7 @@ impl<'a> OpenList<'a> {
         let cur = self.current();
         let (heap, n) = self.heap_of(cur)?;
         let e = heap_pop(heap, n)?;
-        self.len -= 1;
+        self.len = self.len.saturating_sub(1);
         Some(e)
     }
 
@@ -517,10 +542,10 @@ impl<'a> OpenList<'a> {
                 kept += 1;
             }
         }
-        let dropped = *n as usize - kept;
+        let dropped = (*n as usize).saturating_sub(kept);
         *n = kept as u32;
         heapify(heap, kept);
-        self.len -= dropped;
+        self.len = self.len.saturating_sub(dropped);
         Some(())
     }
 }
