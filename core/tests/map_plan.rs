@@ -251,8 +251,9 @@ fn bounded_open_list_never_returns_a_wrong_cost() {
 
 #[test]
 fn default_coprocessor_open_list_suffices_on_128x128_maps() {
-    // The firmware's heap holds DEFAULT_OPEN_CAPACITY = 2048 entries (16 KiB). On random 128 x 128 costmaps with
-    // corner-to-corner queries the search must never run out of it.
+    // The firmware's open list holds DEFAULT_OPEN_CAPACITY = 2048 slots (16 KiB). On random 128 x 128 costmaps
+    // with corner-to-corner queries the search must never run out of it (the ring of key blocks may fall back
+    // to one heap over the slots mid-search; the answer is the same, see map_plan_queue.rs).
     let mut rng = Rng(1234);
     let mut worst = 0u32;
     for i in 0..200 {
