@@ -17,23 +17,55 @@
 //! consistent (a move changes the octile distance by at most its own `L`), so each cell
 //! is expanded at most once and the returned cost is optimal.
 //!
+//! Expansion: when no step from the cell can overflow (g below `UNSEEN` minus the largest
+//! step) and every `h` on the map is below 2³¹ (checked once), a neighbour is relaxed
+//! without checked arithmetic, and one signed compare of its g covers both "closed" (top
+//! bit set: negative) and "not better"; otherwise every step is checked. On 64-bit targets
+//! the cell index is split into (x, y) by a multiplication (Lemire's exact `fastdiv`), not
+//! a division.
+//!
 //! # Memory (caller-provided, sized at compile time)
 //!
-//! [`PlanScratch<CELLS, OPEN>`] holds one `u32` g-cost per cell and a 4-ary min-heap of at
-//! most `OPEN` entries (8 bytes: `f << 32 | cell`). No parent pointers are stored: the path is
+//! [`PlanScratch<CELLS, OPEN>`] holds one `u32` g-cost per cell and `OPEN` open-list slots
+//! of 8 bytes ([`OpenEntry`]: `f << 32 | cell`). No parent pointers are stored: the path is
 //! recovered by walking back from the goal to any neighbour `p` with
 //! `g[p] + step(p → cur) == g[cur]` — such a neighbour is on an optimal path because every
 //! finite `g` is the cost of a real path, and the cell that last improved `cur` satisfies
 //! it — saving a per-cell parent array. The top bit of a cell's g marks it expanded
 //! (closed), so path costs must stay below 2³¹ − 1 ([`PlanError::CostOverflow`]; a
-//! max-cost diagonal step is 4·10⁵, so that is > 5000 such steps). Stale heap entries (a
-//! cell whose `g` improved after the push) are skipped on pop by that bit and compacted
-//! away when the heap fills; if the heap is still full the search fails with
-//! [`PlanError::OpenListFull`] rather than returning a
-//! wrong answer. For the default coprocessor map (128 × 128) with
-//! `OPEN = `[`DEFAULT_OPEN_CAPACITY`]` = 2048` this is 64 KiB + 16 KiB (random 128 × 128
-//! costmaps need at most ~1000 live entries, see `core/tests/map_plan.rs`). The path goes into a caller's `&mut [CellCoord]` (start first);
+//! max-cost diagonal step is 4·10⁵, so that is > 5000 such steps). For the default
+//! coprocessor map (128 × 128) with `OPEN = `[`DEFAULT_OPEN_CAPACITY`]` = 2048` this is
+//! 64 KiB + 16 KiB. The path goes into a caller's `&mut [CellCoord]` (start first);
 //! [`PlanError::PathTooLong`] says how long it would have been.
+//!
+//! # Open list: a ring of key blocks over an exact heap
+//!
+//! The heuristic is consistent, so the popped `f` never decreases and a pushed `f` is at
+//! most `spread = 1414·(2·base + 255)` (one step plus the heuristic's drop over it) above
+//! the popped one. The open slots are cut into `ring` equal regions (`ring` ≤ 256, a power
+//! of two, ≥ 64 slots each), one per bucket of a ring of key *blocks* `2^shift` wide, with
+//! `2^shift ≥ spread / (ring − 2)` so every push lands less than `ring` blocks ahead and the
+//! ring never wraps onto itself:
+//!
+//! - the current block's region is an exact 4-ary min-heap on `(f, cell)`; every entry with
+//!   `f >> shift <= block` goes there;
+//! - an entry of a later block is appended, unordered, to its bucket `(f >> shift) % ring`:
+//!   one store, no sift (most pushes; a block holds ~15 entries on the 512 × 512
+//!   benchmark maps, so the heap stays 2 levels deep instead of 6);
+//! - when the current heap is empty, the next non-empty bucket becomes the current block:
+//!   entries of cells already expanded (their `g` improved after the push, and the newer
+//!   entry, of an earlier block, was expanded) are dropped — this removes almost all stale
+//!   entries before they cost a heap pop, and loads the g lines of the others together
+//!   instead of one cache miss per pop — and the rest is heapified in place.
+//!
+//! So entries come out in exactly the order of one heap on `(f, cell)`, as before this
+//! design: the same expansions, path, cost and `expanded` count. If a region fills up (or
+//! the slots are too few to split: < 8 · 64), all live entries are packed into one heap
+//! over all the slots and the search goes on with it (stale entries are compacted away when
+//! it fills); only if that heap is full of live entries does the search fail with
+//! [`PlanError::OpenListFull`] rather than return a wrong answer. One slot per map cell
+//! therefore always suffices, and random 128 × 128 costmaps need at most ~1400 (see
+//! `core/tests/map_plan.rs`).
 //!
 //! Ties in `f` are broken by the lower cell index (deterministic).
 //!
@@ -65,7 +97,7 @@ pub const STEP_STRAIGHT: u32 = 1000;
 pub const STEP_DIAGONAL: u32 = 1414;
 /// Default price of distance, added to every cell cost.
 pub const DEFAULT_BASE: u32 = 30;
-/// Heap capacity recommended for the 128 × 128 coprocessor map (16 KiB).
+/// Open-list capacity recommended for the 128 × 128 coprocessor map (16 KiB).
 pub const DEFAULT_OPEN_CAPACITY: usize = 2048;
 /// Largest accepted `base` (keeps a single step within `u32`).
 pub const MAX_BASE: u32 = 1_000_000;
@@ -142,7 +174,7 @@ pub enum PlanError {
     ScratchTooSmall {
         needed: usize,
     },
-    /// The open list (heap) capacity was exhausted.
+    /// The open list's capacity was exhausted (by live entries).
     OpenListFull,
     /// A path cost reached 2³¹ − 1 (the top bit of a g-cost marks expanded cells).
     CostOverflow,
@@ -207,13 +239,13 @@ pub struct ScratchMut<'a> {
 }
 
 impl<'a> ScratchMut<'a> {
-    /// `g` needs one element per map cell; `open` is the heap capacity.
+    /// `g` needs one element per map cell; `open` is the open list's capacity.
     pub fn new(g: &'a mut [u32], open: &'a mut [OpenEntry]) -> Self {
         ScratchMut { g, open }
     }
 }
 
-/// Planner scratch owned in static memory: `CELLS` g-costs and an `OPEN`-entry heap.
+/// Planner scratch owned in static memory: `CELLS` g-costs and `OPEN` open-list slots.
 #[derive(Clone)]
 pub struct PlanScratch<const CELLS: usize, const OPEN: usize> {
     g: [u32; CELLS],
@@ -252,150 +284,396 @@ pub struct PlanOutcome {
     pub len: usize,
     /// Cells expanded.
     pub expanded: u32,
-    /// Largest heap size reached.
+    /// Largest number of open-list entries held (live and stale).
     pub max_open: u32,
 }
 
-/// Children per heap node (a 4-ary heap is shallower than a binary one; fewer cache misses).
+/// Children per node of the heaps (a 4-ary heap is shallower than a binary one).
 const ARITY: usize = 4;
+/// Most ring buckets (their counts live on the stack: 1 KiB).
+const MAX_RING: usize = 256;
+/// Fewest ring buckets worth splitting for.
+const MIN_RING: usize = 8;
+/// Smallest bucket region (slots).
+const MIN_REGION: usize = 64;
 
-/// 4-ary min-heap over a caller slice.
-struct Heap<'a> {
-    data: &'a mut [OpenEntry],
+/// Block size (`2^shift`) for a ring of `ring` buckets: a pushed `f` exceeds the popped
+/// one by at most one step plus the heuristic's drop over it,
+/// `spread = 1414·(base + 255) + 1414·base` (consistency), so with
+/// `2^shift ≥ spread / (ring − 2)` every push lands less than `ring` blocks ahead of the
+/// current one and the ring never wraps onto itself.
+fn block_shift(base: u32, ring: usize) -> u32 {
+    let spread = u64::from(STEP_DIAGONAL) * (2 * u64::from(base) + 255);
+    let per = spread.div_ceil(ring.saturating_sub(2).max(1) as u64).max(1);
+    (u64::BITS - (per - 1).leading_zeros()).min(31)
+}
+
+/// The goal side of the search: heuristic and the liveness test of open entries.
+#[derive(Clone, Copy)]
+struct Target {
+    config: PlanConfig,
+    gx: usize,
+    gy: usize,
+    w: u32,
+}
+
+impl Target {
+    #[inline(always)]
+    fn h(&self, x: usize, y: usize) -> Result<u32, PlanError> {
+        let dx = x.abs_diff(self.gx) as u32;
+        let dy = y.abs_diff(self.gy) as u32;
+        u32::try_from(self.config.heuristic(dx, dy)).map_err(|_| PlanError::CostOverflow)
+    }
+
+    /// True if `e` is the current entry of an open cell (its `f` is the cell's `g + h`);
+    /// false for a stale entry (the cell was closed or its `g` improved since the push).
+    fn is_live(&self, g: &[u32], e: &OpenEntry) -> bool {
+        let i = e.idx() as u32;
+        let w = self.w.max(1);
+        let Ok(h) = self.h((i % w) as usize, (i / w) as usize) else {
+            return false;
+        };
+        match g.get(e.idx()) {
+            Some(&gi) if gi & CLOSED == 0 => gi.checked_add(h) == Some(e.f()),
+            _ => false,
+        }
+    }
+}
+
+/// The open list over the caller's slots. While split (see the module docs) the slots
+/// are `ring` equal regions, one per bucket of a ring of key blocks (`2^shift` wide):
+/// the current block's region is an exact 4-ary heap (every entry with
+/// `f >> shift <= block`), the regions of blocks `block + 1 .. block + ring` are
+/// unordered arrays in bucket `(f >> shift) % ring`. Unsplit: one heap over all slots.
+struct OpenList<'a> {
+    slots: &'a mut [OpenEntry],
+    /// Near heap + far ring (true), or one heap over all slots (false).
+    split: bool,
+    /// Key block size `2^shift`.
+    shift: u32,
+    /// The current block.
+    block: u32,
+    /// Ring buckets (a power of two ≤ `MAX_RING`), `region` slots each.
+    ring: usize,
+    region: usize,
+    /// Entries in each bucket region (unsplit: `count[0]` is the heap's size).
+    count: [u32; MAX_RING],
+    /// Entries stored (live and stale).
     len: usize,
 }
 
-impl Heap<'_> {
-    fn push(&mut self, e: OpenEntry) -> bool {
-        if self.len >= self.data.len() {
-            return false;
+impl<'a> OpenList<'a> {
+    /// An empty open list whose first entry will have key `first_f`.
+    fn new(slots: &'a mut [OpenEntry], base: u32, first_f: u32) -> Self {
+        // Counts are u32: use at most u32::MAX slots.
+        let usable = slots.len().min(u32::MAX as usize);
+        let slots = match slots.get_mut(..usable) {
+            Some(s) => s,
+            None => &mut [],
+        };
+        let mut ring = MAX_RING;
+        while ring >= MIN_RING && ring * MIN_REGION > slots.len() {
+            ring /= 2;
         }
-        // Sift the hole up from the end, then drop the entry into it.
-        let mut i = self.len;
-        self.len += 1;
-        while i > 0 {
-            let p = (i - 1) / ARITY;
-            let Some(&pe) = self.data.get(p) else { break };
-            if !e.before(&pe) {
-                break;
-            }
-            if let Some(d) = self.data.get_mut(i) {
-                *d = pe;
-            }
-            i = p;
+        let split = ring >= MIN_RING;
+        let ring = if split { ring } else { 1 };
+        let shift = block_shift(base, ring);
+        OpenList {
+            region: slots.len() / ring,
+            slots,
+            split,
+            shift,
+            block: first_f >> shift,
+            ring,
+            count: [0; MAX_RING],
+            len: 0,
         }
-        if let Some(d) = self.data.get_mut(i) {
-            *d = e;
-        }
-        true
     }
 
-    /// Places `e` at hole `i` and sifts it down.
-    fn sift_down_from(&mut self, mut i: usize, e: OpenEntry) {
-        let len = self.len;
-        loop {
-            let first = ARITY * i + 1;
-            if first >= len {
-                break;
-            }
-            let end = (first + ARITY).min(len);
-            let Some(children) = self.data.get(first..end) else {
-                break;
-            };
-            let (mut m, mut me) = (first, OpenEntry(u64::MAX));
-            for (j, c) in children.iter().enumerate() {
-                if c.0 < me.0 {
-                    m = first + j;
-                    me = *c;
+    /// Entries stored (live and stale).
+    #[inline(always)]
+    fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Bucket of the current block.
+    #[inline(always)]
+    fn current(&self) -> usize {
+        self.block as usize & (self.ring - 1)
+    }
+
+    /// The heap region of bucket `b` and its size.
+    #[inline(always)]
+    fn heap_of(&mut self, b: usize) -> Option<(&mut [OpenEntry], &mut u32)> {
+        let start = b * self.region;
+        let region = self.slots.get_mut(start..start + self.region)?;
+        Some((region, self.count.get_mut(b)?))
+    }
+
+    /// Leaves the split: packs the live entries into `slots[..]` (region by region;
+    /// writes stay below the reads) and makes one heap of them over all slots.
+    #[inline(never)]
+    fn unsplit(&mut self, g: &[u32], target: &Target) {
+        let mut w = 0usize;
+        for b in 0..self.ring {
+            let start = b * self.region;
+            let n = self.count.get(b).copied().unwrap_or(0) as usize;
+            for r in start..start + n {
+                let Some(&e) = self.slots.get(r) else { break };
+                if target.is_live(g, &e) {
+                    if let Some(d) = self.slots.get_mut(w) {
+                        *d = e;
+                    }
+                    w += 1;
                 }
             }
-            if !me.before(&e) {
-                break;
-            }
-            if let Some(d) = self.data.get_mut(i) {
-                *d = me;
-            }
-            i = m;
         }
-        if let Some(d) = self.data.get_mut(i) {
-            *d = e;
+        self.split = false;
+        self.ring = 1;
+        self.region = self.slots.len();
+        self.block = 0;
+        self.count = [0; MAX_RING];
+        self.count[0] = w as u32;
+        self.len = w;
+        if let Some((heap, _)) = self.heap_of(0) {
+            heapify(heap, w);
         }
     }
 
-    /// Removes the minimum. Bottom-up: the hole at the root walks down along the smallest
-    /// children to a leaf (no comparison with the moved element on the way), then the last
-    /// element is sifted up from there — fewer comparisons and branch misses than the
-    /// classic sift-down, since the last element almost always belongs near the bottom.
-    fn pop(&mut self) -> Option<OpenEntry> {
+    /// Adds `e`; leaves the split or compacts when full; `OpenListFull` if even one heap
+    /// of live entries over all slots has no room.
+    #[inline(always)]
+    fn push(&mut self, e: OpenEntry, g: &[u32], target: &Target) -> Result<(), PlanError> {
+        if self.split {
+            let j = e.f() >> self.shift;
+            if j > self.block {
+                let ahead = (j - self.block) as usize;
+                let b = j as usize & (self.ring - 1);
+                let start = b * self.region;
+                if let Some(n) = self.count.get_mut(b) {
+                    if ahead < self.ring && (*n as usize) < self.region {
+                        if let Some(d) = self.slots.get_mut(start + *n as usize) {
+                            *d = e;
+                            *n += 1;
+                            self.len += 1;
+                            return Ok(());
+                        }
+                    }
+                }
+            } else {
+                let cur = self.current();
+                if let Some((heap, n)) = self.heap_of(cur) {
+                    if heap_push(heap, n, e) {
+                        self.len += 1;
+                        return Ok(());
+                    }
+                }
+            }
+            self.unsplit(g, target);
+        }
+        if let Some((heap, n)) = self.heap_of(0) {
+            if heap_push(heap, n, e) {
+                self.len += 1;
+                return Ok(());
+            }
+        }
+        // Compact: keep only the live entry of each open cell.
+        let mut pushed = false;
+        if let Some((heap, n)) = self.heap_of(0) {
+            heap_retain(heap, n, |e| target.is_live(g, e));
+            pushed = heap_push(heap, n, e);
+        }
+        self.len = self.count[0] as usize;
+        if pushed {
+            Ok(())
+        } else {
+            Err(PlanError::OpenListFull)
+        }
+    }
+
+    /// How many blocks ahead of the current one the next non-empty bucket is (≥ 1), if
+    /// any is.
+    #[inline(always)]
+    fn blocks_to_next(&self) -> Option<usize> {
         if self.len == 0 {
             return None;
         }
-        let top = self.data.first().copied()?;
-        self.len -= 1;
-        let len = self.len;
-        if len == 0 {
-            return Some(top);
-        }
-        let last = self.data.get(len).copied()?;
-        let mut i = 0usize;
-        loop {
-            let first = ARITY * i + 1;
-            if first >= len {
-                break;
-            }
-            let end = (first + ARITY).min(len);
-            let Some(children) = self.data.get(first..end) else {
-                break;
-            };
-            let (mut m, mut me) = (first, OpenEntry(u64::MAX));
-            for (j, c) in children.iter().enumerate() {
-                if c.0 < me.0 {
-                    m = first + j;
-                    me = *c;
-                }
-            }
-            if let Some(d) = self.data.get_mut(i) {
-                *d = me;
-            }
-            i = m;
-        }
-        // Sift `last` up from the hole at leaf i.
-        while i > 0 {
-            let p = (i - 1) / ARITY;
-            let Some(&pe) = self.data.get(p) else { break };
-            if !last.before(&pe) {
-                break;
-            }
-            if let Some(d) = self.data.get_mut(i) {
-                *d = pe;
-            }
-            i = p;
-        }
-        if let Some(d) = self.data.get_mut(i) {
-            *d = last;
-        }
-        Some(top)
+        let cur = self.current();
+        (1..self.ring).find(|k| {
+            self.count
+                .get((cur + k) & (self.ring - 1))
+                .is_some_and(|&n| n != 0)
+        })
     }
 
-    /// Drops entries for which `keep` is false and restores the heap property.
-    fn retain(&mut self, mut keep: impl FnMut(&OpenEntry) -> bool) {
-        let mut w = 0usize;
-        for r in 0..self.len {
-            let Some(&e) = self.data.get(r) else { break };
-            if keep(&e) {
-                if let Some(d) = self.data.get_mut(w) {
+    /// Removes the entry of smallest `(f, cell)` (stale entries included; the caller
+    /// skips them).
+    #[inline(always)]
+    fn pop(&mut self, g: &[u32]) -> Option<OpenEntry> {
+        // Each advance empties one occupied bucket: this ends.
+        while self.count.get(self.current()).copied().unwrap_or(0) == 0 {
+            self.advance(g)?;
+        }
+        let cur = self.current();
+        let (heap, n) = self.heap_of(cur)?;
+        let e = heap_pop(heap, n)?;
+        self.len = self.len.saturating_sub(1);
+        Some(e)
+    }
+
+    /// Moves to the next non-empty block (`None`: there is none) and makes its region a
+    /// heap. Entries of cells expanded meanwhile are dropped first (each was improved
+    /// after its push and expanded from the newer entry of an earlier block): fewer heap
+    /// operations, and the g lines of the others are loaded here together, instead of
+    /// one cache miss per pop.
+    #[inline(never)]
+    fn advance(&mut self, g: &[u32]) -> Option<()> {
+        let ahead = self.blocks_to_next()?;
+        self.block = self.block.wrapping_add(ahead as u32);
+        let cur = self.current();
+        let (heap, n) = self.heap_of(cur)?;
+        let mut kept = 0usize;
+        for r in 0..*n as usize {
+            let Some(&e) = heap.get(r) else { break };
+            if g.get(e.idx()).is_some_and(|&v| v & CLOSED == 0) {
+                if let Some(d) = heap.get_mut(kept) {
                     *d = e;
                 }
-                w += 1;
+                kept += 1;
             }
         }
-        self.len = w;
-        for i in (0..self.len.div_ceil(ARITY)).rev() {
-            if let Some(&e) = self.data.get(i) {
-                self.sift_down_from(i, e);
-            }
+        let dropped = (*n as usize).saturating_sub(kept);
+        *n = kept as u32;
+        heapify(heap, kept);
+        self.len = self.len.saturating_sub(dropped);
+        Some(())
+    }
+}
+
+// ---- 4-ary min-heaps on `heap[..*len]` ------------------------------------------------
+
+#[inline(always)]
+fn heap_push(heap: &mut [OpenEntry], len: &mut u32, e: OpenEntry) -> bool {
+    let n = *len as usize;
+    if n >= heap.len() {
+        return false;
+    }
+    // Sift the hole up from the end, then drop the entry into it.
+    let mut i = n;
+    *len += 1;
+    while i > 0 {
+        let p = (i - 1) / ARITY;
+        let Some(&pe) = heap.get(p) else { break };
+        if !e.before(&pe) {
+            break;
+        }
+        if let Some(d) = heap.get_mut(i) {
+            *d = pe;
+        }
+        i = p;
+    }
+    if let Some(d) = heap.get_mut(i) {
+        *d = e;
+    }
+    true
+}
+
+/// The smallest child of node `i` (index and entry), if it has children in `heap[..len]`.
+#[inline(always)]
+fn min_child(heap: &[OpenEntry], i: usize, len: usize) -> Option<(usize, OpenEntry)> {
+    let first = ARITY * i + 1;
+    if first >= len {
+        return None;
+    }
+    let end = (first + ARITY).min(len);
+    let children = heap.get(first..end)?;
+    let (mut m, mut me) = (first, OpenEntry(u64::MAX));
+    for (j, c) in children.iter().enumerate() {
+        if c.0 < me.0 {
+            m = first + j;
+            me = *c;
         }
     }
+    Some((m, me))
+}
+
+/// Places `e` at hole `i` of `heap[..len]` and sifts it down.
+fn sift_down_from(heap: &mut [OpenEntry], len: usize, mut i: usize, e: OpenEntry) {
+    while let Some((m, me)) = min_child(heap, i, len) {
+        if !me.before(&e) {
+            break;
+        }
+        if let Some(d) = heap.get_mut(i) {
+            *d = me;
+        }
+        i = m;
+    }
+    if let Some(d) = heap.get_mut(i) {
+        *d = e;
+    }
+}
+
+/// Removes the minimum. Bottom-up: the hole at the root walks down along the smallest
+/// children to a leaf, then the last element is sifted up from there (fewer comparisons
+/// than the classic sift-down: the last element belongs near the bottom).
+#[inline(always)]
+fn heap_pop(heap: &mut [OpenEntry], len: &mut u32) -> Option<OpenEntry> {
+    if *len == 0 {
+        return None;
+    }
+    let top = heap.first().copied()?;
+    *len -= 1;
+    let n = *len as usize;
+    if n == 0 {
+        return Some(top);
+    }
+    let last = heap.get(n).copied()?;
+    let mut i = 0usize;
+    while let Some((m, me)) = min_child(heap, i, n) {
+        if let Some(d) = heap.get_mut(i) {
+            *d = me;
+        }
+        i = m;
+    }
+    while i > 0 {
+        let p = (i - 1) / ARITY;
+        let Some(&pe) = heap.get(p) else { break };
+        if !last.before(&pe) {
+            break;
+        }
+        if let Some(d) = heap.get_mut(i) {
+            *d = pe;
+        }
+        i = p;
+    }
+    if let Some(d) = heap.get_mut(i) {
+        *d = last;
+    }
+    Some(top)
+}
+
+fn heapify(heap: &mut [OpenEntry], len: usize) {
+    for i in (0..len.div_ceil(ARITY)).rev() {
+        if let Some(&e) = heap.get(i) {
+            sift_down_from(heap, len, i, e);
+        }
+    }
+}
+
+/// Drops entries for which `keep` is false and restores the heap property.
+fn heap_retain(heap: &mut [OpenEntry], len: &mut u32, mut keep: impl FnMut(&OpenEntry) -> bool) {
+    let mut w = 0usize;
+    for r in 0..*len as usize {
+        let Some(&e) = heap.get(r) else { break };
+        if keep(&e) {
+            if let Some(d) = heap.get_mut(w) {
+                *d = e;
+            }
+            w += 1;
+        }
+    }
+    *len = w as u32;
+    heapify(heap, w);
 }
 
 /// The 8 moves: (dx, dy, diagonal).
@@ -448,22 +726,12 @@ fn neighbour(
 /// The mutable state of one search.
 struct Search<'g, 'h> {
     g: &'g mut [u32],
-    heap: Heap<'h>,
-    config: PlanConfig,
-    gx: usize,
-    gy: usize,
-    w: usize,
+    open: OpenList<'h>,
+    target: Target,
     max_open: u32,
 }
 
 impl Search<'_, '_> {
-    #[inline]
-    fn h(&self, x: usize, y: usize) -> Result<u32, PlanError> {
-        let dx = x.abs_diff(self.gx) as u32;
-        let dy = y.abs_diff(self.gy) as u32;
-        u32::try_from(self.config.heuristic(dx, dy)).map_err(|_| PlanError::CostOverflow)
-    }
-
     /// Relaxes the step from a cell with cost-so-far `gcur` into cell `ni` = (nx, ny).
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
@@ -486,7 +754,7 @@ impl Search<'_, '_> {
         if gn & CLOSED != 0 {
             return Ok(());
         }
-        let ng = gcur.saturating_add(self.config.step_cost(c, diagonal));
+        let ng = gcur.saturating_add(self.target.config.step_cost(c, diagonal));
         if ng >= UNSEEN {
             return Err(PlanError::CostOverflow);
         }
@@ -495,31 +763,89 @@ impl Search<'_, '_> {
         }
         *slot = ng;
         let f = ng
-            .checked_add(self.h(nx, ny)?)
+            .checked_add(self.target.h(nx, ny)?)
             .ok_or(PlanError::CostOverflow)?;
-        let entry = OpenEntry::new(f, ni as u32);
-        if !self.heap.push(entry) {
-            // Compact: keep only the live entry of each open cell.
-            let (g, w) = (&*self.g, self.w);
-            let this = (self.gx, self.gy, self.config);
-            self.heap.retain(|e| {
-                let i = e.idx();
-                let (dx, dy) = (
-                    (i % w).abs_diff(this.0) as u32,
-                    (i / w).abs_diff(this.1) as u32,
-                );
-                let hi = u32::try_from(this.2.heuristic(dx, dy)).unwrap_or(u32::MAX);
-                match g.get(i) {
-                    Some(&gi) if gi & CLOSED == 0 => gi.checked_add(hi) == Some(e.f()),
-                    _ => false,
-                }
-            });
-            if !self.heap.push(entry) {
-                return Err(PlanError::OpenListFull);
-            }
-        }
-        self.max_open = self.max_open.max(self.heap.len as u32);
+        self.open
+            .push(OpenEntry::new(f, ni as u32), self.g, &self.target)?;
+        self.max_open = self.max_open.max(self.open.len() as u32);
         Ok(())
+    }
+}
+
+/// Splits a cell index into (x, y) without a division on 64-bit targets (Lemire's
+/// `fastdiv`: `⌊n·M / 2^64⌋` with `M = ⌊(2^64 − 1) / w⌋ + 1` is exact for every 32-bit `n`);
+/// 32-bit targets (Cortex-M4 has a hardware divider) divide.
+#[derive(Clone, Copy)]
+struct RowSplit {
+    w: u32,
+    #[cfg(target_pointer_width = "64")]
+    magic: u64,
+}
+
+impl RowSplit {
+    /// `w ≤ u32::MAX` (the caller checked `w · h ≤ u32::MAX`).
+    fn new(w: usize) -> Self {
+        let w = (w as u32).max(1);
+        RowSplit {
+            w,
+            #[cfg(target_pointer_width = "64")]
+            magic: (u64::MAX / u64::from(w)).wrapping_add(1),
+        }
+    }
+
+    #[inline(always)]
+    fn split(&self, i: u32) -> (usize, usize) {
+        #[cfg(target_pointer_width = "64")]
+        let y = if self.w == 1 {
+            i
+        } else {
+            ((u128::from(self.magic) * u128::from(i)) >> 64) as u32
+        };
+        #[cfg(not(target_pointer_width = "64"))]
+        let y = i / self.w;
+        ((i - y * self.w) as usize, y as usize)
+    }
+}
+
+/// Precomputed step terms for expansions that cannot overflow: `None` if some `h` on the
+/// map reaches 2³¹ (then every step is checked).
+#[derive(Clone, Copy)]
+struct FastSteps {
+    /// `L · base` of a straight and a diagonal step.
+    straight_base: u32,
+    diagonal_base: u32,
+    base: u32,
+    gx: usize,
+    gy: usize,
+    /// Below this g no step (≤ 1414 · (base + 252)) reaches `UNSEEN`.
+    g_limit: u32,
+}
+
+impl FastSteps {
+    fn new(config: &PlanConfig, w: usize, h: usize, gx: usize, gy: usize) -> Option<Self> {
+        let far_x = gx.max(w.saturating_sub(1) - gx) as u32;
+        let far_y = gy.max(h.saturating_sub(1) - gy) as u32;
+        if config.heuristic(far_x, far_y) >= 1 << 31 {
+            return None;
+        }
+        let base = config.base;
+        Some(FastSteps {
+            straight_base: STEP_STRAIGHT * base,
+            diagonal_base: STEP_DIAGONAL * base,
+            base,
+            gx,
+            gy,
+            g_limit: UNSEEN.checked_sub(STEP_DIAGONAL * (base + u32::from(COST_INSCRIBED)))?,
+        })
+    }
+
+    /// The heuristic in `u32` (every value on the map is < 2³¹, see `new`).
+    #[inline(always)]
+    fn h(&self, x: usize, y: usize) -> u32 {
+        let dx = x.abs_diff(self.gx) as u32;
+        let dy = y.abs_diff(self.gy) as u32;
+        let (mx, mn) = if dx > dy { (dx, dy) } else { (dy, dx) };
+        self.base * (STEP_STRAIGHT * mx + (STEP_DIAGONAL - STEP_STRAIGHT) * mn)
     }
 }
 
@@ -554,31 +880,32 @@ pub fn plan(
         .get_mut(..n)
         .ok_or(PlanError::ScratchTooSmall { needed: n })?;
     g.fill(UNSEEN);
-    let mut search = Search {
-        g,
-        heap: Heap {
-            data: &mut *scratch.open,
-            len: 0,
-        },
+    let s_idx = sy * w + sx;
+    let g_idx = gy * w + gx;
+    let target = Target {
         config: *config,
         gx,
         gy,
-        w,
+        w: w as u32,
+    };
+    let h0 = target.h(sx, sy)?;
+    let mut search = Search {
+        g,
+        open: OpenList::new(&mut *scratch.open, config.base, h0),
+        target,
         max_open: 1,
     };
-    let s_idx = sy * w + sx;
-    let g_idx = gy * w + gx;
     if let Some(gs) = search.g.get_mut(s_idx) {
         *gs = 0;
     }
-    let h0 = search.h(sx, sy)?;
-    if !search.heap.push(OpenEntry::new(h0, s_idx as u32)) {
-        return Err(PlanError::OpenListFull);
-    }
+    search
+        .open
+        .push(OpenEntry::new(h0, s_idx as u32), search.g, &search.target)?;
     let mut expanded = 0u32;
     let mut found = false;
-    let w32 = w as u32;
-    while let Some(e) = search.heap.pop() {
+    let rows = RowSplit::new(w);
+    let fast = FastSteps::new(config, w, h, gx, gy);
+    while let Some(e) = search.open.pop(search.g) {
         let idx = e.idx();
         let Some(gslot) = search.g.get_mut(idx) else {
             continue;
@@ -593,8 +920,7 @@ pub fn plan(
             break;
         }
         expanded = expanded.saturating_add(1);
-        // n <= u32::MAX was checked: 32-bit division is several times cheaper.
-        let (x, y) = ((idx as u32 % w32) as usize, (idx as u32 / w32) as usize);
+        let (x, y) = rows.split(idx as u32);
         let has_w = x > 0;
         let has_e = x + 1 < w;
         let has_n = y > 0;
@@ -605,6 +931,70 @@ pub fn plan(
         let cs = if has_s { cost_at(idx + w) } else { u8::MAX };
         let cn = if has_n { cost_at(idx - w) } else { u8::MAX };
         let (pe, pw, ps, pn) = (passable(ce), passable(cw), passable(cs), passable(cn));
+        if let Some(fast) = fast.filter(|f| gcur < f.g_limit) {
+            // No step from here can overflow and every f fits: one signed compare per
+            // neighbour covers "closed" (top bit set: negative) and "not better".
+            macro_rules! relax {
+                ($ni:expr, $nx:expr, $ny:expr, $c:expr, $base:expr, $l:expr) => {{
+                    let ni: usize = $ni;
+                    let ng = gcur + $base + $l * u32::from($c);
+                    if let Some(slot) = search.g.get_mut(ni) {
+                        if (*slot as i32) > (ng as i32) {
+                            *slot = ng;
+                            let f = ng + fast.h($nx, $ny);
+                            search.open.push(
+                                OpenEntry::new(f, ni as u32),
+                                search.g,
+                                &search.target,
+                            )?;
+                        }
+                    }
+                }};
+            }
+            let (sb, db) = (fast.straight_base, fast.diagonal_base);
+            if pe {
+                relax!(idx + 1, x + 1, y, ce, sb, STEP_STRAIGHT);
+            }
+            if pw {
+                relax!(idx - 1, x - 1, y, cw, sb, STEP_STRAIGHT);
+            }
+            if ps {
+                relax!(idx + w, x, y + 1, cs, sb, STEP_STRAIGHT);
+            }
+            if pn {
+                relax!(idx - w, x, y - 1, cn, sb, STEP_STRAIGHT);
+            }
+            if pe && ps {
+                let i = idx + w + 1;
+                let c = cost_at(i);
+                if passable(c) {
+                    relax!(i, x + 1, y + 1, c, db, STEP_DIAGONAL);
+                }
+            }
+            if pe && pn {
+                let i = idx - w + 1;
+                let c = cost_at(i);
+                if passable(c) {
+                    relax!(i, x + 1, y - 1, c, db, STEP_DIAGONAL);
+                }
+            }
+            if pw && ps {
+                let i = idx + w - 1;
+                let c = cost_at(i);
+                if passable(c) {
+                    relax!(i, x - 1, y + 1, c, db, STEP_DIAGONAL);
+                }
+            }
+            if pw && pn {
+                let i = idx - w - 1;
+                let c = cost_at(i);
+                if passable(c) {
+                    relax!(i, x - 1, y - 1, c, db, STEP_DIAGONAL);
+                }
+            }
+            search.max_open = search.max_open.max(search.open.len() as u32);
+            continue;
+        }
         if pe {
             search.relax(gcur, idx + 1, x + 1, y, ce, false)?;
         }
