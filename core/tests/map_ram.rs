@@ -27,7 +27,7 @@ fn default_coprocessor_static_state_fits_the_budget() {
             size_of::<SmoothScratch<W>>(),
         ),
         (
-            "PlanScratch<16384,2048> (u32 g + 8-byte heap entries)",
+            "PlanScratch<16384,2048> (u32 g + open-list slots)",
             size_of::<PlanScratch<{ W * H }, DEFAULT_OPEN_CAPACITY>>(),
         ),
         (
