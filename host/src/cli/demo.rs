@@ -1,88 +1,508 @@
-//! `trackletmapper demo [--out DIR]`: the whole pipeline on the built-in synthetic city.
-//! For now: synthesise the default world (train + held-out eval runs), write the pictures
-//! and a Markdown report; later stages append their sections.
+//! `trackletmapper demo [--out DIR] [--quick] [--world FILE] [--threads N]`: the whole
+//! pipeline on the built-in synthetic city, in the paper's order, ending with
+//! `report.md`, `report.html` and `report.json` in DIR.
+//!
+//! Most stages are the CLI subcommands themselves, run in process from the argument list a
+//! user would type (parsed by the same [`super::Cli`]): the demo exercises exactly the
+//! commands the README documents, and the report lists them. The plan, the onboard replay
+//! and the pictures call the library directly (the routes are picked from the map; the
+//! replay needs a board on a thread). Markers, timings and peak memory:
+//! `trackletmapper::demo::stages`.
 
-use std::fmt::Write as _;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
-use trackletmapper_core::classes::SurfaceClass;
+use anyhow::{bail, Context};
+use clap::Parser;
+use indicatif::{ProgressBar, ProgressStyle};
+
+use trackletmapper::demo::config::DemoConfig;
+use trackletmapper::demo::pictures;
+use trackletmapper::demo::report::{self, Layout, Picture, RunInfo, MODELS};
+use trackletmapper::demo::stages::StageRunner;
+use trackletmapper::demo::{html, replay, routes};
+use trackletmapper::map::export::files;
+use trackletmapper::plan::route::{plan_routes, MapSource, PlanSettings, RouteRequest};
+use trackletmapper::recording::{BevMap, Recording};
+use trackletmapper::segment::infer::Segmenter;
+use trackletmapper::synth::World;
 
 #[derive(Debug, clap::Args)]
 pub struct DemoArgs {
-    /// Output directory.
+    /// Output directory (a rerun continues where the last one stopped).
     #[arg(long, default_value = "out/demo")]
     pub out: PathBuf,
-    /// World file; the built-in default world if omitted.
+    /// The CI configuration: the small world, short training, a short replay (≤ 5 min).
+    #[arg(long)]
+    pub quick: bool,
+    /// World file; the profile's built-in world (default.toml, small.toml with --quick) if
+    /// omitted.
     #[arg(long)]
     pub world: Option<PathBuf>,
+    /// Worker threads (0 = all cores).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    /// Seconds the build took (scripts/demo.sh passes it), shown in the report.
+    #[arg(long)]
+    pub build_seconds: Option<f64>,
+}
+
+/// FNV-1a of a text: a stable stage key for the world (not for security).
+fn digest(text: &str) -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in text.bytes() {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    format!("{h:016x}")
+}
+
+fn s(p: &Path) -> String {
+    p.display().to_string()
+}
+
+/// A CLI stage: its argument list (without the program name).
+struct Command(Vec<String>);
+
+impl Command {
+    fn new(args: &[&str]) -> Command {
+        Command(args.iter().map(|a| a.to_string()).collect())
+    }
+    fn arg(mut self, a: impl Into<String>) -> Command {
+        self.0.push(a.into());
+        self
+    }
+    /// The stage key and the command shown in the report (no thread count: it does not
+    /// change the outputs).
+    fn text(&self) -> String {
+        format!("trackletmapper {}", self.0.join(" "))
+    }
+    fn run(&self, threads: Option<usize>) -> anyhow::Result<()> {
+        let mut argv = vec!["trackletmapper".to_string()];
+        argv.extend(self.0.iter().cloned());
+        if let Some(t) = threads {
+            argv.push("--threads".into());
+            argv.push(t.to_string());
+        }
+        let cli = super::Cli::try_parse_from(&argv)
+            .map_err(|e| anyhow::anyhow!("demo: internal command {argv:?}: {e}"))?;
+        cli.run()
+    }
+}
+
+fn train_command(layout: &Layout, cfg: &DemoConfig, labels: &str, name: &str) -> Command {
+    Command::new(&["train"])
+        .arg(s(&layout.train_run()))
+        .arg("--val")
+        .arg(s(&layout.eval_run()))
+        .arg("--labels")
+        .arg(labels)
+        .arg("--out")
+        .arg(s(&layout.model(name)))
+        .arg("--epochs")
+        .arg(cfg.epochs.to_string())
+        .arg("--max-steps")
+        .arg(cfg.max_steps.to_string())
+        .arg("--resume")
+}
+
+fn bar(template: &str) -> ProgressBar {
+    ProgressBar::new(0).with_style(
+        ProgressStyle::with_template(template).unwrap_or_else(|_| ProgressStyle::default_bar()),
+    )
 }
 
 pub fn run(args: DemoArgs) -> anyhow::Result<()> {
-    let world = super::synth::load_world(args.world.as_deref(), None)?;
-    let data = args.out.join("data");
+    let mut cfg = if args.quick {
+        DemoConfig::quick()
+    } else {
+        DemoConfig::full()
+    };
+    cfg.world = args.world.clone();
+    cfg.threads = args.threads;
+    if args.threads > 0 {
+        // Training and the pictures use the global pool; ignore "already built" (tests).
+        let _ = rayon::ThreadPoolBuilder::new()
+            .num_threads(args.threads)
+            .build_global();
+    }
+    let threads = Some(args.threads);
+    let layout = Layout {
+        out: args.out.clone(),
+    };
+    std::fs::create_dir_all(&layout.out)
+        .with_context(|| format!("{}: cannot create", layout.out.display()))?;
+    let (world_path, world_text) = match &cfg.world {
+        Some(p) => (
+            p.display().to_string(),
+            std::fs::read_to_string(p).with_context(|| format!("{}: cannot read", p.display()))?,
+        ),
+        None => {
+            let (p, t) = cfg.builtin_world();
+            (p.to_string(), t.to_string())
+        }
+    };
+    let world = World::parse(Path::new(&world_path), &world_text)?;
+    let runs: Vec<&str> = world.runs.iter().map(|r| r.name.as_str()).collect();
+    if !runs.contains(&"train") || !runs.contains(&"eval") {
+        bail!("{world_path}: the demo needs runs named \"train\" and \"eval\", found {runs:?}");
+    }
     println!(
-        "1/1 synthesising the {} world into {}",
-        world.name,
-        data.display()
+        "demo ({} profile): world {} -> {}",
+        cfg.profile,
+        world_path,
+        layout.out.display()
     );
-    let (runs, secs) = super::synth::synthesize(&world, &data)?;
-    let mut md = String::new();
-    let _ = writeln!(md, "# TrackletMapper demo report\n");
-    let _ = writeln!(
-        md,
-        "## Synthetic city `{}` (seed {})\n",
-        world.name, world.seed
-    );
-    let _ = writeln!(md, "Synthesised in {secs:.1} s. Camera {}x{} at {} Hz, {}-beam LiDAR at {} Hz, SLAM poses at {} Hz.\n", world.camera.width, world.camera.height, world.camera.rate_hz, world.lidar.beams, world.lidar.rate_hz, world.slam.rate_hz);
-    let _ = writeln!(md, "| run | split | camera frames | LiDAR scans | LiDAR points | detections | GT boxes | path (m) |");
-    let _ = writeln!(md, "|---|---|---:|---:|---:|---:|---:|---:|");
-    for r in &runs {
-        let _ = writeln!(
-            md,
-            "| {} | {} | {} | {} | {} | {} | {} | {:.0} |",
-            r.name,
-            r.split,
-            r.camera_frames,
-            r.lidar_scans,
-            r.lidar_points,
-            r.detections,
-            r.gt_boxes,
-            r.distance_m
-        );
+
+    let train = s(&layout.train_run());
+    let eval = s(&layout.eval_run());
+    let annotate = Command::new(&["annotate"])
+        .arg(&train)
+        .arg(&eval)
+        .arg("--variant")
+        .arg("d0,ego");
+    let trains: Vec<(String, Command)> = [("ego", "annotation/ego"), ("d0", "annotation/d0")]
+        .iter()
+        .map(|(m, l)| (format!("train {m}"), train_command(&layout, &cfg, l, m)))
+        .collect();
+    let map_cmd = |m: &str| {
+        Command::new(&["map"])
+            .arg(&train)
+            .arg("--model")
+            .arg(s(&layout.model(m)))
+            .arg("--out")
+            .arg(s(&layout.map(m)))
+    };
+    let reproject = Command::new(&["reproject"])
+        .arg(&train)
+        .arg("--map")
+        .arg(s(&layout.map("d0")));
+    let train_d1 = train_command(&layout, &cfg, "annotation/d1", "d1");
+    let mut eval_heldout = Command::new(&["eval"]).arg(&eval).arg("--model");
+    for m in MODELS {
+        eval_heldout = eval_heldout.arg(s(&layout.model(m)));
     }
-    let _ = writeln!(md, "\nGround-truth pixel shares:\n");
-    let _ = writeln!(
-        md,
-        "| run | {} | unknown (sky) |",
-        SurfaceClass::ALL
+    let eval_heldout = eval_heldout
+        .arg("--tracks")
+        .arg("annotation/tracks.txt")
+        .arg("--out")
+        .arg(s(&layout.eval_dir("heldout")));
+    let eval_train = Command::new(&["eval"])
+        .arg(&train)
+        .arg("--labels")
+        .arg("annotation/ego")
+        .arg("annotation/d0")
+        .arg("annotation/d1")
+        .arg("--map")
+        .arg(s(&layout.map("d0")))
+        .arg("--out")
+        .arg(s(&layout.eval_dir("train")));
+    let eval_map_d1 = Command::new(&["eval"])
+        .arg(&train)
+        .arg("--map")
+        .arg(s(&layout.map("d1")))
+        .arg("--out")
+        .arg(s(&layout.eval_dir("map-d1")));
+    let mut commands: Vec<(String, String)> = vec![
+        ("synth".into(), format!("trackletmapper synth --world WORLD.toml --out {}", s(&layout.data()))),
+        ("annotate".into(), annotate.text()),
+    ];
+    for (name, c) in &trains {
+        commands.push((name.clone(), c.text()));
+    }
+    commands.push(("map d0".into(), map_cmd("d0").text()));
+    commands.push(("reproject d1".into(), reproject.text()));
+    commands.push(("train d1".into(), train_d1.text()));
+    commands.push(("eval (held-out run)".into(), eval_heldout.text()));
+    commands.push(("eval (training run)".into(), eval_train.text()));
+    commands.push(("map d1".into(), map_cmd("d1").text()));
+    commands.push(("eval (map d1)".into(), eval_map_d1.text()));
+
+    let mut runner = StageRunner::new(&layout.out, 12)?;
+
+    // 1. synth
+    runner.run("synth", &format!("synth {}", digest(&world_text)), || {
+        let (summaries, secs) = super::synth::synthesize(&world, &layout.data())?;
+        let info: Vec<RunInfo> = summaries
             .iter()
-            .map(|c| c.name())
-            .collect::<Vec<_>>()
-            .join(" | ")
-    );
-    let _ = writeln!(md, "|---|---:|---:|---:|---:|---:|");
-    for r in &runs {
-        let s: Vec<String> = r
-            .class_share
-            .iter()
-            .map(|v| format!("{:.1} %", v * 100.0))
+            .map(|r| RunInfo {
+                name: r.name.clone(),
+                split: r.split.clone(),
+                camera_frames: r.camera_frames,
+                lidar_scans: r.lidar_scans,
+                detections: r.detections,
+                gt_boxes: r.gt_boxes,
+                distance_m: r.distance_m,
+            })
             .collect();
-        let _ = writeln!(md, "| {} | {} |", r.name, s.join(" | "));
+        trackletmapper::fsutil::write_bytes_atomic(
+            &layout.synth_json(),
+            &serde_json::to_vec_pretty(&info)?,
+        )?;
+        println!("synthesised {} runs in {secs:.1} s", info.len());
+        anyhow::Ok(())
+    })?;
+    // 2. annotate
+    runner.run("annotate", &annotate.text(), || annotate.run(threads))?;
+    // 3–4. train ego, d0 (training resumes from its checkpoint after an interruption)
+    for (name, c) in &trains {
+        train_stage(&mut runner, &layout, name, c)?;
     }
-    for r in &runs {
-        let _ = writeln!(md, "\n### Run `{}`\n", r.name);
-        let _ = writeln!(
-            md,
-            "BEV ground-truth map with the robot's path (dark):\n\n![bev](data/{}/{})\n",
-            r.name, r.bev_picture
+    // 5. map with the D0 model (writes mesh.ply)
+    runner.run("map-d0", &map_cmd("d0").text(), || map_cmd("d0").run(threads))?;
+    // 6. reproject: D1
+    runner.run("reproject-d1", &reproject.text(), || reproject.run(threads))?;
+    // 7. train d1
+    train_stage(&mut runner, &layout, "train d1", &train_d1)?;
+    // 8. eval: images (held-out), labels + tracks + BEV
+    runner.run(
+        "eval",
+        &format!("{}\n{}", eval_heldout.text(), eval_train.text()),
+        || {
+            eval_heldout.run(None)?;
+            eval_train.run(None)
+        },
+    )?;
+    // 9. map with the D1 model
+    runner.run(
+        "map-d1",
+        &format!("{}\n{}", map_cmd("d1").text(), eval_map_d1.text()),
+        || {
+            map_cmd("d1").run(threads)?;
+            eval_map_d1.run(None)
+        },
+    )?;
+    // 10. plan routes across the city
+    runner.run("plan", &format!("plan {} routes on maps/d1", cfg.routes), || {
+        plan_stage(&layout, cfg.routes)
+    })?;
+    // 11. onboard replay
+    runner.run(
+        "replay",
+        &format!("replay {} frames of the eval run with d1", cfg.replay_frames),
+        || replay_stage(&layout, cfg.replay_frames),
+    )?;
+    // 12. pictures
+    runner.run(
+        "pictures",
+        &format!("pictures v1, {} samples", cfg.sample_frames),
+        || pictures_stage(&layout, cfg.sample_frames),
+    )?;
+
+    let figures = report::collect(
+        &layout,
+        &cfg,
+        &world_path,
+        &runner.records,
+        args.build_seconds,
+    )?;
+    let md = report::markdown(&figures, &commands);
+    let out = &layout.out;
+    trackletmapper::fsutil::write_bytes_atomic(
+        &out.join("report.json"),
+        &serde_json::to_vec_pretty(&figures)?,
+    )?;
+    trackletmapper::fsutil::write_bytes_atomic(&out.join("report.md"), md.as_bytes())?;
+    trackletmapper::fsutil::write_bytes_atomic(
+        &out.join("report.html"),
+        html::to_html("TrackletMapper demo report", &md).as_bytes(),
+    )?;
+    println!("\n{:<14} {:>9} {:>15}  this run", "stage", "wall (s)", "peak RSS (MiB)");
+    for st in &figures.stages {
+        println!(
+            "{:<14} {:>9.1} {:>15.0}  {}",
+            st.name,
+            st.seconds,
+            st.peak_rss_mib,
+            if st.skipped_this_run { "skipped (complete)" } else { "ran" }
         );
-        let _ = writeln!(md, "Frames (camera | ground-truth labels | depth):\n");
-        for p in &r.pictures {
-            let _ = writeln!(md, "![frame](data/{}/{})\n", r.name, p);
+    }
+    println!(
+        "{:<14} {:>9.1} {:>15.0}",
+        "total", figures.total_seconds, figures.peak_rss_mib
+    );
+    println!();
+    for g in &figures.goals {
+        println!("{} {}: {}", if g.pass { "✓" } else { "✗" }, g.goal, g.measured);
+    }
+    println!(
+        "report: {} (+ report.html, report.json)",
+        out.join("report.md").display()
+    );
+    Ok(())
+}
+
+/// A training stage. Its checkpoint is resumed only when it is this stage's own: nothing
+/// upstream ran in this invocation and the stage never completed with other inputs.
+fn train_stage(
+    runner: &mut StageRunner,
+    layout: &Layout,
+    name: &str,
+    c: &Command,
+) -> anyhow::Result<()> {
+    let stage = name.replace(' ', "-");
+    let model = name.trim_start_matches("train ");
+    let stale = runner.upstream_ran() || runner.marker_path(&stage).exists();
+    let ckpt = layout.model(model).with_extension("ckpt");
+    runner.run(&stage, &c.text(), || {
+        if !cfg!(feature = "train") {
+            bail!("demo: training needs the `train` feature: build with `cargo build --release -p trackletmapper --features train` (or run `bash scripts/demo.sh`)");
+        }
+        if stale && ckpt.exists() {
+            std::fs::remove_dir_all(&ckpt).with_context(|| {
+                format!("{}: cannot remove the stale checkpoint", ckpt.display())
+            })?;
+        }
+        c.run(None)
+    })
+}
+
+fn plan_stage(layout: &Layout, n: usize) -> anyhow::Result<()> {
+    let dir = layout.map("d1");
+    let bev = BevMap::read(&dir.join(files::BEV_TOML), &dir.join(files::BEV_TRAIN_IDS))?;
+    let pairs = routes::pick_routes(&bev, n);
+    if pairs.is_empty() {
+        bail!(
+            "{}: no observed sidewalk cell with sidewalk all around: no route to plan",
+            dir.display()
+        );
+    }
+    let requests: Vec<RouteRequest> = pairs
+        .iter()
+        .map(|&(start, goal)| RouteRequest { start, goal })
+        .collect();
+    let report = plan_routes(
+        &MapSource::Pipeline(dir.clone()),
+        &requests,
+        &PlanSettings::default(),
+        &layout.plan_dir(),
+    )?;
+    for r in &report.routes {
+        println!(
+            "route ({:.1}, {:.1}) -> ({:.1}, {:.1}): {:?}, {:.1} m",
+            r.start[0], r.start[1], r.goal[0], r.goal[1], r.status, r.length_m
+        );
+    }
+    Ok(())
+}
+
+fn replay_stage(layout: &Layout, frames: usize) -> anyhow::Result<()> {
+    let b = bar("replay {bar:40} {pos}/{len} frames [{elapsed_precise}]");
+    let mut progress = |done: usize, total: usize| {
+        b.set_length(total as u64);
+        b.set_position(done as u64);
+    };
+    let summary = replay::replay(&layout.eval_run(), &layout.model("d1"), frames, &mut progress)?;
+    b.finish_and_clear();
+    println!(
+        "replayed {} frames: {} of {} plans equal, map {}, {:.1} frames/s, {} bytes sent",
+        summary.frames,
+        summary.plans_equal,
+        summary.plans,
+        if summary.map_equal { "equal" } else { "differs" },
+        summary.frames_per_second,
+        summary.session.link.bytes_sent
+    );
+    trackletmapper::fsutil::write_bytes_atomic(
+        &layout.replay_json(),
+        &serde_json::to_vec_pretty(&summary)?,
+    )?;
+    Ok(())
+}
+
+/// Resamples `map` onto the raster of `gt` (unobserved / outside: 255).
+fn on_raster_of(map: &BevMap, gt: &BevMap) -> Vec<u8> {
+    let mut ids = Vec::with_capacity(gt.cells.len());
+    for row in 0..gt.height {
+        for col in 0..gt.width {
+            let (x, y) = gt.cell_centre(col, row);
+            ids.push(map.at(x, y).unwrap_or(255));
         }
     }
-    let report = args.out.join("report.md");
-    trackletmapper::fsutil::write_bytes_atomic(&report, md.as_bytes())?;
-    println!("report: {}", report.display());
+    ids
+}
+
+fn pictures_stage(layout: &Layout, samples: usize) -> anyhow::Result<()> {
+    let dir = layout.pictures_dir();
+    std::fs::create_dir_all(&dir).with_context(|| format!("{}: cannot create", dir.display()))?;
+    let mut list: Vec<Picture> = Vec::new();
+    let b = bar("pictures {bar:40} {pos}/{len}");
+
+    // Each model's prediction beside ground truth, held-out frames.
+    let eval = Recording::open(layout.eval_run())?;
+    let mut models = MODELS
+        .iter()
+        .map(|m| Segmenter::load(&layout.model(m), None, None, 0))
+        .collect::<Result<Vec<_>, _>>()?;
+    let train = Recording::open(layout.train_run())?;
+    let overlay_frames = pictures::overlay_frames(&train);
+    let frames = pictures::spread(eval.camera_times.len(), samples);
+    let labelled: Vec<usize> = pictures::spread(overlay_frames.len(), samples)
+        .into_iter()
+        .filter_map(|k| overlay_frames.get(k).copied())
+        .collect();
+    b.set_length((frames.len() + labelled.len() + 2) as u64);
+    for &i in &frames {
+        let img = pictures::prediction_strip(&eval, &mut models, i)?;
+        let name = format!("pictures/predictions_{i:06}.png");
+        pictures::write_png(&layout.out.join(&name), &img)?;
+        list.push(Picture {
+            path: name,
+            caption: format!("Held-out frame {i}: camera | ground truth | ego model | D0 model | D1 model (class colours: road blue, sidewalk yellow, crossing green, obstacle red, unknown black)"),
+        });
+        b.inc(1);
+    }
+    // D0 and D1 labels of training frames.
+    for &i in &labelled {
+        let img = pictures::label_strip(&train, i)?;
+        let name = format!("pictures/labels_{i:06}.png");
+        pictures::write_png(&layout.out.join(&name), &img)?;
+        list.push(Picture {
+            path: name,
+            caption: format!("Training frame {i}: camera | D0 labels (ego + tracklets + obstacles) | D1 labels (map reprojection) | ground truth"),
+        });
+        b.inc(1);
+    }
+    // BEV maps on the ground-truth raster.
+    let gt = train.gt_bev()?;
+    let mut panels = vec![pictures::colourise(&gt.cells, gt.width, gt.height)];
+    for m in ["d0", "d1"] {
+        let d = layout.map(m);
+        let bev = BevMap::read(&d.join(files::BEV_TOML), &d.join(files::BEV_TRAIN_IDS))?;
+        panels.push(pictures::colourise(
+            &on_raster_of(&bev, &gt),
+            gt.width,
+            gt.height,
+        ));
+    }
+    let img = pictures::hstack(&panels)?;
+    pictures::write_png(&dir.join("bev.png"), &img)?;
+    list.push(Picture {
+        path: "pictures/bev.png".into(),
+        caption: "BEV, north up: ground-truth map | map of the D0 model | map of the D1 model (black: not ground / unobserved)".into(),
+    });
+    b.inc(1);
+    // The mesh D1 was rendered from.
+    let mesh = trackletmapper::mesh::ply::read_ply(&layout.map("d0").join("mesh.ply"))?;
+    let img = pictures::render_mesh(&mesh, 900);
+    pictures::write_png(&dir.join("mesh.png"), &img)?;
+    list.push(Picture {
+        path: "pictures/mesh.png".into(),
+        caption: format!(
+            "The semantic mesh of the D0 map ({} vertices, {} faces) from above, shaded by slope (light from the north-west)",
+            mesh.positions.len(),
+            mesh.faces.len()
+        ),
+    });
+    b.inc(1);
+    list.push(Picture {
+        path: "plan/routes.png".into(),
+        caption: "Costmap of the D1 map with the planned routes (magenta; starts white, goals cyan)"
+            .into(),
+    });
+    b.finish_and_clear();
+    trackletmapper::fsutil::write_bytes_atomic(
+        &dir.join("pictures.json"),
+        &serde_json::to_vec_pretty(&list)?,
+    )?;
     Ok(())
 }
