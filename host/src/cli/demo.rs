@@ -284,7 +284,7 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
     // 12. pictures
     runner.run(
         "pictures",
-        &format!("pictures v1, {} samples", cfg.sample_frames),
+        &format!("pictures v2, {} samples", cfg.sample_frames),
         || pictures_stage(&layout, cfg.sample_frames),
     )?;
 
@@ -464,21 +464,33 @@ fn pictures_stage(layout: &Layout, samples: usize) -> anyhow::Result<()> {
     }
     // BEV maps on the ground-truth raster.
     let gt = train.gt_bev()?;
-    let mut panels = vec![pictures::colourise(&gt.cells, gt.width, gt.height)];
+    let mut layers = Vec::new();
     for m in ["d0", "d1"] {
         let d = layout.map(m);
         let bev = BevMap::read(&d.join(files::BEV_TOML), &d.join(files::BEV_TRAIN_IDS))?;
-        panels.push(pictures::colourise(
-            &on_raster_of(&bev, &gt),
-            gt.width,
-            gt.height,
+        layers.push(on_raster_of(&bev, &gt));
+    }
+    // Cut to what the robot observed (plus a margin), each panel ≤ 480 px.
+    let refs: Vec<&[u8]> = layers.iter().map(Vec::as_slice).collect();
+    let margin = (gt.width.max(gt.height) / 40).max(4);
+    let bbox = pictures::observed_box(&refs, gt.width, gt.height, margin);
+    let mut panels = vec![pictures::crop_and_scale(
+        &pictures::colourise(&gt.cells, gt.width, gt.height),
+        bbox,
+        480,
+    )];
+    for ids in &layers {
+        panels.push(pictures::crop_and_scale(
+            &pictures::colourise(ids, gt.width, gt.height),
+            bbox,
+            480,
         ));
     }
     let img = pictures::hstack(&panels)?;
     pictures::write_png(&dir.join("bev.png"), &img)?;
     list.push(Picture {
         path: "pictures/bev.png".into(),
-        caption: "BEV, north up: ground-truth map | map of the D0 model | map of the D1 model (black: not ground / unobserved)".into(),
+        caption: "BEV, north up, cut to the observed area: ground-truth map | map of the D0 model | map of the D1 model (black: not ground / unobserved)".into(),
     });
     b.inc(1);
     // The mesh D1 was rendered from.

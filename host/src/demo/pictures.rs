@@ -146,6 +146,43 @@ pub fn spread(count: usize, n: usize) -> Vec<usize> {
     v
 }
 
+/// The bounding box `(x, y, w, h)` of the cells that are not 255 in any of `layers`
+/// (row-major rasters of `width` columns), grown by `margin` cells and clipped; the whole
+/// raster if none is set.
+pub fn observed_box(layers: &[&[u8]], width: u32, height: u32, margin: u32) -> (u32, u32, u32, u32) {
+    let (mut x0, mut y0, mut x1, mut y1) = (u32::MAX, u32::MAX, 0u32, 0u32);
+    for layer in layers {
+        for (k, &id) in layer.iter().enumerate() {
+            if id != UNKNOWN_ID {
+                let (x, y) = ((k as u32) % width.max(1), (k as u32) / width.max(1));
+                x0 = x0.min(x);
+                y0 = y0.min(y);
+                x1 = x1.max(x);
+                y1 = y1.max(y);
+            }
+        }
+    }
+    if x0 > x1 || y0 > y1 {
+        return (0, 0, width, height);
+    }
+    let (x0, y0) = (x0.saturating_sub(margin), y0.saturating_sub(margin));
+    let (x1, y1) = ((x1 + margin).min(width - 1), (y1 + margin).min(height - 1));
+    (x0, y0, x1 - x0 + 1, y1 - y0 + 1)
+}
+
+/// `img` cut to `bbox` and scaled (nearest neighbour, classes stay crisp) so its longer
+/// side is `side` pixels.
+pub fn crop_and_scale(img: &RgbImage, bbox: (u32, u32, u32, u32), side: u32) -> RgbImage {
+    let (x, y, w, h) = bbox;
+    let cut = image::imageops::crop_imm(img, x, y, w, h).to_image();
+    let k = f64::from(side) / f64::from(w.max(h).max(1));
+    let (nw, nh) = (
+        ((f64::from(w) * k).round() as u32).max(1),
+        ((f64::from(h) * k).round() as u32).max(1),
+    );
+    image::imageops::resize(&cut, nw, nh, image::imageops::FilterType::Nearest)
+}
+
 /// Top-down shaded render of `mesh`, at most `max_side` pixels on the longer side.
 pub fn render_mesh(mesh: &SemanticMesh, max_side: u32) -> RgbImage {
     let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
@@ -242,6 +279,18 @@ pub fn render_mesh(mesh: &SemanticMesh, max_side: u32) -> RgbImage {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn observed_box_grows_and_clips() {
+        let mut a = vec![UNKNOWN_ID; 10 * 8];
+        a[3 * 10 + 4] = 1;
+        let mut b = vec![UNKNOWN_ID; 10 * 8];
+        b[5 * 10 + 6] = 2;
+        assert_eq!(observed_box(&[&a, &b], 10, 8, 1), (3, 2, 5, 5));
+        assert_eq!(observed_box(&[&a, &b], 10, 8, 9), (0, 0, 10, 8));
+        let none = vec![UNKNOWN_ID; 80];
+        assert_eq!(observed_box(&[&none], 10, 8, 1), (0, 0, 10, 8));
+    }
 
     #[test]
     fn spread_covers_both_ends() {

@@ -585,7 +585,8 @@ pub fn markdown(f: &Figures, commands: &[(String, String)]) -> String {
     );
     let _ = writeln!(md, "\n## Pictures\n");
     for p in &f.pictures {
-        let _ = writeln!(md, "{}\n\n![{}]({})\n", p.caption, p.caption, p.path);
+        let alt = p.path.rsplit('/').next().unwrap_or(&p.path);
+        let _ = writeln!(md, "{}\n\n![{alt}]({})\n", p.caption, p.path);
     }
     let _ = writeln!(md, "## Stage times and peak memory\n");
     let _ = writeln!(md, "| stage | wall (s) | peak RSS (MiB) | this run |\n|---|---:|---:|---|");
