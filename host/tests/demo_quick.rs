@@ -80,13 +80,24 @@ fn quick_demo_end_to_end() {
     let html = std::fs::read_to_string(out.join("report.html")).unwrap();
     let links = image_links(&md);
     assert!(links.len() >= 5, "pictures linked: {links:?}");
-    assert_eq!(links, image_links(&html), "report.md and report.html link the same pictures");
+    assert_eq!(
+        links,
+        image_links(&html),
+        "report.md and report.html link the same pictures"
+    );
     for l in &links {
         let p = out.join(l);
         let img = image::open(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
         assert!(img.width() > 0 && img.height() > 0);
     }
-    for section in ["Table 1", "Table H", "Tracking", "Routes", "Onboard replay", "Stage times"] {
+    for section in [
+        "Table 1",
+        "Table H",
+        "Tracking",
+        "Routes",
+        "Onboard replay",
+        "Stage times",
+    ] {
         assert!(md.contains(section), "section {section} missing");
     }
 
@@ -94,17 +105,30 @@ fn quick_demo_end_to_end() {
     let eval = Recording::open(out.join("data/eval")).unwrap();
     let table1 = r["table1"].as_array().unwrap();
     assert_eq!(
-        table1.iter().map(|m| m["model"].as_str().unwrap()).collect::<Vec<_>>(),
+        table1
+            .iter()
+            .map(|m| m["model"].as_str().unwrap())
+            .collect::<Vec<_>>(),
         ["ego", "d0", "d1"]
     );
     for row in table1 {
         let model = out.join(format!("models/{}.onnx", row["model"].as_str().unwrap()));
         let mut seg = Segmenter::load(&model, None, None, 0).unwrap();
-        let e = image_iou(&eval, Predictions::Model(&mut seg), &GroundTruth::Recording, 1, &|| {})
-            .unwrap();
+        let e = image_iou(
+            &eval,
+            Predictions::Model(&mut seg),
+            &GroundTruth::Recording,
+            1,
+            &|| {},
+        )
+        .unwrap();
         let miou = f(&row["miou"]);
         assert!((0.0..=1.0).contains(&miou));
-        assert!(near(miou, e.metrics.miou.unwrap()), "{model:?}: {miou} vs {:?}", e.metrics.miou);
+        assert!(
+            near(miou, e.metrics.miou.unwrap()),
+            "{model:?}: {miou} vs {:?}",
+            e.metrics.miou
+        );
         for (k, iou) in row["iou"].as_array().unwrap().iter().enumerate() {
             if let Some(v) = iou.as_f64() {
                 assert!((0.0..=1.0).contains(&v));
@@ -121,9 +145,17 @@ fn quick_demo_end_to_end() {
     for (l, name) in labels.iter().zip(["ego", "d0", "d1"]) {
         assert_eq!(l["labels"], name);
         let q = label_quality(&train, &out.join("data/train/annotation").join(name)).unwrap();
-        assert!(close(f(&l["share"]), q.share), "{name}: {} vs {}", l["share"], q.share);
+        assert!(
+            close(f(&l["share"]), q.share),
+            "{name}: {} vs {}",
+            l["share"],
+            q.share
+        );
     }
-    assert!(shares[0] <= shares[1] && shares[1] < shares[2], "{shares:?}");
+    assert!(
+        shares[0] <= shares[1] && shares[1] < shares[2],
+        "{shares:?}"
+    );
 
     // Table H: fractions, both maps, cells compared.
     let maps = r["table_h"].as_array().unwrap();
@@ -194,5 +226,8 @@ fn quick_demo_end_to_end() {
         .collect();
     assert_eq!(ran, ["replay", "pictures"]);
     assert_eq!(third["table1"], first["table1"]);
-    assert_eq!(third["replay"]["digest_coproc"], first["replay"]["digest_coproc"]);
+    assert_eq!(
+        third["replay"]["digest_coproc"],
+        first["replay"]["digest_coproc"]
+    );
 }

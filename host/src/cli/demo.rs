@@ -203,7 +203,13 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
         .arg("--out")
         .arg(s(&layout.eval_dir("map-d1")));
     let mut commands: Vec<(String, String)> = vec![
-        ("synth".into(), format!("trackletmapper synth --world WORLD.toml --out {}", s(&layout.data()))),
+        (
+            "synth".into(),
+            format!(
+                "trackletmapper synth --world WORLD.toml --out {}",
+                s(&layout.data())
+            ),
+        ),
         ("annotate".into(), annotate.text()),
     ];
     for (name, c) in &trains {
@@ -248,7 +254,9 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
         train_stage(&mut runner, &layout, name, c)?;
     }
     // 5. map with the D0 model (writes mesh.ply)
-    runner.run("map-d0", &map_cmd("d0").text(), || map_cmd("d0").run(threads))?;
+    runner.run("map-d0", &map_cmd("d0").text(), || {
+        map_cmd("d0").run(threads)
+    })?;
     // 6. reproject: D1
     runner.run("reproject-d1", &reproject.text(), || reproject.run(threads))?;
     // 7. train d1
@@ -272,13 +280,18 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
         },
     )?;
     // 10. plan routes across the city
-    runner.run("plan", &format!("plan {} routes on maps/d1", cfg.routes), || {
-        plan_stage(&layout, cfg.routes)
-    })?;
+    runner.run(
+        "plan",
+        &format!("plan {} routes on maps/d1", cfg.routes),
+        || plan_stage(&layout, cfg.routes),
+    )?;
     // 11. onboard replay
     runner.run(
         "replay",
-        &format!("replay {} frames of the eval run with d1", cfg.replay_frames),
+        &format!(
+            "replay {} frames of the eval run with d1",
+            cfg.replay_frames
+        ),
         || replay_stage(&layout, cfg.replay_frames),
     )?;
     // 12. pictures
@@ -306,14 +319,21 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
         &out.join("report.html"),
         html::to_html("TrackletMapper demo report", &md).as_bytes(),
     )?;
-    println!("\n{:<14} {:>9} {:>15}  this run", "stage", "wall (s)", "peak RSS (MiB)");
+    println!(
+        "\n{:<14} {:>9} {:>15}  this run",
+        "stage", "wall (s)", "peak RSS (MiB)"
+    );
     for st in &figures.stages {
         println!(
             "{:<14} {:>9.1} {:>15.0}  {}",
             st.name,
             st.seconds,
             st.peak_rss_mib,
-            if st.skipped_this_run { "skipped (complete)" } else { "ran" }
+            if st.skipped_this_run {
+                "skipped (complete)"
+            } else {
+                "ran"
+            }
         );
     }
     println!(
@@ -322,7 +342,12 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
     );
     println!();
     for g in &figures.goals {
-        println!("{} {}: {}", if g.pass { "✓" } else { "✗" }, g.goal, g.measured);
+        println!(
+            "{} {}: {}",
+            if g.pass { "✓" } else { "✗" },
+            g.goal,
+            g.measured
+        );
     }
     println!(
         "report: {} (+ report.html, report.json)",
@@ -391,14 +416,23 @@ fn replay_stage(layout: &Layout, frames: usize) -> anyhow::Result<()> {
         b.set_length(total as u64);
         b.set_position(done as u64);
     };
-    let summary = replay::replay(&layout.eval_run(), &layout.model("d1"), frames, &mut progress)?;
+    let summary = replay::replay(
+        &layout.eval_run(),
+        &layout.model("d1"),
+        frames,
+        &mut progress,
+    )?;
     b.finish_and_clear();
     println!(
         "replayed {} frames: {} of {} plans equal, map {}, {:.1} frames/s, {} bytes sent",
         summary.frames,
         summary.plans_equal,
         summary.plans,
-        if summary.map_equal { "equal" } else { "differs" },
+        if summary.map_equal {
+            "equal"
+        } else {
+            "differs"
+        },
         summary.frames_per_second,
         summary.session.link.bytes_sent
     );
@@ -508,8 +542,9 @@ fn pictures_stage(layout: &Layout, samples: usize) -> anyhow::Result<()> {
     b.inc(1);
     list.push(Picture {
         path: "plan/routes.png".into(),
-        caption: "Costmap of the D1 map with the planned routes (magenta; starts white, goals cyan)"
-            .into(),
+        caption:
+            "Costmap of the D1 map with the planned routes (magenta; starts white, goals cyan)"
+                .into(),
     });
     b.finish_and_clear();
     trackletmapper::fsutil::write_bytes_atomic(

@@ -137,7 +137,10 @@ pub fn to_html(title: &str, md: &str) -> String {
             flush(&mut paragraph, &mut out);
             out.push_str("<ul>\n");
             while i < lines.len() && lines[i].trim_start().starts_with("- ") {
-                out.push_str(&format!("<li>{}</li>\n", inline(&lines[i].trim_start()[2..])));
+                out.push_str(&format!(
+                    "<li>{}</li>\n",
+                    inline(&lines[i].trim_start()[2..])
+                ));
                 i += 1;
             }
             out.push_str("</ul>\n");

@@ -149,7 +149,12 @@ pub fn spread(count: usize, n: usize) -> Vec<usize> {
 /// The bounding box `(x, y, w, h)` of the cells that are not 255 in any of `layers`
 /// (row-major rasters of `width` columns), grown by `margin` cells and clipped; the whole
 /// raster if none is set.
-pub fn observed_box(layers: &[&[u8]], width: u32, height: u32, margin: u32) -> (u32, u32, u32, u32) {
+pub fn observed_box(
+    layers: &[&[u8]],
+    width: u32,
+    height: u32,
+    margin: u32,
+) -> (u32, u32, u32, u32) {
     let (mut x0, mut y0, mut x1, mut y1) = (u32::MAX, u32::MAX, 0u32, 0u32);
     for layer in layers {
         for (k, &id) in layer.iter().enumerate() {
@@ -228,8 +233,8 @@ pub fn render_mesh(mesh: &SemanticMesh, max_side: u32) -> RgbImage {
             continue;
         }
         let sign = if n[2] < 0.0 { -1.0 } else { 1.0 };
-        let shade = (sign * (n[0] * light[0] + n[1] * light[1] + n[2] * light[2]) / len)
-            .clamp(0.0, 1.0);
+        let shade =
+            (sign * (n[0] * light[0] + n[1] * light[1] + n[2] * light[2]) / len).clamp(0.0, 1.0);
         let shade = 0.35 + 0.65 * shade;
         // Majority class of the three corners (first corner's on a three-way tie).
         let ids: Vec<u8> = face

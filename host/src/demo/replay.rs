@@ -20,8 +20,7 @@ use super::DemoError;
 use crate::coproc::replay::{compare_window, RecordingReplay, ReplayOptions};
 use crate::coproc::scenario::Frame;
 use crate::coproc::{
-    run_source, CoprocClient, CoprocError, FrameSource, LinkConfig, SessionOptions,
-    SessionReport,
+    run_source, CoprocClient, CoprocError, FrameSource, LinkConfig, SessionOptions, SessionReport,
 };
 use crate::recording::Recording;
 use crate::segment::infer::Segmenter;

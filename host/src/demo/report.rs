@@ -449,14 +449,25 @@ pub fn goals(f: &Figures) -> Vec<Goal> {
         measured: format!("{ok_routes} of {}", f.routes.len()),
         pass: !f.routes.is_empty() && ok_routes == f.routes.len(),
     });
-    let all_equal = f.replay.get("all_equal").and_then(Value::as_bool).unwrap_or(false);
+    let all_equal = f
+        .replay
+        .get("all_equal")
+        .and_then(Value::as_bool)
+        .unwrap_or(false);
     g.push(Goal {
         goal: "onboard replay: coprocessor plans and map identical to the host's".into(),
         measured: format!(
             "{} of {} plans equal, map digest {}",
-            f.replay.get("plans_equal").and_then(Value::as_u64).unwrap_or(0),
+            f.replay
+                .get("plans_equal")
+                .and_then(Value::as_u64)
+                .unwrap_or(0),
             f.replay.get("plans").and_then(Value::as_u64).unwrap_or(0),
-            if f.replay.get("map_equal").and_then(Value::as_bool).unwrap_or(false) {
+            if f.replay
+                .get("map_equal")
+                .and_then(Value::as_bool)
+                .unwrap_or(false)
+            {
                 "equal"
             } else {
                 "differs"
@@ -511,11 +522,20 @@ pub fn markdown(f: &Figures, commands: &[(String, String)]) -> String {
         let p: Vec<String> = paper.iter().map(|v| format!("{v:.1}")).collect();
         let _ = writeln!(md, "| | paper | {} |", p.join(" | "));
     }
-    let _ = writeln!(md, "\n## Labelled pixels and label quality (training run)\n");
+    let _ = writeln!(
+        md,
+        "\n## Labelled pixels and label quality (training run)\n"
+    );
     let _ = writeln!(md, "| labels | labelled pixels | paper | precision road / pedestrian / crossing / obstacle | recall road / pedestrian / crossing / obstacle |\n|---|---:|---:|---|---|");
     for (l, paper) in f.labels.iter().zip(PAPER_SHARES) {
-        let p: Vec<String> = PAPER_CLASS_ORDER.iter().map(|&k| pct(l.precision[k])).collect();
-        let r: Vec<String> = PAPER_CLASS_ORDER.iter().map(|&k| pct(l.recall[k])).collect();
+        let p: Vec<String> = PAPER_CLASS_ORDER
+            .iter()
+            .map(|&k| pct(l.precision[k]))
+            .collect();
+        let r: Vec<String> = PAPER_CLASS_ORDER
+            .iter()
+            .map(|&k| pct(l.recall[k]))
+            .collect();
         let _ = writeln!(
             md,
             "| {} | {:.1} % | {paper:.0} % | {} | {} |",
@@ -525,11 +545,21 @@ pub fn markdown(f: &Figures, commands: &[(String, String)]) -> String {
             r.join(" / ")
         );
     }
-    let _ = writeln!(md, "\n## Table H: BEV map against the ground-truth map (%)\n");
+    let _ = writeln!(
+        md,
+        "\n## Table H: BEV map against the ground-truth map (%)\n"
+    );
     let _ = writeln!(md, "Over the observed cells (IoU and recall are limited by what the robot saw, as in the paper; precision is the meaningful figure).\n");
-    let _ = writeln!(md, "| map | metric | road | pedestrian | crossing | obstacle |\n|---|---|---:|---:|---:|---:|");
+    let _ = writeln!(
+        md,
+        "| map | metric | road | pedestrian | crossing | obstacle |\n|---|---|---:|---:|---:|---:|"
+    );
     for m in &f.table_h {
-        for (metric, v) in [("IoU", &m.iou), ("precision", &m.precision), ("recall", &m.recall)] {
+        for (metric, v) in [
+            ("IoU", &m.iou),
+            ("precision", &m.precision),
+            ("recall", &m.recall),
+        ] {
             let cells: Vec<String> = PAPER_CLASS_ORDER
                 .iter()
                 .map(|&k| format!("{:.1}", 100.0 * v[k]))
@@ -539,10 +569,15 @@ pub fn markdown(f: &Figures, commands: &[(String, String)]) -> String {
         let _ = writeln!(
             md,
             "| {} | cells compared / agree | {} | {:.1} % | | |",
-            m.map, m.compared_cells, 100.0 * m.agreement
+            m.map,
+            m.compared_cells,
+            100.0 * m.agreement
         );
     }
-    let _ = writeln!(md, "\n## Tracking (held-out run, ByteTrack on the detections)\n");
+    let _ = writeln!(
+        md,
+        "\n## Tracking (held-out run, ByteTrack on the detections)\n"
+    );
     let _ = writeln!(md, "| class | MOTA % | MOTP (1 − IoU) | IDF1 % | HOTA % | ID switches |\n|---|---:|---:|---:|---:|---:|");
     for t in &f.tracking {
         let _ = writeln!(
@@ -562,7 +597,15 @@ pub fn markdown(f: &Figures, commands: &[(String, String)]) -> String {
         let _ = writeln!(
             md,
             "| {:.1}, {:.1} | {:.1}, {:.1} | {} | {:.1} | {:.1} | {} | {} |",
-            r.start[0], r.start[1], r.goal[0], r.goal[1], r.status, r.length_m, r.straight_m, r.cost, r.expansions
+            r.start[0],
+            r.start[1],
+            r.goal[0],
+            r.goal[1],
+            r.status,
+            r.length_m,
+            r.straight_m,
+            r.cost,
+            r.expansions
         );
     }
     let _ = writeln!(md, "\n## Onboard replay (host-native coprocessor board)\n");
@@ -589,7 +632,10 @@ pub fn markdown(f: &Figures, commands: &[(String, String)]) -> String {
         let _ = writeln!(md, "{}\n\n![{alt}]({})\n", p.caption, p.path);
     }
     let _ = writeln!(md, "## Stage times and peak memory\n");
-    let _ = writeln!(md, "| stage | wall (s) | peak RSS (MiB) | this run |\n|---|---:|---:|---|");
+    let _ = writeln!(
+        md,
+        "| stage | wall (s) | peak RSS (MiB) | this run |\n|---|---:|---:|---|"
+    );
     for s in &f.stages {
         let _ = writeln!(
             md,
@@ -597,7 +643,11 @@ pub fn markdown(f: &Figures, commands: &[(String, String)]) -> String {
             s.name,
             s.seconds,
             s.peak_rss_mib,
-            if s.skipped_this_run { "complete, skipped" } else { "ran" }
+            if s.skipped_this_run {
+                "complete, skipped"
+            } else {
+                "ran"
+            }
         );
     }
     let _ = writeln!(

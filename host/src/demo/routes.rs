@@ -20,8 +20,7 @@ pub fn pick_routes(map: &BevMap, n: usize) -> Vec<((f64, f64), (f64, f64))> {
     let mut candidates = Vec::new();
     for r in 1..h.saturating_sub(1) {
         for c in 1..w.saturating_sub(1) {
-            let interior =
-                (r - 1..=r + 1).all(|rr| (c - 1..=c + 1).all(|cc| is_ped(cc, rr)));
+            let interior = (r - 1..=r + 1).all(|rr| (c - 1..=c + 1).all(|cc| is_ped(cc, rr)));
             if interior {
                 candidates.push(map.cell_centre(c as u32, r as u32));
             }

@@ -117,7 +117,10 @@ impl StageRunner {
         let head = format!("[{}/{}] {name}", self.done, self.total);
         if !self.invalidated {
             if let Some(marker) = self.complete(name, key) {
-                println!("{head}: complete ({:.1} s earlier), skipped", marker.seconds);
+                println!(
+                    "{head}: complete ({:.1} s earlier), skipped",
+                    marker.seconds
+                );
                 self.records.push(StageRecord {
                     marker,
                     skipped: true,
@@ -176,18 +179,30 @@ mod tests {
                     .unwrap();
             }
         };
-        pass(&mut StageRunner::new(dir.path(), 3).unwrap(), ["1", "1", "1"]);
+        pass(
+            &mut StageRunner::new(dir.path(), 3).unwrap(),
+            ["1", "1", "1"],
+        );
         assert_eq!(*ran.borrow(), ["a", "b", "c"]);
         ran.borrow_mut().clear();
-        pass(&mut StageRunner::new(dir.path(), 3).unwrap(), ["1", "1", "1"]);
+        pass(
+            &mut StageRunner::new(dir.path(), 3).unwrap(),
+            ["1", "1", "1"],
+        );
         assert!(ran.borrow().is_empty(), "all complete: {:?}", ran.borrow());
         // b's key changes: b and everything after it run again, a does not.
-        pass(&mut StageRunner::new(dir.path(), 3).unwrap(), ["1", "2", "1"]);
+        pass(
+            &mut StageRunner::new(dir.path(), 3).unwrap(),
+            ["1", "2", "1"],
+        );
         assert_eq!(*ran.borrow(), ["b", "c"]);
         ran.borrow_mut().clear();
         // A deleted marker is redone (and what follows).
         std::fs::remove_file(dir.path().join("stages/c.json")).unwrap();
-        pass(&mut StageRunner::new(dir.path(), 3).unwrap(), ["1", "2", "1"]);
+        pass(
+            &mut StageRunner::new(dir.path(), 3).unwrap(),
+            ["1", "2", "1"],
+        );
         assert_eq!(*ran.borrow(), ["c"]);
     }
 
