@@ -308,6 +308,24 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
         &runner.records,
         args.build_seconds,
     )?;
+    // The library stages as the commands that do the same by hand.
+    let mut plan = format!("trackletmapper plan --map {}", s(&layout.map("d1")));
+    for r in &figures.routes {
+        plan.push_str(&format!(
+            " --route {:.2},{:.2}:{:.2},{:.2}",
+            r.start[0], r.start[1], r.goal[0], r.goal[1]
+        ));
+    }
+    plan.push_str(&format!(" --out {}", s(&layout.plan_dir())));
+    commands.push(("plan".into(), plan));
+    commands.push((
+        "replay (every frame; the demo streams the first ones)".into(),
+        format!(
+            "trackletmapper-board --port 7878 &\ntrackletmapper coproc --connect 127.0.0.1:7878 --recording {} --model {}",
+            s(&layout.eval_run()),
+            s(&layout.model("d1"))
+        ),
+    ));
     let md = report::markdown(&figures, &commands);
     let out = &layout.out;
     trackletmapper::fsutil::write_bytes_atomic(
