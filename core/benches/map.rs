@@ -6,7 +6,9 @@
 //! (b) A* on 512 × 512 random costmaps vs `pathfinding::astar` on the same maps and costs
 //!     (identical cost asserted before timing);
 //! (c) smoothing a 512 × 512 costmap vs `scipy.ndimage.gaussian_filter`, timed by
-//!     `scripts/reference/bench_gaussian_scipy.py` in the same run (ratio printed).
+//!     `scripts/reference/bench_gaussian_scipy.py` in the same run (ratio printed);
+//! (d) merging two half-overlapping 128 × 128 surface grids (map shards), no reference: a
+//!     regression figure for the overlap walk.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::hint::black_box;
@@ -14,7 +16,7 @@ use std::time::Instant;
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion, Throughput};
 use trackletmapper_core::costmap::{filter_in_place, smooth_in_place, CostView, GaussianKernel};
-use trackletmapper_core::grid::{CellCoord, GridConfig, LogOddsGrid, Observation};
+use trackletmapper_core::grid::{CellCoord, GridConfig, LogOddsGrid, Observation, SurfaceGrid};
 use trackletmapper_core::plan::{plan, OpenEntry, PlanConfig, ScratchMut};
 use trackletmapper_core::quant;
 
@@ -506,5 +508,47 @@ fn bench_smoothing(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, bench_fusion, bench_astar, bench_smoothing);
+fn bench_merge(c: &mut Criterion) {
+    if !selected(&["merge_surface_128/core"]) {
+        return;
+    }
+    let mut rng = Rng(3);
+    let shard = |origin: CellCoord, rng: &mut Rng| {
+        let mut g: Box<SurfaceGrid<128, 128, K>> =
+            Box::new(SurfaceGrid::new(origin, GridConfig::DEFAULT));
+        for _ in 0..BATCH {
+            let cell = CellCoord::new(
+                origin.x + rng.below(128) as i32,
+                origin.y + rng.below(128) as i32,
+            );
+            let top = rng.below(K as u64) as usize;
+            let p: [f32; K] = std::array::from_fn(|k| if k == top { 0.7 } else { 0.1 });
+            let height = (rng.below(400) as i16) - 200;
+            g.fuse(cell, &quant::quantize_distribution::<K>(&p), Some(height))
+                .unwrap();
+        }
+        g
+    };
+    let base = shard(CellCoord::new(0, 0), &mut rng);
+    let other = shard(CellCoord::new(64, 32), &mut rng);
+    let mut group = c.benchmark_group("merge_surface_128");
+    group.throughput(Throughput::Elements((64 * 96) as u64)); // overlapping cells
+    group.sample_size(50);
+    group.bench_function("core", |b| {
+        b.iter_batched_ref(
+            || base.clone(),
+            |g| black_box(g.merge(black_box(&other))),
+            BatchSize::LargeInput,
+        )
+    });
+    group.finish();
+}
+
+criterion_group!(
+    benches,
+    bench_fusion,
+    bench_astar,
+    bench_smoothing,
+    bench_merge
+);
 criterion_main!(benches);
