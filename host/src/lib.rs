@@ -11,6 +11,7 @@
 
 pub mod annotate;
 pub mod coproc;
+pub mod detect;
 pub mod eval;
 pub mod fsutil;
 pub mod kitti;

@@ -7,6 +7,7 @@ mod annotate;
 mod classes;
 mod coproc;
 mod demo;
+mod detect;
 mod eval;
 mod map;
 mod plan;
@@ -31,6 +32,8 @@ pub struct Cli {
 enum Command {
     /// Synthesise recordings (camera, LiDAR, poses, detections, ground truth) of a world file.
     Synth(synth::SynthArgs),
+    /// Detect pedestrians and vehicles with a YOLOv8/YOLO11 ONNX model: detections/det.txt.
+    Detect(detect::DetectArgs),
     /// Track detections, lift them to 3D and write the sparse label datasets (D0, ego).
     Annotate(annotate::AnnotateArgs),
     /// Train the surface segmentation model (CPU, burn) and export MODEL.onnx + MODEL.json.
@@ -59,6 +62,7 @@ impl Cli {
     pub fn run(self) -> anyhow::Result<()> {
         match self.command {
             Command::Classes => classes::run(),
+            Command::Detect(args) => detect::run(args),
             Command::Annotate(args) => annotate::run(args),
             Command::Coproc(args) => coproc::run(args),
             Command::Train(args) => train::run(args),
