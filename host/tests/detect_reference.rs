@@ -276,8 +276,7 @@ fn detect_recording_writes_the_reference_boxes() {
         ..DetectOptions::default()
     };
     let e = detect_recording(&rec, &mut det, &opts, &indicatif::ProgressBar::hidden())
-        .err()
-        .expect("refused")
+        .expect_err("refused")
         .to_string();
     assert!(
         e.contains("yolo_test.onnx") && e.contains("class 90"),
