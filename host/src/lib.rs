@@ -14,6 +14,7 @@ pub mod coproc;
 pub mod detect;
 pub mod eval;
 pub mod fsutil;
+pub mod import;
 pub mod kitti;
 pub mod map;
 pub mod mesh;

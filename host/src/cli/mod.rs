@@ -9,6 +9,7 @@ mod coproc;
 mod demo;
 mod detect;
 mod eval;
+mod import;
 mod map;
 mod plan;
 mod reproject;
@@ -32,6 +33,8 @@ pub struct Cli {
 enum Command {
     /// Synthesise recordings (camera, LiDAR, poses, detections, ground truth) of a world file.
     Synth(synth::SynthArgs),
+    /// Import a KITTI raw drive or a ROS 2 bag (MCAP) as a recording.
+    Import(import::ImportArgs),
     /// Detect pedestrians and vehicles with a YOLOv8/YOLO11 ONNX model: detections/det.txt.
     Detect(detect::DetectArgs),
     /// Track detections, lift them to 3D and write the sparse label datasets (D0, ego).
@@ -62,6 +65,7 @@ impl Cli {
     pub fn run(self) -> anyhow::Result<()> {
         match self.command {
             Command::Classes => classes::run(),
+            Command::Import(args) => import::run(args),
             Command::Detect(args) => detect::run(args),
             Command::Annotate(args) => annotate::run(args),
             Command::Coproc(args) => coproc::run(args),

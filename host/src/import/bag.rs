@@ -1,0 +1,1 @@
+//! `import bag`: ROS 2 bags (MCAP storage) → our recording format.
