@@ -6,6 +6,7 @@ use anyhow::Context;
 use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 
+use trackletmapper::import::bag::{choose_defaults, import_bag, Bag, BagImportOptions};
 use trackletmapper::import::kitti::{import_kitti, KittiImportOptions, KITTI_DEFAULT_CLASSES};
 
 #[derive(Debug, Args)]
@@ -18,6 +19,41 @@ pub struct ImportArgs {
 enum Source {
     /// A KITTI raw drive (…/2011_09_26/2011_09_26_drive_0001_sync; calibration from its parent).
     Kitti(KittiArgs),
+    /// A ROS 2 bag with MCAP storage (rosbag2 directory or .mcap file).
+    Bag(BagArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct BagArgs {
+    /// The bag: a rosbag2 directory (metadata.yaml + *.mcap) or one .mcap file.
+    pub bag: PathBuf,
+    /// Output recording directory (written atomically). Not needed with --list.
+    #[arg(long, required_unless_present = "list")]
+    pub out: Option<PathBuf>,
+    /// Print the topics, their types and counts, and the defaults an import would use.
+    #[arg(long)]
+    pub list: bool,
+    /// sensor_msgs/Image or CompressedImage topic (default: the first Image topic).
+    #[arg(long)]
+    pub image_topic: Option<String>,
+    /// sensor_msgs/CameraInfo topic (default: the one beside the image topic).
+    #[arg(long)]
+    pub camera_info_topic: Option<String>,
+    /// sensor_msgs/PointCloud2 topic (default: the first).
+    #[arg(long)]
+    pub cloud_topic: Option<String>,
+    /// nav_msgs/Odometry or geometry_msgs/PoseStamped topic (default: the first Odometry).
+    #[arg(long)]
+    pub pose_topic: Option<String>,
+    /// The robot's base frame (default: the odometry's child frame, else base_link).
+    #[arg(long)]
+    pub base_frame: Option<String>,
+    /// Robot base width in metres (the ego footprint).
+    #[arg(long, default_value_t = 0.6)]
+    pub base_width: f64,
+    /// Replace OUT if it exists.
+    #[arg(long)]
+    pub force: bool,
 }
 
 #[derive(Debug, Args)]
@@ -75,6 +111,43 @@ pub fn run(args: ImportArgs) -> anyhow::Result<()> {
                 s.lidar_scans,
                 s.poses,
                 s.detections,
+                s.out.display()
+            );
+        }
+        Source::Bag(a) => {
+            let bag = Bag::open(&a.bag)?;
+            let opts = BagImportOptions {
+                image_topic: a.image_topic.clone(),
+                camera_info_topic: a.camera_info_topic.clone(),
+                cloud_topic: a.cloud_topic.clone(),
+                pose_topic: a.pose_topic.clone(),
+                base_frame: a.base_frame.clone(),
+                base_width_m: Some(a.base_width),
+                force: a.force,
+            };
+            if a.list {
+                println!("{:<32} {:<36} {:>8} encoding", "topic", "type", "messages");
+                for t in &bag.topics {
+                    println!(
+                        "{:<32} {:<36} {:>8} {}",
+                        t.topic, t.msgtype, t.count, t.encoding
+                    );
+                }
+                let d = choose_defaults(&bag, &opts)?;
+                let show = |v: &Option<String>| v.clone().unwrap_or_else(|| "(none)".into());
+                println!("\ndefaults: --image-topic {} --camera-info-topic {} --cloud-topic {} --pose-topic {} --base-frame {}",
+                    show(&d.image_topic), show(&d.camera_info_topic), show(&d.cloud_topic), show(&d.pose_topic), d.base_frame);
+                return Ok(());
+            }
+            let out = a.out.clone().context("--out is required")?;
+            let bar = bar("bag")?;
+            let s = import_bag(&bag, &out, &opts, &bar)?;
+            bar.finish_and_clear();
+            println!(
+                "imported {} camera frames, {} LiDAR scans, {} poses -> {}",
+                s.camera_frames,
+                s.lidar_scans,
+                s.poses,
                 s.out.display()
             );
         }

@@ -24,7 +24,7 @@
 
 use std::path::{Path, PathBuf};
 
-use super::{write_recording_dir, ImportError, Result};
+use super::{write_recording_dir, ImportError, ImportSummary, Result};
 use crate::kitti::raw::RawDrive;
 use crate::kitti::tracking::{read_labels, TrackLabel};
 use crate::recording::{Detection, MotClass, PoseTrack, StampedPose};
@@ -118,15 +118,6 @@ impl Default for KittiImportOptions {
             force: false,
         }
     }
-}
-
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
-pub struct ImportSummary {
-    pub camera_frames: usize,
-    pub lidar_scans: usize,
-    pub poses: usize,
-    pub detections: usize,
-    pub out: PathBuf,
 }
 
 /// Parses `TYPE=pedestrian|vehicle,…`.

@@ -45,6 +45,16 @@ impl ImportError {
 
 pub type Result<T> = std::result::Result<T, ImportError>;
 
+/// What an import wrote.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct ImportSummary {
+    pub camera_frames: usize,
+    pub lidar_scans: usize,
+    pub poses: usize,
+    pub detections: usize,
+    pub out: PathBuf,
+}
+
 /// Writes a recording directory at `out` atomically: `write` fills a temporary directory
 /// beside `out` (`.tmp-import-*`, removed on failure), which is then renamed to `out`. An
 /// existing `out` is an error unless `force`, in which case it is replaced.

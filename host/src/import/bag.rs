@@ -1,1 +1,0 @@
-//! `import bag`: ROS 2 bags (MCAP storage) → our recording format.

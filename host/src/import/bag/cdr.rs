@@ -1,0 +1,359 @@
+//! Hand-written CDR (XCDR1, as ROS 2's rmw writes it) decoding of the message types a robot
+//! bag needs. A CDR message starts with a 4-byte encapsulation header (`00 01` little-,
+//! `00 00` big-endian); primitives are aligned to their size relative to the byte after
+//! that header; strings are a u32 length (with the NUL) and bytes; sequences a u32 count.
+//! Every read names the field it reads, so a truncated or foreign message fails with
+//! "field fields[1].offset: needs 4 bytes at offset 96, message has 98".
+
+use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
+
+/// A decoding failure: the field and what went wrong.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CdrError {
+    pub field: String,
+    pub reason: String,
+}
+
+impl std::fmt::Display for CdrError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "field {}: {}", self.field, self.reason)
+    }
+}
+
+pub type Result<T> = std::result::Result<T, CdrError>;
+
+fn err(field: &str, reason: impl Into<String>) -> CdrError {
+    CdrError {
+        field: field.to_string(),
+        reason: reason.into(),
+    }
+}
+
+/// A cursor over one CDR message body.
+pub struct Cdr<'a> {
+    body: &'a [u8],
+    pos: usize,
+    little_endian: bool,
+}
+
+impl<'a> Cdr<'a> {
+    pub fn new(data: &'a [u8]) -> Result<Cdr<'a>> {
+        let (little_endian, body) = match data {
+            [0, 1, _, _, body @ ..] => (true, body),
+            [0, 0, _, _, body @ ..] => (false, body),
+            [a, b, _, _, ..] => {
+                return Err(err(
+                    "(encapsulation)",
+                    format!("expected plain CDR (00 00 or 00 01), found {a:02x} {b:02x}"),
+                ))
+            }
+            _ => {
+                return Err(err(
+                    "(encapsulation)",
+                    format!(
+                        "expected a 4-byte CDR header, message has {} bytes",
+                        data.len()
+                    ),
+                ))
+            }
+        };
+        Ok(Cdr {
+            body,
+            pos: 0,
+            little_endian,
+        })
+    }
+
+    pub fn little_endian(&self) -> bool {
+        self.little_endian
+    }
+
+    fn take<const N: usize>(&mut self, field: &str) -> Result<[u8; N]> {
+        self.pos = self.pos.div_ceil(N) * N;
+        let bytes = self.body.get(self.pos..self.pos + N).ok_or_else(|| {
+            err(
+                field,
+                format!(
+                    "needs {N} bytes at offset {}, message has {}",
+                    self.pos + 4,
+                    self.body.len() + 4
+                ),
+            )
+        })?;
+        let mut out = [0u8; N];
+        out.copy_from_slice(bytes);
+        if !self.little_endian {
+            out.reverse();
+        }
+        self.pos += N;
+        Ok(out)
+    }
+
+    pub fn u8(&mut self, field: &str) -> Result<u8> {
+        Ok(self.take::<1>(field)?[0])
+    }
+    pub fn bool(&mut self, field: &str) -> Result<bool> {
+        Ok(self.u8(field)? != 0)
+    }
+    pub fn u32(&mut self, field: &str) -> Result<u32> {
+        Ok(u32::from_le_bytes(self.take::<4>(field)?))
+    }
+    pub fn i32(&mut self, field: &str) -> Result<i32> {
+        Ok(i32::from_le_bytes(self.take::<4>(field)?))
+    }
+    pub fn f64(&mut self, field: &str) -> Result<f64> {
+        Ok(f64::from_le_bytes(self.take::<8>(field)?))
+    }
+
+    /// A `uint8[]` (or a string's bytes): u32 count, then the bytes, unaligned.
+    pub fn bytes(&mut self, field: &str) -> Result<&'a [u8]> {
+        let n = self.u32(field)? as usize;
+        let out = self.body.get(self.pos..self.pos + n).ok_or_else(|| {
+            err(
+                field,
+                format!(
+                    "declares {n} bytes at offset {}, message has {} left",
+                    self.pos + 4,
+                    self.body.len().saturating_sub(self.pos)
+                ),
+            )
+        })?;
+        self.pos += n;
+        Ok(out)
+    }
+
+    pub fn string(&mut self, field: &str) -> Result<String> {
+        let raw = self.bytes(field)?;
+        let raw = raw.strip_suffix(&[0]).unwrap_or(raw);
+        String::from_utf8(raw.to_vec()).map_err(|_| err(field, "expected UTF-8 text"))
+    }
+
+    pub fn f64_array<const N: usize>(&mut self, field: &str) -> Result<[f64; N]> {
+        let mut out = [0.0; N];
+        for (i, v) in out.iter_mut().enumerate() {
+            *v = self.f64(&format!("{field}[{i}]"))?;
+        }
+        Ok(out)
+    }
+
+    pub fn f64_seq(&mut self, field: &str) -> Result<Vec<f64>> {
+        let n = self.u32(field)? as usize;
+        if n > self.body.len() {
+            return Err(err(
+                field,
+                format!("declares {n} values, message is shorter"),
+            ));
+        }
+        (0..n).map(|i| self.f64(&format!("{field}[{i}]"))).collect()
+    }
+
+    /// A sequence count, checked against the bytes left (each element ≥ `min_size` bytes).
+    pub fn count(&mut self, field: &str, min_size: usize) -> Result<usize> {
+        let n = self.u32(field)? as usize;
+        if n.saturating_mul(min_size) > self.body.len().saturating_sub(self.pos) {
+            return Err(err(
+                field,
+                format!("declares {n} elements, message is shorter"),
+            ));
+        }
+        Ok(n)
+    }
+}
+
+/// `std_msgs/Header`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Header {
+    /// Seconds since the epoch.
+    pub stamp: f64,
+    pub frame_id: String,
+}
+
+pub fn header(c: &mut Cdr, field: &str) -> Result<Header> {
+    let sec = c.i32(&format!("{field}.stamp.sec"))?;
+    let nanosec = c.u32(&format!("{field}.stamp.nanosec"))?;
+    let frame_id = c.string(&format!("{field}.frame_id"))?;
+    Ok(Header {
+        stamp: sec as f64 + nanosec as f64 * 1e-9,
+        frame_id,
+    })
+}
+
+/// `geometry_msgs/Point`/`Vector3` then `Quaternion` (x, y, z, w), as an isometry.
+pub fn pose(c: &mut Cdr, field: &str) -> Result<Isometry3<f64>> {
+    let t = c.f64_array::<3>(&format!("{field}.position"))?;
+    let [x, y, z, w] = c.f64_array::<4>(&format!("{field}.orientation"))?;
+    let norm = (x * x + y * y + z * z + w * w).sqrt();
+    if !(norm.is_finite() && (norm - 1.0).abs() < 1e-3) || t.iter().any(|v| !v.is_finite()) {
+        return Err(err(
+            field,
+            format!("expected a finite position and a unit quaternion, found {t:?}, [{x}, {y}, {z}, {w}]"),
+        ));
+    }
+    Ok(Isometry3::from_parts(
+        Translation3::new(t[0], t[1], t[2]),
+        UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z)),
+    ))
+}
+
+/// `sensor_msgs/Image`.
+pub struct Image<'a> {
+    pub header: Header,
+    pub height: u32,
+    pub width: u32,
+    pub encoding: String,
+    pub step: u32,
+    pub data: &'a [u8],
+}
+
+pub fn image<'a>(c: &mut Cdr<'a>) -> Result<Image<'a>> {
+    let header = header(c, "header")?;
+    let height = c.u32("height")?;
+    let width = c.u32("width")?;
+    let encoding = c.string("encoding")?;
+    let _is_bigendian = c.u8("is_bigendian")?;
+    let step = c.u32("step")?;
+    let data = c.bytes("data")?;
+    Ok(Image {
+        header,
+        height,
+        width,
+        encoding,
+        step,
+        data,
+    })
+}
+
+/// `sensor_msgs/CompressedImage`.
+pub struct CompressedImage<'a> {
+    pub header: Header,
+    pub format: String,
+    pub data: &'a [u8],
+}
+
+pub fn compressed_image<'a>(c: &mut Cdr<'a>) -> Result<CompressedImage<'a>> {
+    Ok(CompressedImage {
+        header: header(c, "header")?,
+        format: c.string("format")?,
+        data: c.bytes("data")?,
+    })
+}
+
+/// `sensor_msgs/CameraInfo` (the fields the pinhole model needs).
+#[derive(Clone, Debug, PartialEq)]
+pub struct CameraInfo {
+    pub header: Header,
+    pub height: u32,
+    pub width: u32,
+    pub distortion_model: String,
+    pub d: Vec<f64>,
+    pub k: [f64; 9],
+}
+
+pub fn camera_info(c: &mut Cdr) -> Result<CameraInfo> {
+    let header = header(c, "header")?;
+    let height = c.u32("height")?;
+    let width = c.u32("width")?;
+    let distortion_model = c.string("distortion_model")?;
+    let d = c.f64_seq("d")?;
+    let k = c.f64_array::<9>("k")?;
+    Ok(CameraInfo {
+        header,
+        height,
+        width,
+        distortion_model,
+        d,
+        k,
+    })
+}
+
+/// `sensor_msgs/PointField`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PointField {
+    pub name: String,
+    pub offset: u32,
+    pub datatype: u8,
+    pub count: u32,
+}
+
+/// `sensor_msgs/PointField` datatype FLOAT32.
+pub const FLOAT32: u8 = 7;
+
+/// `sensor_msgs/PointCloud2`.
+pub struct PointCloud2<'a> {
+    pub header: Header,
+    pub height: u32,
+    pub width: u32,
+    pub fields: Vec<PointField>,
+    pub is_bigendian: bool,
+    pub point_step: u32,
+    pub row_step: u32,
+    pub data: &'a [u8],
+}
+
+pub fn point_cloud2<'a>(c: &mut Cdr<'a>) -> Result<PointCloud2<'a>> {
+    let header = header(c, "header")?;
+    let height = c.u32("height")?;
+    let width = c.u32("width")?;
+    let n = c.count("fields", 13)?;
+    let mut fields = Vec::with_capacity(n);
+    for i in 0..n {
+        fields.push(PointField {
+            name: c.string(&format!("fields[{i}].name"))?,
+            offset: c.u32(&format!("fields[{i}].offset"))?,
+            datatype: c.u8(&format!("fields[{i}].datatype"))?,
+            count: c.u32(&format!("fields[{i}].count"))?,
+        });
+    }
+    let is_bigendian = c.bool("is_bigendian")?;
+    let point_step = c.u32("point_step")?;
+    let row_step = c.u32("row_step")?;
+    let data = c.bytes("data")?;
+    Ok(PointCloud2 {
+        header,
+        height,
+        width,
+        fields,
+        is_bigendian,
+        point_step,
+        row_step,
+        data,
+    })
+}
+
+/// One `geometry_msgs/TransformStamped`: `parent_from_child`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Transform {
+    pub header: Header,
+    pub child_frame_id: String,
+    pub parent_from_child: Isometry3<f64>,
+}
+
+/// `tf2_msgs/TFMessage`.
+pub fn tf_message(c: &mut Cdr) -> Result<Vec<Transform>> {
+    let n = c.count("transforms", 40)?;
+    (0..n)
+        .map(|i| {
+            let f = format!("transforms[{i}]");
+            Ok(Transform {
+                header: header(c, &format!("{f}.header"))?,
+                child_frame_id: c.string(&format!("{f}.child_frame_id"))?,
+                parent_from_child: pose(c, &format!("{f}.transform"))?,
+            })
+        })
+        .collect()
+}
+
+/// `nav_msgs/Odometry` (pose only): header, child frame, `header.frame_id ← child` pose.
+pub fn odometry(c: &mut Cdr) -> Result<(Header, String, Isometry3<f64>)> {
+    let header = header(c, "header")?;
+    let child = c.string("child_frame_id")?;
+    let pose = pose(c, "pose.pose")?;
+    Ok((header, child, pose))
+}
+
+/// `geometry_msgs/PoseStamped`.
+pub fn pose_stamped(c: &mut Cdr) -> Result<(Header, Isometry3<f64>)> {
+    let header = header(c, "header")?;
+    let pose = pose(c, "pose")?;
+    Ok((header, pose))
+}
