@@ -247,16 +247,28 @@ fn detect_recording_writes_the_reference_boxes() {
     let summary =
         detect_recording(&rec, &mut det, &opts, &indicatif::ProgressBar::hidden()).expect("detect");
     let reference = reference();
-    let theirs = reference["cases"][0]["detections"]
+    // Boxes that the reference clips to zero area (inside the padding) are not objects.
+    let theirs: Vec<&Value> = reference["cases"][0]["detections"]
         .as_array()
-        .expect("dets");
+        .expect("dets")
+        .iter()
+        .filter(|d| {
+            let b = &d["image_xyxy"];
+            f(&b[2]) > f(&b[0]) && f(&b[3]) > f(&b[1])
+        })
+        .collect();
+    assert!(
+        theirs.len() >= 5,
+        "the fixture keeps {} boxes inside the image",
+        theirs.len()
+    );
     assert_eq!(summary.frames, 3);
     assert_eq!(summary.detections, 3 * theirs.len());
     let written = rec.detections().expect("det.txt");
     for frame in 1..=3u32 {
         let ours: Vec<_> = written.iter().filter(|d| d.frame == frame).collect();
         assert_eq!(ours.len(), theirs.len());
-        for (o, t) in ours.iter().zip(theirs) {
+        for (o, t) in ours.iter().zip(&theirs) {
             let b = &t["image_xyxy"];
             // MOT boxes: top-left at −0.5 on the image border, 2 decimals in the file.
             assert!((o.left - (f(&b[0]) - 0.5)).abs() <= 0.006);

@@ -83,7 +83,8 @@ def cloud_msg(t, rng, n, fields, big_endian, nan_at=None):
     layout = {"intensity": 0, "z": 4, "x": 12, "y": 16}  # 8..12 is padding
     point_step = 20
     xyz = rng.uniform(-10, 10, (n, 3)).astype(np.float32)
-    xyz[:, 2] = rng.uniform(-0.05, 0.05, n) if n else xyz[:, 2]
+    xyz[:, :2] = rng.uniform(-6, 6, (n, 2))
+    xyz[:, 2] = -1.2 + rng.uniform(-0.03, 0.03, n)  # flat ground: the LiDAR is 1.2 m up
     inten = rng.uniform(0, 1, n).astype(np.float32)
     if nan_at is not None:
         xyz[nan_at] = np.nan
@@ -124,7 +125,7 @@ def main():
     for i in range(3):
         t = T0 + 0.02 + 0.1 * i
         msgs.append(("/points", "sensor_msgs/msg/PointCloud2", t,
-                     cloud_msg(t, rng, 50, ["intensity", "z", "x", "y"], i == 2, nan_at=7 if i == 0 else None), i != 2))
+                     cloud_msg(t, rng, 300, ["intensity", "z", "x", "y"], i == 2, nan_at=7 if i == 0 else None), i != 2))
     msgs.append(("/points_noxyz", "sensor_msgs/msg/PointCloud2", T0 + 0.1, cloud_msg(T0 + 0.1, rng, 5, ["intensity", "x", "y"], False), True))
     msgs.append(("/camera/yuv", "sensor_msgs/msg/Image", T0 + 0.1,
                  M["sensor_msgs/msg/Image"](header=header(T0 + 0.1, "camera_optical"), height=H, width=W, encoding="yuv422",

@@ -1,5 +1,6 @@
 //! The `detect` stage: every camera frame of a recording through a [`YoloDetector`], in
-//! batches, into `detections/det.txt` (written once, atomically, at the end).
+//! batches, into `detections/det.txt` (written once, atomically, at the end). Boxes that
+//! clip to zero area in the image (entirely inside the letterbox padding) are dropped.
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -92,7 +93,11 @@ pub fn detect_recording(
         for (k, &i) in ids.iter().enumerate() {
             let slice = out.get(k * per_image..(k + 1) * per_image).unwrap_or(&[]);
             for b in decode_nms(slice, classes, anchors, &opts.post) {
-                dets.push(to_detection(i as u32 + 1, &letterbox.to_image(&b.xyxy), &b));
+                let xyxy = letterbox.to_image(&b.xyxy);
+                // A box entirely in the letterbox padding clips to nothing: not an object.
+                if xyxy[2] > xyxy[0] && xyxy[3] > xyxy[1] {
+                    dets.push(to_detection(i as u32 + 1, &xyxy, &b));
+                }
             }
         }
         bar.inc(ids.len() as u64);
