@@ -241,7 +241,7 @@ fn bad_input_names_topic_message_and_field_and_leaves_nothing() {
     ];
     for (opts, needles) in cases {
         let (_tmp, out, r) = import(&opts);
-        let e = r.err().expect("refused");
+        let e = r.expect_err("refused");
         for n in needles {
             assert!(e.contains(n), "{n:?} not in: {e}");
         }

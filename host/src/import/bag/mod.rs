@@ -455,7 +455,10 @@ fn cloud_points(c: &cdr::PointCloud2) -> std::result::Result<Vec<LidarPoint>, St
 /// Sorts stamped items and checks the stamps strictly increase.
 fn by_stamp<T>(bag: &Bag, topic: &str, mut items: Vec<(f64, T)>) -> Result<Vec<(f64, T)>> {
     items.sort_by(|a, b| a.0.total_cmp(&b.0));
-    if let Some(i) = items.windows(2).position(|w| !(w[1].0 > w[0].0)) {
+    if let Some(i) = items
+        .windows(2)
+        .position(|w| w[1].0.partial_cmp(&w[0].0) != Some(std::cmp::Ordering::Greater))
+    {
         return Err(ImportError::input(
             format!("{}: topic {topic}", bag.path.display()),
             format!(
