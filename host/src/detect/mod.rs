@@ -380,10 +380,13 @@ mod tests {
         assert_eq!(lb.inner, [640, 193]);
         assert_eq!(lb.pad, [0, 223]);
         let b = lb.to_image(&[0.0, 223.0, 640.0, 416.0]);
+        // 193 letterbox rows are 193 / (640/1242) = 374.540625 image rows (375·r = 193.24
+        // was rounded down), so a box over the whole inner image ends just short of 375.
         assert!(
-            (b[2] - 1242.0).abs() < 1e-9 && (b[3] - 375.0).abs() < 0.02,
+            (b[2] - 1242.0).abs() < 1e-9 && (b[3] - 374.540625).abs() < 1e-9,
             "{b:?}"
         );
+        assert_eq!(b[1], 0.0);
     }
 
     #[test]
