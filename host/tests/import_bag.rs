@@ -12,6 +12,7 @@ use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 use serde_json::Value;
 use trackletmapper::annotate::stage::{annotate, AnnotateConfig, NoProgress};
 use trackletmapper::import::bag::{import_bag, Bag, BagImportOptions};
+use trackletmapper::map::stage::{build_map, MapConfig, ModelSource, PixelSource};
 use trackletmapper::recording::Recording;
 
 fn fixtures() -> PathBuf {
@@ -157,12 +158,29 @@ fn imported_bag_equals_rosbags_decoding() {
     assert!(!rec.detections().expect("det.txt").is_empty());
     let stats = annotate(
         &rec,
-        &tmp.path().join("annotation"),
+        &rec.root.join(trackletmapper::annotate::stage::DEFAULT_DIR),
         &AnnotateConfig::default(),
         &NoProgress,
     )
     .expect("annotate");
     assert_eq!(stats[0].frames, images.len());
+
+    // … and through map, with the 16×12 segmentation fixture model (tests/fixtures/segment).
+    let source = PixelSource::model(ModelSource {
+        model: Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/segment/model.onnx"),
+        sidecar: None,
+        class_map: Some(vec![0, 1, 2, 3, 255]),
+        threads: 1,
+    });
+    let summary = build_map(
+        std::slice::from_ref(&rec.root),
+        &source,
+        &tmp.path().join("map"),
+        &MapConfig::default(),
+        &NoProgress,
+    )
+    .expect("map");
+    assert!(summary.cells > 0, "the bag's frames observed no map cell");
 }
 
 #[test]
