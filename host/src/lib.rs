@@ -12,8 +12,10 @@
 pub mod annotate;
 pub mod coproc;
 pub mod demo;
+pub mod detect;
 pub mod eval;
 pub mod fsutil;
+pub mod import;
 pub mod kitti;
 pub mod map;
 pub mod mesh;

@@ -7,7 +7,9 @@ mod annotate;
 mod classes;
 mod coproc;
 mod demo;
+mod detect;
 mod eval;
+mod import;
 mod map;
 mod plan;
 mod reproject;
@@ -31,6 +33,10 @@ pub struct Cli {
 enum Command {
     /// Synthesise recordings (camera, LiDAR, poses, detections, ground truth) of a world file.
     Synth(synth::SynthArgs),
+    /// Import a KITTI raw drive or a ROS 2 bag (MCAP) as a recording.
+    Import(import::ImportArgs),
+    /// Detect pedestrians and vehicles with a YOLOv8/YOLO11 ONNX model: detections/det.txt.
+    Detect(detect::DetectArgs),
     /// Track detections, lift them to 3D and write the sparse label datasets (D0, ego).
     Annotate(annotate::AnnotateArgs),
     /// Train the surface segmentation model (CPU, burn) and export MODEL.onnx + MODEL.json.
@@ -59,6 +65,8 @@ impl Cli {
     pub fn run(self) -> anyhow::Result<()> {
         match self.command {
             Command::Classes => classes::run(),
+            Command::Import(args) => import::run(args),
+            Command::Detect(args) => detect::run(args),
             Command::Annotate(args) => annotate::run(args),
             Command::Coproc(args) => coproc::run(args),
             Command::Train(args) => train::run(args),
