@@ -70,6 +70,14 @@ pub struct TrainArgs {
     /// Resume from the checkpoint if one exists.
     #[arg(long)]
     pub resume: bool,
+    /// Prepare each batch only after the previous step (the weights are the same; for
+    /// timing comparisons).
+    #[arg(long, hide = true)]
+    pub no_overlap: bool,
+    /// Drive training from the main thread instead of a rayon worker (same weights; for
+    /// timing comparisons).
+    #[arg(long, hide = true)]
+    pub no_pool: bool,
 }
 
 #[cfg(not(feature = "train"))]
@@ -98,7 +106,7 @@ mod imp {
         load_recording, LabelSource, LabelStats, LoadOptions, Sample,
     };
     use trackletmapper::segment::export::{export_onnx, sidecar_for, write_model};
-    use trackletmapper::segment::train::train;
+    use trackletmapper::segment::train::{train_with, Execution};
 
     fn parse_size(s: &str) -> anyhow::Result<[usize; 2]> {
         let (w, h) = s
@@ -211,7 +219,19 @@ mod imp {
             "train  {bar:40} {pos}/{len} steps [{elapsed_precise}<{eta_precise}] {msg}",
         )?;
         let start = std::time::Instant::now();
-        let trained = train(&train_set, &val_set, &cfg, Some(&ckpt), args.resume, &b)?;
+        let execution = Execution {
+            overlap: !args.no_overlap,
+            in_pool: !args.no_pool,
+        };
+        let trained = train_with(
+            &train_set,
+            &val_set,
+            &cfg,
+            Some(&ckpt),
+            args.resume,
+            &b,
+            &execution,
+        )?;
         b.finish_and_clear();
         let wall = start.elapsed().as_secs_f64();
 

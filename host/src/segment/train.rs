@@ -177,6 +177,63 @@ pub fn train(
     resume: bool,
     progress: &indicatif::ProgressBar,
 ) -> Result<Trained, SegmentError> {
+    train_with(
+        train,
+        val,
+        cfg,
+        checkpoint,
+        resume,
+        progress,
+        &Execution::default(),
+    )
+}
+
+/// How [`train_with`] schedules its work; none of it changes the weights.
+#[derive(Clone, Debug)]
+pub struct Execution {
+    /// Prepare (augment, normalise) the next batch while the current step runs.
+    pub overlap: bool,
+    /// Run the training loop on a rayon worker thread.
+    pub in_pool: bool,
+}
+
+impl Default for Execution {
+    fn default() -> Self {
+        Execution {
+            overlap: true,
+            in_pool: true,
+        }
+    }
+}
+
+/// [`train`] with an explicit [`Execution`] (tests compare the schedules).
+pub fn train_with(
+    train: &[Sample],
+    val: &[Sample],
+    cfg: &TrainConfig,
+    checkpoint: Option<&Path>,
+    resume: bool,
+    progress: &indicatif::ProgressBar,
+    execution: &Execution,
+) -> Result<Trained, SegmentError> {
+    if execution.in_pool {
+        // On a rayon worker, each of the backend's parallel ops starts at once on this
+        // thread instead of being handed to the pool and waited for.
+        rayon::scope(|_| train_inner(train, val, cfg, checkpoint, resume, progress, execution))
+    } else {
+        train_inner(train, val, cfg, checkpoint, resume, progress, execution)
+    }
+}
+
+fn train_inner(
+    train: &[Sample],
+    val: &[Sample],
+    cfg: &TrainConfig,
+    checkpoint: Option<&Path>,
+    resume: bool,
+    progress: &indicatif::ProgressBar,
+    execution: &Execution,
+) -> Result<Trained, SegmentError> {
     if train.is_empty() {
         return Err(SegmentError::Train("no training frames".into()));
     }
@@ -258,6 +315,8 @@ pub fn train(
     progress.set_length(total_steps as u64);
     progress.set_position(state.steps_done.min(total_steps) as u64);
     let mut train_seconds = 0.0;
+    let profile = std::env::var_os("TRACKLETMAPPER_TRAIN_PROFILE").is_some();
+    let mut prof = StepProfile::default();
     'epochs: for epoch in state.epochs_done..cfg.epochs {
         if cfg.max_steps > 0 && state.steps_done >= cfg.max_steps {
             break;
@@ -268,47 +327,86 @@ pub fn train(
         let start = Instant::now();
         let mut loss_sum = 0f64;
         let mut steps = 0usize;
-        for idx in order.chunks(cfg.batch_size.max(1)) {
-            if cfg.max_steps > 0 && state.steps_done >= cfg.max_steps {
-                break;
-            }
+        let batches: Vec<&[usize]> = order.chunks(cfg.batch_size.max(1)).collect();
+        let remaining = if cfg.max_steps > 0 {
+            cfg.max_steps.saturating_sub(state.steps_done)
+        } else {
+            usize::MAX
+        };
+        let batches = &batches[..batches.len().min(remaining)];
+        let prepare = |idx: &[usize]| {
+            let t0 = Instant::now();
             let batch: Vec<&Sample> = idx.iter().map(|&i| &train[i]).collect();
-            let (x, wt, wsum) = make_batch(&batch, cfg, epoch, idx, &norm);
+            let prepared = make_batch(&batch, cfg, epoch, idx, &norm);
+            (prepared, t0.elapsed().as_secs_f64())
+        };
+        let mut next = batches.first().map(|idx| prepare(idx));
+        for k in 0..batches.len() {
+            let Some(((x, wt, wsum), batch_seconds)) = next.take() else {
+                break;
+            };
+            prof.batch += batch_seconds;
+            let following = batches.get(k + 1).copied();
+            let mut prepared = None;
+            // The next batch is prepared while this step runs (another rayon worker picks
+            // it up); it depends only on (seed, epoch, indices), so the weights are the same
+            // as when it is prepared afterwards.
+            let outcome = rayon::in_place_scope(|scope| {
+                if let (Some(idx), true) = (following, execution.overlap) {
+                    let slot = &mut prepared;
+                    let prepare = &prepare;
+                    scope.spawn(move |_| *slot = Some(prepare(idx)));
+                }
+                if wsum <= 0.0 {
+                    return Ok(None);
+                }
+                let n = x.len() / (3 * h * w);
+                let input = Tensor::<4>::from_data(TensorData::new(x, [n, 3, h, w]), &device);
+                let weights =
+                    Tensor::<4>::from_data(TensorData::new(wt, [n, NUM_CLASSES, h, w]), &device);
+                let t0 = Instant::now();
+                let logp = log_softmax(model.forward(input), 1);
+                let loss = (logp * weights).sum().neg().div_scalar(wsum as f32);
+                prof.forward += t0.elapsed().as_secs_f64();
+                let loss_value = loss
+                    .to_data()
+                    .try_to_vec::<f32>()
+                    .ok()
+                    .and_then(|v| v.first().copied())
+                    .unwrap_or(f32::NAN);
+                if !loss_value.is_finite() {
+                    return Err(SegmentError::Train(format!(
+                        "loss became {loss_value} at epoch {epoch}, step {}",
+                        state.steps_done + 1
+                    )));
+                }
+                let t0 = Instant::now();
+                let grads = GradientsParams::from_grads(loss.backward(), &model);
+                prof.backward += t0.elapsed().as_secs_f64();
+                Ok(Some((loss_value, grads)))
+            });
+            if !execution.overlap {
+                prepared = following.map(prepare);
+            }
+            next = prepared;
             state.steps_done += 1;
             progress.inc(1);
-            if wsum <= 0.0 {
-                continue;
+            if let Some((loss_value, grads)) = outcome? {
+                let t0 = Instant::now();
+                model = optim.step(lr, model, grads);
+                prof.optim += t0.elapsed().as_secs_f64();
+                loss_sum += loss_value as f64;
+                steps += 1;
+                progress.set_message(format!(
+                    "epoch {}/{} loss {loss_value:.4}",
+                    epoch + 1,
+                    cfg.epochs
+                ));
             }
-            let n = batch.len();
-            let input = Tensor::<4>::from_data(TensorData::new(x, [n, 3, h, w]), &device);
-            let weights =
-                Tensor::<4>::from_data(TensorData::new(wt, [n, NUM_CLASSES, h, w]), &device);
-            let logp = log_softmax(model.forward(input), 1);
-            let loss = (logp * weights).sum().neg().div_scalar(wsum as f32);
-            let loss_value = loss
-                .to_data()
-                .try_to_vec::<f32>()
-                .ok()
-                .and_then(|v| v.first().copied())
-                .unwrap_or(f32::NAN);
-            if !loss_value.is_finite() {
-                return Err(SegmentError::Train(format!(
-                    "loss became {loss_value} at epoch {epoch}, step {}",
-                    state.steps_done
-                )));
-            }
-            let grads = GradientsParams::from_grads(loss.backward(), &model);
-            model = optim.step(lr, model, grads);
-            loss_sum += loss_value as f64;
-            steps += 1;
-            progress.set_message(format!(
-                "epoch {}/{} loss {loss_value:.4}",
-                epoch + 1,
-                cfg.epochs
-            ));
         }
         let seconds = start.elapsed().as_secs_f64();
         train_seconds += seconds;
+        let t0 = Instant::now();
         let validation = if val.iter().any(|s| s.gt.is_some()) {
             let report = evaluate(&model, val, cfg.batch_size, &norm).report();
             progress.println(format!(
@@ -321,6 +419,13 @@ pub fn train(
         } else {
             None
         };
+        prof.validation += t0.elapsed().as_secs_f64();
+        if profile {
+            // Straight to stderr: a hidden bar (no terminal) drops `println`.
+            let line = prof.line(epoch, seconds);
+            progress.suspend(|| eprintln!("{line}"));
+            prof = StepProfile::default();
+        }
         state.history.push(EpochRecord {
             epoch,
             learning_rate: lr,
@@ -349,6 +454,34 @@ pub fn train(
         train_seconds,
         parameters,
     })
+}
+
+/// Seconds per part of the training loop in one epoch (printed with
+/// `TRACKLETMAPPER_TRAIN_PROFILE=1`; flex runs eagerly, so each span is the work itself).
+#[derive(Default)]
+struct StepProfile {
+    batch: f64,
+    forward: f64,
+    backward: f64,
+    optim: f64,
+    validation: f64,
+}
+
+impl StepProfile {
+    fn line(&self, epoch: usize, epoch_seconds: f64) -> String {
+        let other = epoch_seconds - self.batch - self.forward - self.backward - self.optim;
+        format!(
+            "profile epoch {:>2}: batch {:.2} s, forward {:.2} s, backward {:.2} s, optimiser {:.2} s, other {:.2} s (epoch {:.2} s); validation {:.2} s",
+            epoch + 1,
+            self.batch,
+            self.forward,
+            self.backward,
+            self.optim,
+            other,
+            epoch_seconds,
+            self.validation
+        )
+    }
 }
 
 fn save_checkpoint(
