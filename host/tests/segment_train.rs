@@ -10,7 +10,7 @@ use trackletmapper::segment::config::{AugmentConfig, ModelConfig, SplitMix64, Tr
 use trackletmapper::segment::dataset::Sample;
 use trackletmapper::segment::export::export_onnx;
 use trackletmapper::segment::runtime::OnnxSegmenter;
-use trackletmapper::segment::train::{evaluate, train};
+use trackletmapper::segment::train::{evaluate, train, train_with, Execution};
 use trackletmapper::segment::Normalisation;
 
 const W: usize = 48;
@@ -146,6 +146,70 @@ fn training_reduces_loss_and_learns_the_toy_street() {
         "validation mIoU did not improve: {:?} -> {after_miou}",
         before.miou()
     );
+}
+
+/// Preparing the next batch during the step and driving the loop from a rayon worker are
+/// schedules only: every combination gives bit-identical weights, losses and validation.
+/// `max_steps` = 3 also stops inside the second epoch (2 steps per epoch), so the overlapped
+/// path must not prepare (or count) a batch past the limit.
+#[test]
+fn overlapped_and_pooled_training_equal_sequential() {
+    let _serial = serial();
+    let data = toy_samples(8, 2);
+    let val = toy_samples(3, 9);
+    let x: Vec<f32> = toy_samples(2, 5)
+        .iter()
+        .flat_map(|s| {
+            let mut v = vec![0f32; 3 * W * H];
+            Normalisation::default().to_chw(&s.rgb, W, H, &mut v);
+            v
+        })
+        .collect();
+    for cfg in [
+        small_config(),
+        TrainConfig {
+            max_steps: 3,
+            ..small_config()
+        },
+    ] {
+        let run = |overlap, in_pool| {
+            let execution = Execution { overlap, in_pool };
+            train_with(&data, &val, &cfg, None, false, &quiet(), &execution).expect("train")
+        };
+        let reference = run(false, false);
+        let y_ref = burn_forward(&reference.model, &x, 2);
+        let losses =
+            |t: &trackletmapper::segment::train::Trained| -> Vec<(f64, usize, Option<f64>)> {
+                t.history
+                    .iter()
+                    .map(|e| {
+                        (
+                            e.mean_loss,
+                            e.steps,
+                            e.validation.as_ref().and_then(|v| v.miou),
+                        )
+                    })
+                    .collect()
+            };
+        for (overlap, in_pool) in [(true, false), (false, true), (true, true)] {
+            let other = run(overlap, in_pool);
+            assert_eq!(other.steps, reference.steps);
+            assert_eq!(
+                losses(&other),
+                losses(&reference),
+                "overlap {overlap}, pool {in_pool}"
+            );
+            assert_eq!(
+                burn_forward(&other.model, &x, 2),
+                y_ref,
+                "overlap {overlap}, pool {in_pool}: weights differ from the sequential run"
+            );
+        }
+        if cfg.max_steps == 3 {
+            assert_eq!(reference.steps, 3);
+            assert_eq!(reference.history.len(), 2);
+        }
+    }
 }
 
 #[test]

@@ -113,6 +113,11 @@ fn make_batch(
 }
 
 /// Argmax predictions of `model` (validation mode) for `samples`, in batches.
+///
+/// The batches run concurrently (rayon): the backend leaves parts of each op to one thread
+/// (layout copies, element-wise maps), and a second batch in flight fills the other core.
+/// In validation mode every image's prediction is independent of the others, so the result
+/// does not depend on the schedule.
 pub fn predict_samples(
     model: &SurfaceNet,
     samples: &[Sample],
@@ -121,31 +126,36 @@ pub fn predict_samples(
 ) -> Vec<Vec<u8>> {
     let device = Device::flex();
     let model = model.valid().to_device(&device);
-    let mut out = Vec::with_capacity(samples.len());
-    for chunk in samples.chunks(batch.max(1)) {
-        let (h, w) = (chunk[0].height, chunk[0].width);
-        let plane = h * w;
-        let mut x = vec![0f32; chunk.len() * 3 * plane];
-        x.par_chunks_mut(3 * plane)
-            .zip(chunk.par_iter())
-            .for_each(|(d, s)| norm.to_chw(&s.rgb, w, h, d));
-        let input = Tensor::<4>::from_data(TensorData::new(x, [chunk.len(), 3, h, w]), &device);
-        let pred = model.forward(input).argmax(1);
-        let data: Vec<i64> = pred
-            .into_data()
-            .convert::<i64>()
-            .try_to_vec::<i64>()
-            .unwrap_or_default();
-        for i in 0..chunk.len() {
-            out.push(
-                data[i * plane..(i + 1) * plane]
-                    .iter()
-                    .map(|&v| v as u8)
-                    .collect(),
-            );
-        }
-    }
-    out
+    let per_chunk: Vec<Vec<Vec<u8>>> = samples
+        .par_chunks(batch.max(1))
+        .map(|chunk| predict_chunk(&model, chunk, norm, &device))
+        .collect();
+    per_chunk.into_iter().flatten().collect()
+}
+
+fn predict_chunk(
+    model: &SurfaceNet,
+    chunk: &[Sample],
+    norm: &Normalisation,
+    device: &Device,
+) -> Vec<Vec<u8>> {
+    let (h, w) = (chunk[0].height, chunk[0].width);
+    let plane = h * w;
+    let mut x = vec![0f32; chunk.len() * 3 * plane];
+    x.par_chunks_mut(3 * plane)
+        .zip(chunk.par_iter())
+        .for_each(|(d, s)| norm.to_chw(&s.rgb, w, h, d));
+    let input = Tensor::<4>::from_data(TensorData::new(x, [chunk.len(), 3, h, w]), device);
+    let pred = model.forward(input).argmax(1);
+    let data: Vec<i64> = pred
+        .into_data()
+        .convert::<i64>()
+        .try_to_vec::<i64>()
+        .unwrap_or_default();
+    data.chunks(plane)
+        .take(chunk.len())
+        .map(|p| p.iter().map(|&v| v as u8).collect())
+        .collect()
 }
 
 /// Confusion of `model` on the ground truth of `samples`.
