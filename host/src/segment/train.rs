@@ -15,6 +15,12 @@
 //! the state written last, so an interrupted write never pairs weights and state of
 //! different epochs. `resume` restarts after the last completed epoch and gives the same
 //! weights as an uninterrupted run.
+//!
+//! Schedule ([`Execution`]): the loop runs on a rayon worker, so the backend's parallel ops
+//! start on the calling thread rather than being handed to the pool and waited for; the next
+//! batch is prepared as a rayon task during the current step; validation batches run
+//! concurrently. None of it changes a number (a test compares with the sequential schedule).
+//! `TRACKLETMAPPER_TRAIN_PROFILE=1` prints per epoch where the time went.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
