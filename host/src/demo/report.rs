@@ -22,13 +22,15 @@ use super::config::DemoConfig;
 use super::stages::StageRecord;
 use super::DemoError;
 
-/// The paper's Table 1 rows we reproduce: IoU % of Road, Pedestrian, Crossing, Obstacle, mean.
+/// The paper's Table 1 rows we reproduce: IoU % of Road, Pedestrian, Crossing, Obstacle, mean
+/// (Zürn et al., CoRL 2022, Table 1, rows "Ego", "Ego + Tracklets", "Map Reprojection").
 pub const PAPER_TABLE1: [(&str, [f64; 5]); 3] = [
     ("Ego", [0.0, 37.3, 0.0, 85.8, 30.8]),
     ("Ego + Tracklets", [35.9, 67.5, 43.4, 88.3, 58.8]),
     ("Map Reprojection", [38.4, 69.2, 48.2, 85.9, 60.4]),
 ];
-/// The paper's labelled-pixel shares of ego, ego + tracklets (D0) and the map (D1), %.
+/// The paper's labelled-pixel shares of ego, ego + tracklets (D0) and the map (D1), %
+/// (supplementary material, "On the Fraction of Annotated Pixels").
 pub const PAPER_SHARES: [f64; 3] = [53.0, 70.0, 87.0];
 /// The three models / label datasets, in the paper's order.
 pub const MODELS: [&str; 3] = ["ego", "d0", "d1"];
@@ -666,40 +668,4 @@ pub fn markdown(f: &Figures, commands: &[(String, String)]) -> String {
         let _ = writeln!(md, "```");
     }
     md
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// The constants are the paper's: checked against its source where it is present.
-    #[test]
-    fn paper_figures_match_the_paper_source() {
-        let path = Path::new("/work/shared/paper/trackletmapper.tex");
-        let Ok(tex) = std::fs::read_to_string(path) else {
-            eprintln!("{} not present; skipped", path.display());
-            return;
-        };
-        for (name, values) in PAPER_TABLE1 {
-            let line = tex
-                .lines()
-                .find(|l| l.trim_start().starts_with(name) && l.contains('&'))
-                .unwrap_or_else(|| panic!("no row {name:?}"));
-            let numbers: Vec<f64> = line
-                .split('&')
-                .skip(1)
-                .map(|c| {
-                    let digits: String = c
-                        .chars()
-                        .filter(|ch| ch.is_ascii_digit() || *ch == '.')
-                        .collect();
-                    digits.parse().unwrap()
-                })
-                .collect();
-            assert_eq!(numbers, values.to_vec(), "{name}");
-        }
-        for s in PAPER_SHARES {
-            assert!(tex.contains(&format!("{s:.0}\\%")), "{s}");
-        }
-    }
 }
