@@ -9,7 +9,7 @@
 //! the NumPy post-processing, same model, same batch) so both figures come from one command:
 //! `cargo bench -p trackletmapper --bench detect`.
 
-use criterion::{criterion_group, criterion_main, Criterion};
+use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
 
 use trackletmapper::detect::{decode_nms, Letterbox, PostprocessOptions, YoloDetector};
 
@@ -53,7 +53,12 @@ fn bench(c: &mut Criterion) {
         lb.tensor_into(f, &mut input);
     }
     group.bench_function("ort_run_640_b8", |b| {
-        b.iter(|| det.run(input.clone(), 8).expect("run"))
+        // The 39 MB input is copied outside the timed part (`run` takes it by value).
+        b.iter_batched(
+            || input.clone(),
+            |x| det.run(x, 8).expect("run"),
+            BatchSize::LargeInput,
+        )
     });
     group.finish();
     let python = root.join("../.venv/bin/python");

@@ -55,7 +55,7 @@ enum Command {
     Plan(plan::PlanArgs),
     /// Stream observations to a map coprocessor (board or QEMU), request plans, check them.
     Coproc(coproc::CoprocArgs),
-    /// Run the pipeline on the built-in synthetic city and write a Markdown report.
+    /// Run the whole pipeline on the built-in synthetic city: report.md, report.html.
     Demo(demo::DemoArgs),
     /// Print the surface classes: train ids, colours, loss weights.
     Classes,

@@ -403,7 +403,7 @@ pub fn goals(f: &Figures) -> Vec<Goal> {
         },
         Goal {
             goal: "mIoU(D1) ≥ 75 % and ≥ mIoU(D0) + 2".into(),
-            measured: format!("{} % (D0 + {:.1})", pct(Some(d1)), 100.0 * (d1 - d0)),
+            measured: format!("{} % (D0 {:+.1})", pct(Some(d1)), 100.0 * (d1 - d0)),
             pass: d1 >= 0.75 && d1 >= d0 + 0.02,
         },
     ];
