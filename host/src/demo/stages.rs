@@ -25,7 +25,7 @@ use super::DemoError;
 pub struct StageMarker {
     pub name: String,
     pub key: String,
-    /// Wall time of the run that completed it.
+    /// Wall time of the run that completed it, s (to the millisecond).
     pub seconds: f64,
     /// Peak resident set size during the stage, MiB.
     pub peak_rss_mib: f64,
@@ -135,7 +135,9 @@ impl StageRunner {
         let scope = if reset_peak_rss() { "stage" } else { "process" };
         let start = Instant::now();
         work()?;
-        let seconds = start.elapsed().as_secs_f64();
+        // Milliseconds: a short decimal reads back from the marker bit for bit, so a rerun
+        // that skips every stage reports the same figures (totals included).
+        let seconds = (start.elapsed().as_secs_f64() * 1000.0).round() / 1000.0;
         let peak = peak_rss_mib().unwrap_or(0.0);
         self.process_peak_rss_mib = self.process_peak_rss_mib.max(peak);
         let marker = StageMarker {
