@@ -1,0 +1,121 @@
+//! The newcomer test: ARCHITECTURE.md's code map must name files that exist.
+//!
+//! A newcomer follows README.md to ARCHITECTURE.md and its "Where to start" recipes. Folds and
+//! renames move files; this test fails the moment a path the map names (in backticks, with a
+//! `/` in it) no longer exists, and it checks that each of the four recipes issue #16 asks for
+//! is there and names files to touch.
+use std::fs;
+use std::path::{Path, PathBuf};
+
+fn repo_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("tests/ sits in the repository root")
+        .to_path_buf()
+}
+
+fn read(name: &str) -> String {
+    let path = repo_root().join(name);
+    fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+/// Backticked spans that look like repository paths: a `/`, no spaces, no `::`, not a URL,
+/// no `<placeholder>` or glob. A trailing `/` (a folder) is kept; `{a,b}` alternatives are
+/// expanded.
+fn backticked_paths(text: &str) -> Vec<String> {
+    let mut out = Vec::new();
+    for (i, span) in text.split('`').enumerate() {
+        let placeholder = span.contains('<') || span.contains('*');
+        if i % 2 == 0
+            || span.contains(' ')
+            || span.contains("::")
+            || span.contains("://")
+            || placeholder
+        {
+            continue;
+        }
+        if !span.contains('/') || span.starts_with('-') || span.starts_with('/') {
+            continue;
+        }
+        // Only spans rooted in a top-level entry of the repository are paths.
+        let first = span.split('/').next().unwrap_or("");
+        if !repo_root().join(first).exists() {
+            continue;
+        }
+        out.extend(expand_braces(span));
+    }
+    out
+}
+
+fn expand_braces(span: &str) -> Vec<String> {
+    match (span.find('{'), span.find('}')) {
+        (Some(a), Some(b)) if a < b => span[a + 1..b]
+            .split(',')
+            .flat_map(|alt| expand_braces(&format!("{}{}{}", &span[..a], alt, &span[b + 1..])))
+            .collect(),
+        _ => vec![span.to_string()],
+    }
+}
+
+/// The body of the `## title` section.
+fn section<'a>(text: &'a str, title: &str) -> &'a str {
+    let head = format!("## {title}\n");
+    let start = text
+        .find(&head)
+        .unwrap_or_else(|| panic!("ARCHITECTURE.md has no section {title:?}"))
+        + head.len();
+    let rest = &text[start..];
+    &rest[..rest.find("\n## ").unwrap_or(rest.len())]
+}
+
+#[test]
+fn every_path_the_code_map_names_exists() {
+    let text = read("ARCHITECTURE.md");
+    let paths = backticked_paths(&text);
+    assert!(
+        paths.len() > 40,
+        "only {} paths found: parser broken?",
+        paths.len()
+    );
+    let missing: Vec<&String> = paths
+        .iter()
+        .filter(|p| !repo_root().join(p.as_str()).exists())
+        .collect();
+    assert!(
+        missing.is_empty(),
+        "ARCHITECTURE.md names paths that do not exist: {missing:?}"
+    );
+}
+
+#[test]
+fn where_to_start_covers_the_four_common_changes() {
+    let text = read("ARCHITECTURE.md");
+    let body = section(&text, "Where to start");
+    for change in [
+        "A new sensor input",
+        "A new label source",
+        "A new map export",
+        "A new wire message",
+    ] {
+        let recipe = body
+            .split("\n* ")
+            .find(|item| item.contains(change))
+            .unwrap_or_else(|| panic!("\"Where to start\" lacks {change:?}"));
+        let files: Vec<String> = backticked_paths(recipe)
+            .into_iter()
+            .filter(|p| repo_root().join(p).is_file())
+            .collect();
+        assert!(
+            files.len() >= 3,
+            "{change:?} names too few existing files to touch: {files:?}"
+        );
+    }
+}
+
+#[test]
+fn readme_leads_to_the_code_map() {
+    assert!(
+        read("README.md").contains("ARCHITECTURE.md"),
+        "README.md must point a newcomer to ARCHITECTURE.md"
+    );
+}
