@@ -366,20 +366,115 @@ fn centred_origin(centre: CellCoord, w: usize, h: usize) -> CellCoord {
     CellCoord::new(centre.x.saturating_sub(hx), centre.y.saturating_sub(hy))
 }
 
-/// Overlap of two windows as global ranges `[x0, x1) × [y0, y1)`.
-fn overlap(
-    a: CellCoord,
-    aw: usize,
-    ah: usize,
-    b: CellCoord,
-    bw: usize,
-    bh: usize,
-) -> (i64, i64, i64, i64) {
-    let x0 = i64::from(a.x).max(i64::from(b.x));
-    let y0 = i64::from(a.y).max(i64::from(b.y));
-    let x1 = (i64::from(a.x) + aw as i64).min(i64::from(b.x) + bw as i64);
-    let y1 = (i64::from(a.y) + ah as i64).min(i64::from(b.y) + bh as i64);
-    (x0, x1, y0, y1)
+/// One stretch of cells that two ring windows both hold, within one global row: the
+/// slots are contiguous in **both** grids (`a_cols` in row `a_row` of the first,
+/// `b_cols` in row `b_row` of the second, equal lengths), so a merge can zip two plain
+/// row slices.
+#[derive(Clone, Debug, PartialEq, Eq)]
+struct SharedRun {
+    a_row: usize,
+    a_cols: core::ops::Range<usize>,
+    b_row: usize,
+    b_cols: core::ops::Range<usize>,
+}
+
+impl SharedRun {
+    /// This run's slots in a layer (`H` rows of `W` slots) of the first grid.
+    #[inline]
+    fn in_a<'g, T, const W: usize>(&self, layer: &'g mut [[T; W]]) -> Option<&'g mut [T]> {
+        layer.get_mut(self.a_row)?.get_mut(self.a_cols.clone())
+    }
+
+    /// This run's slots in a layer of the second grid.
+    #[inline]
+    fn in_b<'g, T, const W: usize>(&self, layer: &'g [[T; W]]) -> Option<&'g [T]> {
+        layer.get(self.b_row)?.get(self.b_cols.clone())
+    }
+}
+
+/// The one overlap walk behind every grid's `merge`: the cells two windows both hold, as
+/// [`SharedRun`]s, row by row (global `y` ascending, then global `x` ascending).
+///
+/// Why runs, not cells: the overlap's global x range maps onto each ring as at most two
+/// contiguous slot ranges (it wraps at most once, being no wider than either window), so
+/// the row splits into at most three runs contiguous in both. The ring arithmetic
+/// (`rem_euclid`) is then paid per run instead of per cell, and each grid's merge keeps a
+/// tight slice loop the compiler can vectorise. (A per-cell callback walk measured
+/// 25–55 % slower than the hand-written loops it replaced.)
+struct SharedRuns {
+    /// `(first slot in a, first slot in b, length)` of each run of a row.
+    cols: [(usize, usize, usize); 3],
+    n_cols: usize,
+    next_col: usize,
+    y: i64,
+    y1: i64,
+    a_h: usize,
+    b_h: usize,
+}
+
+impl SharedRuns {
+    /// The overlap of an `a_w × a_h` window at `a` and a `b_w × b_h` window at `b`.
+    #[inline]
+    fn new(
+        a: CellCoord,
+        (a_w, a_h): (usize, usize),
+        b: CellCoord,
+        (b_w, b_h): (usize, usize),
+    ) -> Self {
+        let x0 = i64::from(a.x).max(i64::from(b.x));
+        let y0 = i64::from(a.y).max(i64::from(b.y));
+        let x1 = (i64::from(a.x) + a_w as i64).min(i64::from(b.x) + b_w as i64);
+        let y1 = (i64::from(a.y) + a_h as i64).min(i64::from(b.y) + b_h as i64);
+        let mut cols = [(0, 0, 0); 3];
+        let mut n_cols = 0;
+        // x1 − x0 <= min(a_w, b_w), so each ring wraps at most once: at most 3 runs.
+        let mut left = usize::try_from(x1 - x0).unwrap_or(0);
+        let (mut sa, mut sb) = (ring_slot(x0, a_w), ring_slot(x0, b_w));
+        for run in cols.iter_mut() {
+            if left == 0 {
+                break;
+            }
+            let len = left.min(a_w - sa).min(b_w - sb);
+            *run = (sa, sb, len);
+            n_cols += 1;
+            left -= len;
+            sa = if sa + len == a_w { 0 } else { sa + len };
+            sb = if sb + len == b_w { 0 } else { sb + len };
+        }
+        SharedRuns {
+            cols,
+            n_cols,
+            next_col: 0,
+            // No column in common: no row has a run.
+            y: if n_cols == 0 { y1 } else { y0 },
+            y1,
+            a_h,
+            b_h,
+        }
+    }
+}
+
+impl Iterator for SharedRuns {
+    type Item = SharedRun;
+
+    #[inline]
+    fn next(&mut self) -> Option<SharedRun> {
+        if self.next_col == self.n_cols {
+            self.next_col = 0;
+            self.y += 1;
+        }
+        if self.y >= self.y1 {
+            return None;
+        }
+        let (sa, sb, len) = self.cols.get(self.next_col).copied()?;
+        self.next_col += 1;
+        Some(SharedRun {
+            a_row: ring_slot(self.y, self.a_h),
+            a_cols: sa..sa + len,
+            b_row: ring_slot(self.y, self.b_h),
+            b_cols: sb..sb + len,
+        })
+    }
 }
 
 /// A `W × H` rolling window of `K`-class log-odds cells (see the module docs).
@@ -608,41 +703,29 @@ impl<const W: usize, const H: usize, const K: usize> LogOddsGrid<W, H, K> {
         &mut self,
         other: &LogOddsGrid<W2, H2, K>,
     ) -> usize {
-        let (x0, x1, y0, y1) = overlap(self.origin, W, H, other.origin, W2, H2);
         let config = self.config;
         let mut merged = 0usize;
-        let mut y = y0;
-        while y < y1 {
-            let (sy, oy) = (ring_slot(y, H), ring_slot(y, H2));
-            let mut x = x0;
-            while x < x1 {
-                let (sx, ox) = (ring_slot(x, W), ring_slot(x, W2));
-                let on = other
-                    .counts
-                    .get(oy)
-                    .and_then(|r| r.get(ox))
-                    .copied()
-                    .unwrap_or(0);
-                if on > 0 {
-                    let od = other
-                        .evidence
-                        .get(oy)
-                        .and_then(|r| r.get(ox))
-                        .copied()
-                        .unwrap_or([0; K]);
-                    if let Some(d) = self.evidence.get_mut(sy).and_then(|r| r.get_mut(sx)) {
-                        for (dk, &ok) in d.iter_mut().zip(od.iter()) {
-                            *dk = config.clamp(i16::from(*dk) + i16::from(ok));
-                        }
-                    }
-                    if let Some(n) = self.counts.get_mut(sy).and_then(|r| r.get_mut(sx)) {
-                        *n = n.saturating_add(on);
-                    }
-                    merged += 1;
+        for run in SharedRuns::new(self.origin, (W, H), other.origin, (W2, H2)) {
+            let (Some(evidence), Some(counts), Some(other_evidence), Some(other_counts)) = (
+                run.in_a(&mut self.evidence),
+                run.in_a(&mut self.counts),
+                run.in_b(&other.evidence),
+                run.in_b(&other.counts),
+            ) else {
+                continue;
+            };
+            let cells = evidence.iter_mut().zip(counts.iter_mut());
+            let other_cells = other_evidence.iter().zip(other_counts.iter());
+            for ((d, n), (od, &on)) in cells.zip(other_cells) {
+                if on == 0 {
+                    continue;
                 }
-                x += 1;
+                for (dk, &ok) in d.iter_mut().zip(od.iter()) {
+                    *dk = config.clamp(i16::from(*dk) + i16::from(ok));
+                }
+                *n = n.saturating_add(on);
+                merged += 1;
             }
-            y += 1;
         }
         merged
     }
@@ -812,39 +895,29 @@ impl<const W: usize, const H: usize> HeightGrid<W, H> {
 
     /// Count-weighted mean of both layers on the overlap (counts add, saturating).
     pub fn merge<const W2: usize, const H2: usize>(&mut self, other: &HeightGrid<W2, H2>) -> usize {
-        let (x0, x1, y0, y1) = overlap(self.origin, W, H, other.origin, W2, H2);
         let mut merged = 0usize;
-        let mut y = y0;
-        while y < y1 {
-            let (sy, oy) = (ring_slot(y, H), ring_slot(y, H2));
-            let mut x = x0;
-            while x < x1 {
-                let (sx, ox) = (ring_slot(x, W), ring_slot(x, W2));
-                let on = other
-                    .counts
-                    .get(oy)
-                    .and_then(|r| r.get(ox))
-                    .copied()
-                    .unwrap_or(0);
-                let om = other
-                    .mean_mm
-                    .get(oy)
-                    .and_then(|r| r.get(ox))
-                    .copied()
-                    .unwrap_or(0);
-                let n = self.counts.get_mut(sy).and_then(|r| r.get_mut(sx));
-                let m = self.mean_mm.get_mut(sy).and_then(|r| r.get_mut(sx));
-                if let (true, Some(n), Some(m)) = (on > 0, n, m) {
-                    let (na, nb) = (i32::from(*n), i32::from(on));
-                    let sum = i32::from(*m) * na + i32::from(om) * nb;
-                    let mean = div_round(sum, na + nb);
-                    *m = mean.clamp(i32::from(i16::MIN), i32::from(i16::MAX)) as i16;
-                    *n = n.saturating_add(on);
-                    merged += 1;
+        for run in SharedRuns::new(self.origin, (W, H), other.origin, (W2, H2)) {
+            let (Some(means), Some(counts), Some(other_means), Some(other_counts)) = (
+                run.in_a(&mut self.mean_mm),
+                run.in_a(&mut self.counts),
+                run.in_b(&other.mean_mm),
+                run.in_b(&other.counts),
+            ) else {
+                continue;
+            };
+            let cells = means.iter_mut().zip(counts.iter_mut());
+            let other_cells = other_means.iter().zip(other_counts.iter());
+            for ((m, n), (&om, &on)) in cells.zip(other_cells) {
+                if on == 0 {
+                    continue;
                 }
-                x += 1;
+                let (na, nb) = (i32::from(*n), i32::from(on));
+                let sum = i32::from(*m) * na + i32::from(om) * nb;
+                let mean = div_round(sum, na + nb);
+                *m = mean.clamp(i32::from(i16::MIN), i32::from(i16::MAX)) as i16;
+                *n = n.saturating_add(on);
+                merged += 1;
             }
-            y += 1;
         }
         merged
     }
@@ -901,6 +974,8 @@ impl<const W: usize, const H: usize, const K: usize> SurfaceGrid<W, H, K> {
 #[cfg(test)]
 #[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
+    extern crate std;
+
     use super::*;
 
     #[test]
@@ -923,6 +998,147 @@ mod tests {
             Err(GridError::CoordinateOutOfRange)
         );
         assert!((cell_centre_metres(-1, 0.0, 0.2) + 0.1).abs() < 1e-12);
+    }
+
+    /// The cells the runs of [`SharedRuns`] cover, as `(global cell, slot in a, slot in b)`.
+    fn run_cells(
+        a: CellCoord,
+        a_size: (usize, usize),
+        b: CellCoord,
+        b_size: (usize, usize),
+    ) -> std::vec::Vec<((i64, i64), (usize, usize), (usize, usize))> {
+        let mut cells = std::vec::Vec::new();
+        let x0 = i64::from(a.x).max(i64::from(b.x));
+        let y0 = i64::from(a.y).max(i64::from(b.y));
+        let (mut last_y, mut x) = (None, x0);
+        for run in SharedRuns::new(a, a_size, b, b_size) {
+            assert_eq!(run.a_cols.len(), run.b_cols.len());
+            assert!(run.a_cols.end <= a_size.0 && run.b_cols.end <= b_size.0);
+            assert!(!run.a_cols.is_empty(), "no empty runs");
+            // Rows ascend; a new row starts again at the overlap's first column.
+            let y = last_y.map_or(y0, |ly| if x == x0 { ly + 1 } else { ly });
+            for (sa, sb) in run.a_cols.clone().zip(run.b_cols.clone()) {
+                cells.push(((x, y), (sa, run.a_row), (sb, run.b_row)));
+                x += 1;
+            }
+            let x1 = (i64::from(a.x) + a_size.0 as i64).min(i64::from(b.x) + b_size.0 as i64);
+            if x == x1 {
+                x = x0;
+            }
+            last_y = Some(y);
+        }
+        cells
+    }
+
+    /// The same cells, one by one, as the per-cell walk `merge` used before.
+    fn brute_cells(
+        a: CellCoord,
+        (aw, ah): (usize, usize),
+        b: CellCoord,
+        (bw, bh): (usize, usize),
+    ) -> std::vec::Vec<((i64, i64), (usize, usize), (usize, usize))> {
+        let mut cells = std::vec::Vec::new();
+        let x0 = i64::from(a.x).max(i64::from(b.x));
+        let y0 = i64::from(a.y).max(i64::from(b.y));
+        let x1 = (i64::from(a.x) + aw as i64).min(i64::from(b.x) + bw as i64);
+        let y1 = (i64::from(a.y) + ah as i64).min(i64::from(b.y) + bh as i64);
+        for y in y0..y1 {
+            for x in x0..x1 {
+                let sa = (ring_slot(x, aw), ring_slot(y, ah));
+                let sb = (ring_slot(x, bw), ring_slot(y, bh));
+                cells.push(((x, y), sa, sb));
+            }
+        }
+        cells
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn shared_runs_cover_the_overlap_cell_for_cell(
+            ax in -20i32..20, ay in -20i32..20, bx in -20i32..20, by in -20i32..20,
+            aw in 1usize..9, ah in 1usize..9, bw in 1usize..9, bh in 1usize..9,
+            far in proptest::bool::ANY,
+        ) {
+            // `far` moves both windows to the edge of the i32 range.
+            let shift = if far { i32::MAX - 40 } else { 0 };
+            let a = CellCoord::new(ax.saturating_add(shift), ay.saturating_sub(shift));
+            let b = CellCoord::new(bx.saturating_add(shift), by.saturating_sub(shift));
+            proptest::prop_assert_eq!(
+                run_cells(a, (aw, ah), b, (bw, bh)),
+                brute_cells(a, (aw, ah), b, (bw, bh))
+            );
+        }
+    }
+
+    #[test]
+    fn shared_runs_split_a_row_where_either_ring_wraps() {
+        // a: 8 wide at x = 3 (slots 3..8 then 0..3); b: 5 wide at x = 6 (slot 1 first).
+        // Overlap x = 6..11: a slots 6,7,0,1,2; b slots 1,2,3,4,0 → runs 6..8|1..3,
+        // 0..2|3..5, 2..3|0..1.
+        let runs: std::vec::Vec<_> =
+            SharedRuns::new(CellCoord::new(3, 0), (8, 1), CellCoord::new(6, 0), (5, 1))
+                .map(|r| (r.a_cols, r.b_cols))
+                .collect();
+        assert_eq!(runs, [(6..8, 1..3), (0..2, 3..5), (2..3, 0..1)]);
+        assert_eq!(
+            SharedRuns::new(CellCoord::new(0, 0), (4, 4), CellCoord::new(4, 0), (4, 4)).count(),
+            0,
+            "touching windows share nothing"
+        );
+    }
+
+    #[test]
+    fn merge_of_rolled_grids_of_other_sizes_matches_cell_by_cell() {
+        let codes = |i: usize| {
+            let top = i % 4;
+            let p: [f32; 4] = core::array::from_fn(|k| if k == top { 0.7 } else { 0.1 });
+            crate::quant::quantize_distribution::<4>(&p)
+        };
+        let mut a: SurfaceGrid<7, 5, 4> =
+            SurfaceGrid::new(CellCoord::new(0, 0), GridConfig::DEFAULT);
+        let mut b: SurfaceGrid<4, 6, 4> =
+            SurfaceGrid::new(CellCoord::new(0, 0), GridConfig::DEFAULT);
+        // Roll both so that each ring wraps inside the overlap, at a different place:
+        // overlap x = 2..6 is a's slots 2..6 but b's slots 2, 3, 0, 1; y = 3..7 is a's
+        // rows 3, 4, 0, 1 and b's rows 3..7.
+        a.roll_to(CellCoord::new(1, 2));
+        b.roll_to(CellCoord::new(2, 3));
+        for i in 0..60usize {
+            let c = CellCoord::new(1 + (i * 5 % 9) as i32, 2 + (i * 3 % 8) as i32);
+            let _ = a.fuse(c, &codes(i), Some(i as i16 * 7));
+            let _ = b.fuse(c, &codes(i + 1), Some(-(i as i16)));
+        }
+        let before = a.clone();
+        let merged = a.merge(&b);
+        let mut want_merged = 0;
+        for (c, s) in before.semantics.cells() {
+            let Ok(o) = b.semantics.cell(c) else {
+                assert_eq!(a.semantics.cell(c), Ok(s), "outside b: unchanged");
+                continue;
+            };
+            want_merged += usize::from(o.count > 0);
+            let mut want = s;
+            if o.count > 0 {
+                for k in 0..4 {
+                    want.evidence[k] = GridConfig::DEFAULT
+                        .clamp(i16::from(s.evidence[k]) + i16::from(o.evidence[k]));
+                }
+                want.count = s.count.saturating_add(o.count);
+            }
+            assert_eq!(a.semantics.cell(c), Ok(want), "{c:?}");
+            let (na, nb) = (before.height.count(c).unwrap(), b.height.count(c).unwrap());
+            if nb > 0 {
+                let (ma, mb) = (
+                    before.height.height_mm(c).unwrap().unwrap_or(0),
+                    b.height.height_mm(c).unwrap().unwrap(),
+                );
+                let sum = i32::from(ma) * i32::from(na) + i32::from(mb) * i32::from(nb);
+                let mean = div_round(sum, i32::from(na) + i32::from(nb)) as i16;
+                assert_eq!(a.height.height_mm(c), Ok(Some(mean)), "{c:?}");
+            }
+        }
+        assert!(want_merged > 0);
+        assert_eq!(merged, want_merged);
     }
 
     #[test]
