@@ -19,23 +19,7 @@ use trackletmapper_core::costmap::{filter_in_place, smooth_in_place, CostView, G
 use trackletmapper_core::grid::{CellCoord, GridConfig, LogOddsGrid, Observation, SurfaceGrid};
 use trackletmapper_core::plan::{plan, OpenEntry, PlanConfig, ScratchMut};
 use trackletmapper_core::quant;
-
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    fn below(&mut self, n: u64) -> u64 {
-        self.next() % n
-    }
-    fn unit(&mut self) -> f64 {
-        (self.next() >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
+use trackletmapper_core::testkit::{self, SplitMix64};
 
 const K: usize = 4;
 const BATCH: usize = 20_000;
@@ -106,7 +90,7 @@ fn bench_fusion(c: &mut Criterion) {
     ]) {
         return;
     }
-    let mut rng = Rng(1);
+    let mut rng = SplitMix64::new(1);
     let origin = CellCoord::new(-64, -64);
     let mut obs = Vec::with_capacity(BATCH);
     let mut probs = Vec::with_capacity(BATCH);
@@ -170,32 +154,13 @@ fn bench_fusion(c: &mut Criterion) {
 /// A 512 × 512 "city": class-like Voronoi regions (sidewalk, crossing, road, unknown),
 /// obstacle blobs and specks, smoothed like the real costmap.
 fn city_costmap(seed: u64, w: usize, h: usize) -> Vec<u8> {
-    let mut rng = Rng(seed);
-    let n = 600;
-    let seeds: Vec<(i64, i64, u8)> = (0..n)
-        .map(|_| {
-            let cost = [5u8, 5, 10, 10, 150, 150, 150, 200, 200, 254][rng.below(10) as usize];
-            (rng.below(w as u64) as i64, rng.below(h as u64) as i64, cost)
-        })
-        .collect();
+    let mut rng = SplitMix64::new(seed);
+    let mut seeds = vec![(0, 0, 0); 600];
+    let costs = [5u8, 5, 10, 10, 150, 150, 150, 200, 200, 254];
+    testkit::random_seeds(&mut rng, w, h, &costs, &mut seeds);
     let mut cells = vec![0u8; w * h];
-    for y in 0..h as i64 {
-        for x in 0..w as i64 {
-            let mut best = (i64::MAX, 0u8);
-            for s in &seeds {
-                let d = (s.0 - x).pow(2) + (s.1 - y).pow(2);
-                if d < best.0 {
-                    best = (d, s.2);
-                }
-            }
-            cells[(y as usize) * w + x as usize] = best.1;
-        }
-    }
-    for c in cells.iter_mut() {
-        if rng.unit() < 0.03 {
-            *c = 254;
-        }
-    }
+    testkit::fill_nearest_seed(&mut cells, w, &seeds);
+    testkit::sprinkle(&mut rng, &mut cells, 0.03, |_| 254);
     let kernel = GaussianKernel::new(1.5, 4.0).unwrap();
     let mut ring = vec![0u16; 17 * w];
     let mut acc = vec![0u32; w];
@@ -203,53 +168,23 @@ fn city_costmap(seed: u64, w: usize, h: usize) -> Vec<u8> {
     cells
 }
 
-fn passable(c: u8) -> bool {
-    c < 253
-}
-
+/// The documented move model (`testkit::step`), as `pathfinding` wants it.
 fn successors(
     cells: &[u8],
     w: usize,
     h: usize,
     base: u64,
-    (x, y): (usize, usize),
+    at: (usize, usize),
 ) -> Vec<((usize, usize), u64)> {
-    let mut out = Vec::with_capacity(8);
-    for (dx, dy) in [
-        (1i64, 0i64),
-        (-1, 0),
-        (0, 1),
-        (0, -1),
-        (1, 1),
-        (1, -1),
-        (-1, 1),
-        (-1, -1),
-    ] {
-        let (nx, ny) = (x as i64 + dx, y as i64 + dy);
-        if nx < 0 || ny < 0 || nx >= w as i64 || ny >= h as i64 {
-            continue;
-        }
-        let (nx, ny) = (nx as usize, ny as usize);
-        let c = cells[ny * w + nx];
-        if !passable(c) {
-            continue;
-        }
-        let diagonal = dx != 0 && dy != 0;
-        if diagonal && (!passable(cells[y * w + nx]) || !passable(cells[ny * w + x])) {
-            continue;
-        }
-        out.push((
-            (nx, ny),
-            if diagonal { 1414 } else { 1000 } * (base + u64::from(c)),
-        ));
-    }
-    out
+    testkit::MOVES
+        .iter()
+        .filter_map(|&m| testkit::step(cells, (w, h), base, at, m))
+        .map(|(i, cost)| ((i % w, i / w), cost))
+        .collect()
 }
 
 fn octile(base: u64, (x, y): (usize, usize), (gx, gy): (usize, usize)) -> u64 {
-    let (dx, dy) = (x.abs_diff(gx) as u64, y.abs_diff(gy) as u64);
-    let (mx, mn) = (dx.max(dy), dx.min(dy));
-    base * (1000 * (mx - mn) + 1414 * mn)
+    testkit::octile(base, x.abs_diff(gx) as u64, y.abs_diff(gy) as u64)
 }
 
 /// True unless criterion's name filter (the first positional argument, if any; treated
@@ -437,7 +372,7 @@ fn bench_smoothing(c: &mut Criterion) {
         return;
     }
     let (w, h) = (512usize, 512usize);
-    let mut rng = Rng(5);
+    let mut rng = SplitMix64::new(5);
     let field: Vec<u8> = (0..w * h).map(|_| rng.below(256) as u8).collect();
     let kernel = GaussianKernel::new(2.0, 4.0).unwrap();
     let mut ring = vec![0u16; 17 * w];
@@ -512,8 +447,8 @@ fn bench_merge(c: &mut Criterion) {
     if !selected(&["merge_surface_128/core"]) {
         return;
     }
-    let mut rng = Rng(3);
-    let shard = |origin: CellCoord, rng: &mut Rng| {
+    let mut rng = SplitMix64::new(3);
+    let shard = |origin: CellCoord, rng: &mut SplitMix64| {
         let mut g: Box<SurfaceGrid<128, 128, K>> =
             Box::new(SurfaceGrid::new(origin, GridConfig::DEFAULT));
         for _ in 0..BATCH {

@@ -25,4 +25,6 @@ pub mod obstacle;
 pub mod plan;
 pub mod quant;
 pub mod raster;
+#[cfg(feature = "testkit")]
+pub mod testkit;
 pub mod wire;

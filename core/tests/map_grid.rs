@@ -7,25 +7,9 @@ use std::collections::HashMap;
 use proptest::prelude::*;
 use trackletmapper_core::grid::{CellCoord, GridConfig, LogOddsGrid};
 use trackletmapper_core::quant;
+use trackletmapper_core::testkit::SplitMix64;
 
 const K: usize = 4;
-
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    fn below(&mut self, n: u64) -> u64 {
-        self.next() % n
-    }
-    fn unit(&mut self) -> f64 {
-        (self.next() >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
 
 /// The paper's rule in f64, per cell: h starts at h_0 = ln(1/(K-1)) for every class,
 /// h += ln(p/(1-p)) - h_0, clamped to [h_0 + min, h_0 + max]; softmax; argmax.
@@ -85,7 +69,7 @@ impl Reference {
     }
 }
 
-fn random_codes(rng: &mut Rng) -> [u8; K] {
+fn random_codes(rng: &mut SplitMix64) -> [u8; K] {
     match rng.below(3) {
         0 => [0; K].map(|_| rng.below(256) as u8),
         _ => {
@@ -107,7 +91,7 @@ fn random_codes(rng: &mut Rng) -> [u8; K] {
 
 #[test]
 fn fusion_equals_f64_paper_rule_on_dequantised_probabilities() {
-    let mut rng = Rng(7);
+    let mut rng = SplitMix64::new(7);
     let mut cells_checked = 0usize;
     let mut worst_p = 0.0f64;
     for round in 0..20 {
@@ -174,7 +158,7 @@ fn fusion_of_raw_probabilities_is_within_the_quantisation_bound() {
     // Raw model probabilities (not on the code grid): each observation's evidence is off
     // by at most 1/32 nat, clamping is 1-Lipschitz, so after n observations every class's
     // log-odds is within n/32 of the f64 rule on the raw values.
-    let mut rng = Rng(99);
+    let mut rng = SplitMix64::new(99);
     let config = GridConfig::DEFAULT;
     let origin = CellCoord::new(-10, -10);
     let mut grid: Box<LogOddsGrid<20, 20, K>> = Box::new(LogOddsGrid::new(origin, config));
@@ -229,7 +213,7 @@ fn fusion_of_raw_probabilities_is_within_the_quantisation_bound() {
 }
 
 fn stream(seed: u64, n: usize, origin: CellCoord, w: i32, h: i32) -> Vec<(CellCoord, [u8; K])> {
-    let mut rng = Rng(seed);
+    let mut rng = SplitMix64::new(seed);
     (0..n)
         .map(|_| {
             let c = CellCoord::new(
@@ -354,7 +338,7 @@ proptest! {
         let mut g = G::new(o, GridConfig::DEFAULT);
         let mut model: HashMap<CellCoord, ([i8; K], u8)> = HashMap::new();
         let mut origin = o;
-        let mut rng = Rng(seed);
+        let mut rng = SplitMix64::new(seed);
         for (step, (dx, dy)) in moves.iter().enumerate() {
             for (c, codes) in stream(seed ^ step as u64, 30, origin, 8, 8) {
                 g.fuse(c, &codes).unwrap();

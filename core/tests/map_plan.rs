@@ -5,68 +5,32 @@ use pathfinding::prelude::dijkstra;
 use trackletmapper_core::costmap::CostView;
 use trackletmapper_core::grid::CellCoord;
 use trackletmapper_core::plan::{plan, OpenEntry, PlanConfig, PlanError, ScratchMut};
-
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> u64 {
-        // splitmix64
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    fn below(&mut self, n: u64) -> u64 {
-        self.next() % n
-    }
-    fn unit(&mut self) -> f64 {
-        (self.next() >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
+use trackletmapper_core::testkit::{self, SplitMix64};
 
 /// A random costmap: noise, class-like blobs, or mostly uniform, with obstacles.
-fn random_map(rng: &mut Rng, w: usize, h: usize) -> Vec<u8> {
+fn random_map(rng: &mut SplitMix64, w: usize, h: usize) -> Vec<u8> {
     let kind = rng.below(3);
     let obstacle_p = rng.unit() * 0.35;
     let mut cells = vec![0u8; w * h];
     match kind {
-        0 => {
-            for c in cells.iter_mut() {
-                *c = rng.below(253) as u8;
-            }
-        }
+        0 => cells.iter_mut().for_each(|c| *c = rng.below(253) as u8),
         1 => {
-            let n = 2 + (w * h) / 200;
-            let seeds: Vec<(usize, usize, u8)> = (0..n)
-                .map(|_| {
-                    let cost = [5u8, 10, 150, 200, 0, 252][rng.below(6) as usize];
-                    (
-                        rng.below(w as u64) as usize,
-                        rng.below(h as u64) as usize,
-                        cost,
-                    )
-                })
-                .collect();
-            for y in 0..h {
-                for x in 0..w {
-                    let best = seeds
-                        .iter()
-                        .min_by_key(|s| (s.0.abs_diff(x)).pow(2) + (s.1.abs_diff(y)).pow(2))
-                        .unwrap();
-                    cells[y * w + x] = best.2;
-                }
-            }
+            let mut seeds = vec![(0, 0, 0); 2 + (w * h) / 200];
+            testkit::random_seeds(rng, w, h, &[5, 10, 150, 200, 0, 252], &mut seeds);
+            testkit::fill_nearest_seed(&mut cells, w, &seeds);
         }
         _ => {
             let v = rng.below(253) as u8;
             cells.fill(v);
         }
     }
-    for c in cells.iter_mut() {
-        if rng.unit() < obstacle_p {
-            *c = if rng.below(4) == 0 { 253 } else { 254 };
+    testkit::sprinkle(rng, &mut cells, obstacle_p, |rng| {
+        if rng.below(4) == 0 {
+            253
+        } else {
+            254
         }
-    }
+    });
     cells
 }
 
@@ -74,41 +38,22 @@ fn passable(c: u8) -> bool {
     c < 253
 }
 
-/// The reference's successor function: same moves, same rule, same costs (u64).
+/// The reference's successor function: the documented move model of `testkit::step`.
 fn successors(
     cells: &[u8],
     w: usize,
     h: usize,
     base: u64,
-    (x, y): (usize, usize),
+    at: (usize, usize),
 ) -> Vec<((usize, usize), u64)> {
-    let mut out = Vec::with_capacity(8);
-    for dy in -1i64..=1 {
-        for dx in -1i64..=1 {
-            if dx == 0 && dy == 0 {
-                continue;
-            }
-            let (nx, ny) = (x as i64 + dx, y as i64 + dy);
-            if nx < 0 || ny < 0 || nx >= w as i64 || ny >= h as i64 {
-                continue;
-            }
-            let (nx, ny) = (nx as usize, ny as usize);
-            let c = cells[ny * w + nx];
-            if !passable(c) {
-                continue;
-            }
-            let diagonal = dx != 0 && dy != 0;
-            if diagonal && (!passable(cells[y * w + nx]) || !passable(cells[ny * w + x])) {
-                continue;
-            }
-            let l = if diagonal { 1414 } else { 1000 };
-            out.push(((nx, ny), l * (base + u64::from(c))));
-        }
-    }
-    out
+    testkit::MOVES
+        .iter()
+        .filter_map(|&m| testkit::step(cells, (w, h), base, at, m))
+        .map(|(i, cost)| ((i % w, i / w), cost))
+        .collect()
 }
 
-fn random_passable(rng: &mut Rng, cells: &[u8], w: usize, h: usize) -> (usize, usize) {
+fn random_passable(rng: &mut SplitMix64, cells: &[u8], w: usize, h: usize) -> (usize, usize) {
     for _ in 0..1000 {
         let (x, y) = (rng.below(w as u64) as usize, rng.below(h as u64) as usize);
         if passable(cells[y * w + x]) {
@@ -120,7 +65,7 @@ fn random_passable(rng: &mut Rng, cells: &[u8], w: usize, h: usize) -> (usize, u
 
 #[test]
 fn astar_cost_equals_dijkstra_on_1000_random_costmaps() {
-    let mut rng = Rng(0x7261_636b_6c65_7431);
+    let mut rng = SplitMix64::new(0x7261_636b_6c65_7431);
     let mut found = 0usize;
     let mut unreachable = 0usize;
     let mut blocked = 0usize;
@@ -209,7 +154,7 @@ fn astar_cost_equals_dijkstra_on_1000_random_costmaps() {
 
 #[test]
 fn bounded_open_list_never_returns_a_wrong_cost() {
-    let mut rng = Rng(42);
+    let mut rng = SplitMix64::new(42);
     let mut full = 0;
     let mut ok = 0;
     for _ in 0..100 {
@@ -254,7 +199,7 @@ fn default_coprocessor_open_list_suffices_on_128x128_maps() {
     // The firmware's open list holds DEFAULT_OPEN_CAPACITY = 2048 slots (16 KiB). On random 128 x 128 costmaps
     // with corner-to-corner queries the search must never run out of it (the ring of key blocks may fall back
     // to one heap over the slots mid-search; the answer is the same, see map_plan_queue.rs).
-    let mut rng = Rng(1234);
+    let mut rng = SplitMix64::new(1234);
     let mut worst = 0u32;
     for i in 0..200 {
         let (w, h) = (128usize, 128usize);

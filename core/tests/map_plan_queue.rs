@@ -18,31 +18,14 @@ use pathfinding::prelude::{dijkstra, dijkstra_all};
 use trackletmapper_core::costmap::CostView;
 use trackletmapper_core::grid::CellCoord;
 use trackletmapper_core::plan::{plan, OpenEntry, PlanConfig, PlanError, ScratchMut, MAX_BASE};
-
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> u64 {
-        // splitmix64
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    fn below(&mut self, n: u64) -> u64 {
-        self.next() % n
-    }
-    fn unit(&mut self) -> f64 {
-        (self.next() >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
+use trackletmapper_core::testkit::{self, SplitMix64};
 
 fn passable(c: u8) -> bool {
     c < 253
 }
 
 /// Maps of several kinds, tie-heavy ones included.
-fn random_map(rng: &mut Rng, w: usize, h: usize) -> Vec<u8> {
+fn random_map(rng: &mut SplitMix64, w: usize, h: usize) -> Vec<u8> {
     let mut cells = vec![0u8; w * h];
     match rng.below(5) {
         0 => cells.iter_mut().for_each(|c| *c = rng.below(253) as u8),
@@ -55,79 +38,27 @@ fn random_map(rng: &mut Rng, w: usize, h: usize) -> Vec<u8> {
             .iter_mut()
             .for_each(|c| *c = [0u8, 5, 10][rng.below(3) as usize]),
         _ => {
-            let n = 2 + (w * h) / 150;
-            let seeds: Vec<(usize, usize, u8)> = (0..n)
-                .map(|_| {
-                    let cost = [5u8, 10, 150, 200, 0, 252][rng.below(6) as usize];
-                    (
-                        rng.below(w as u64) as usize,
-                        rng.below(h as u64) as usize,
-                        cost,
-                    )
-                })
-                .collect();
-            for y in 0..h {
-                for x in 0..w {
-                    let best = seeds
-                        .iter()
-                        .min_by_key(|s| s.0.abs_diff(x).pow(2) + s.1.abs_diff(y).pow(2))
-                        .unwrap();
-                    cells[y * w + x] = best.2;
-                }
-            }
+            let mut seeds = vec![(0, 0, 0); 2 + (w * h) / 150];
+            testkit::random_seeds(rng, w, h, &[5, 10, 150, 200, 0, 252], &mut seeds);
+            testkit::fill_nearest_seed(&mut cells, w, &seeds);
         }
     }
     let obstacle_p = rng.unit() * 0.3;
-    for c in cells.iter_mut() {
-        if rng.unit() < obstacle_p {
-            *c = 254;
-        }
-    }
+    testkit::sprinkle(rng, &mut cells, obstacle_p, |_| 254);
     cells
 }
 
 /// Same moves, same rule (no corner cutting), same costs as the planner (u64).
 fn successors(cells: &[u8], w: usize, h: usize, base: u64, i: usize) -> Vec<(usize, u64)> {
-    let (x, y) = ((i % w) as i64, (i / w) as i64);
-    let mut out = Vec::with_capacity(8);
-    for (dx, dy) in [
-        (1i64, 0i64),
-        (-1, 0),
-        (0, 1),
-        (0, -1),
-        (1, 1),
-        (1, -1),
-        (-1, 1),
-        (-1, -1),
-    ] {
-        let (nx, ny) = (x + dx, y + dy);
-        if nx < 0 || ny < 0 || nx >= w as i64 || ny >= h as i64 {
-            continue;
-        }
-        let c = cells[ny as usize * w + nx as usize];
-        if !passable(c) {
-            continue;
-        }
-        let diagonal = dx != 0 && dy != 0;
-        if diagonal
-            && (!passable(cells[y as usize * w + nx as usize])
-                || !passable(cells[ny as usize * w + x as usize]))
-        {
-            continue;
-        }
-        let l = if diagonal { 1414 } else { 1000 };
-        out.push((ny as usize * w + nx as usize, l * (base + u64::from(c))));
-    }
-    out
+    testkit::MOVES
+        .iter()
+        .filter_map(|&m| testkit::step(cells, (w, h), base, (i % w, i / w), m))
+        .collect()
 }
 
 fn octile(base: u64, w: usize, i: usize, goal: usize) -> u64 {
-    let (dx, dy) = (
-        (i % w).abs_diff(goal % w) as u64,
-        (i / w).abs_diff(goal / w) as u64,
-    );
-    let (mx, mn) = (dx.max(dy), dx.min(dy));
-    base * (1000 * (mx - mn) + 1414 * mn)
+    let (dx, dy) = ((i % w).abs_diff(goal % w), (i / w).abs_diff(goal / w));
+    testkit::octile(base, dx as u64, dy as u64)
 }
 
 /// Textbook A* with lazy deletion on a binary heap ordered by `(f, cell)`: (cost, cells
@@ -166,7 +97,7 @@ fn reference_astar(
     None
 }
 
-fn random_passable(rng: &mut Rng, cells: &[u8]) -> usize {
+fn random_passable(rng: &mut SplitMix64, cells: &[u8]) -> usize {
     for _ in 0..1000 {
         let i = rng.below(cells.len() as u64) as usize;
         if passable(cells[i]) {
@@ -203,7 +134,7 @@ fn run(cells: &[u8], w: usize, h: usize, base: u32, s: usize, t: usize, open_cap
 
 #[test]
 fn pops_in_exact_f_then_cell_order_with_ties_and_large_costs() {
-    let mut rng = Rng(0x5155_4555_4521);
+    let mut rng = SplitMix64::new(0x5155_4555_4521);
     let (mut solved, mut tie_maps, mut large) = (0, 0, 0);
     for case in 0..400 {
         let (w, h) = (1 + rng.below(96) as usize, 1 + rng.below(96) as usize);
@@ -258,7 +189,7 @@ fn pops_in_exact_f_then_cell_order_with_ties_and_large_costs() {
 
 #[test]
 fn every_open_capacity_gives_the_same_search_or_open_list_full() {
-    let mut rng = Rng(77);
+    let mut rng = SplitMix64::new(77);
     let (w, h) = (48usize, 48usize);
     let n = w * h;
     let mut full = 0;

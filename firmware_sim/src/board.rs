@@ -28,6 +28,7 @@ use embedded_io::{ErrorType, Read, Write};
 
 use crate::{DefaultCoprocessor, Firmware, FirmwareError};
 use trackletmapper_core::grid::CellCoord;
+use trackletmapper_core::testkit::SplitMix64;
 
 /// Default line rate.
 pub const DEFAULT_BAUD: u32 = 921_600;
@@ -83,29 +84,6 @@ pub struct FaultCounts {
     pub duplicated: u64,
 }
 
-/// SplitMix64: a small, seeded, portable generator (Steele et al. 2014).
-#[derive(Clone, Debug)]
-pub struct SplitMix64(u64);
-
-impl SplitMix64 {
-    pub fn new(seed: u64) -> Self {
-        SplitMix64(seed)
-    }
-
-    pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in [0, 1).
-    pub fn next_f64(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
-
 /// Applies the faults of one direction to a byte stream.
 struct FaultInjector {
     faults: Faults,
@@ -118,17 +96,17 @@ impl FaultInjector {
         let mut c = FaultCounts::default();
         for &b in input {
             c.bytes += 1;
-            if self.faults.drop > 0.0 && self.rng.next_f64() < self.faults.drop {
+            if self.faults.drop > 0.0 && self.rng.unit() < self.faults.drop {
                 c.dropped += 1;
                 continue;
             }
             let mut b = b;
-            if self.faults.flip > 0.0 && self.rng.next_f64() < self.faults.flip {
+            if self.faults.flip > 0.0 && self.rng.unit() < self.faults.flip {
                 b ^= 1 << (self.rng.next_u64() % 8);
                 c.flipped += 1;
             }
             out.push(b);
-            if self.faults.dup > 0.0 && self.rng.next_f64() < self.faults.dup {
+            if self.faults.dup > 0.0 && self.rng.unit() < self.faults.dup {
                 out.push(b);
                 c.duplicated += 1;
             }

@@ -13,28 +13,15 @@ use std::time::Instant;
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion, Throughput};
 use trackletmapper::mesh::{taubin, triangulate, GridFrame, MeshCell, SemanticMesh};
 use trackletmapper_core::grid::CellCoord;
+use trackletmapper_core::testkit::SplitMix64;
 
 const SIDE: i32 = 320;
 const ITERATIONS: u32 = 10;
 
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    fn unit(&mut self) -> f64 {
-        (self.next() >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
-
 /// 320 × 320 cells around a negative origin, 3 % random holes, a few unobserved blocks,
 /// road/sidewalk curb along a diagonal, 1 cm height noise; row-major like a map.
 fn cells() -> Vec<MeshCell> {
-    let mut rng = Rng(12);
+    let mut rng = SplitMix64::new(12);
     let mut out = Vec::with_capacity((SIDE * SIDE) as usize);
     for r in 0..SIDE {
         for c in 0..SIDE {
@@ -44,7 +31,7 @@ fn cells() -> Vec<MeshCell> {
                 continue;
             }
             let h = if c + r > SIDE { 0.15 } else { 0.0 } + 0.01 * (rng.unit() - 0.5);
-            let top = (rng.next() % 4) as usize;
+            let top = (rng.next_u64() % 4) as usize;
             let probabilities = std::array::from_fn(|k| if k == top { 0.7 } else { 0.1 });
             out.push(MeshCell {
                 cell: CellCoord::new(c - SIDE / 2, r - SIDE / 2),

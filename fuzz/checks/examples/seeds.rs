@@ -17,7 +17,7 @@ fn frame<T: serde::Serialize>(m: &T) -> Vec<u8> {
 
 fn main() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../corpus");
-    let mut rng = SplitMix64(42);
+    let mut rng = SplitMix64::new(42);
     for (name, _) in trackletmapper_fuzz_checks::TARGETS {
         let dir = root.join(name);
         fs::create_dir_all(&dir).expect("mkdir");

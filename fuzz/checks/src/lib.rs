@@ -64,21 +64,12 @@ pub mod smoke {
         files.len()
     }
 
-    /// SplitMix64, for reproducible random inputs without a dependency.
-    pub struct SplitMix64(pub u64);
-    impl SplitMix64 {
-        pub fn next_u64(&mut self) -> u64 {
-            self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-            let mut z = self.0;
-            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-            z ^ (z >> 31)
-        }
-    }
+    /// The seeded generator of the core's `testkit` (shared with its tests and benches).
+    pub use trackletmapper_core::testkit::SplitMix64;
 
     /// Runs `check` on `cases` random byte strings (lengths 0..=max_len), seeded.
     pub fn run_random(check: fn(&[u8]), seed: u64, cases: usize, max_len: usize) {
-        let mut rng = SplitMix64(seed);
+        let mut rng = SplitMix64::new(seed);
         let mut buf = Vec::with_capacity(max_len);
         for _ in 0..cases {
             let len = (rng.next_u64() as usize) % (max_len + 1);

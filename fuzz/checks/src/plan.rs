@@ -23,39 +23,9 @@ use trackletmapper_core::costmap::{
 use trackletmapper_core::grid::CellCoord;
 use trackletmapper_core::plan::{plan, OpenEntry, PlanConfig, PlanError, ScratchMut, MAX_BASE};
 
+use trackletmapper_core::testkit::{step, MOVES};
+
 use crate::gen::{f32_in, origin};
-
-const MOVES: [(i64, i64); 8] = [
-    (1, 0),
-    (-1, 0),
-    (0, 1),
-    (0, -1),
-    (1, 1),
-    (1, -1),
-    (-1, 1),
-    (-1, -1),
-];
-
-/// Step cost into a cell of cost `c` (the documented model: `L · (base + c)`).
-pub fn step_cost(base: u32, c: u8, diagonal: bool) -> u64 {
-    (if diagonal { 1414 } else { 1000 }) * (u64::from(base) + u64::from(c))
-}
-
-/// Whether the move from local `(x, y)` by `(dx, dy)` is legal.
-pub fn legal(cells: &[u8], w: usize, h: usize, x: i64, y: i64, dx: i64, dy: i64) -> bool {
-    let (nx, ny) = (x + dx, y + dy);
-    let ok = |x: i64, y: i64| {
-        x >= 0
-            && y >= 0
-            && (x as usize) < w
-            && (y as usize) < h
-            && cells[y as usize * w + x as usize] < COST_INSCRIBED
-    };
-    if !ok(nx, ny) {
-        return false;
-    }
-    dx == 0 || dy == 0 || (ok(nx, y) && ok(x, ny))
-}
 
 /// Dijkstra distances (u64, `None` = unreachable) from local `start`.
 pub fn dijkstra(
@@ -73,13 +43,12 @@ pub fn dijkstra(
         if dist[i] != Some(d) {
             continue;
         }
-        let (x, y) = ((i % w) as i64, (i / w) as i64);
-        for (dx, dy) in MOVES {
-            if !legal(cells, w, h, x, y, dx, dy) {
+        for m in MOVES {
+            let Some((ni, step_cost)) = step(cells, (w, h), u64::from(base), (i % w, i / w), m)
+            else {
                 continue;
-            }
-            let ni = (y + dy) as usize * w + (x + dx) as usize;
-            let nd = d + step_cost(base, cells[ni], dx != 0 && dy != 0);
+            };
+            let nd = d + step_cost;
             if dist[ni].is_none_or(|o| nd < o) {
                 dist[ni] = Some(nd);
                 heap.push(Reverse((nd, ni)));
@@ -359,11 +328,9 @@ fn run(u: &mut Unstructured<'_>) -> Result<()> {
                 };
                 let (dx, dy) = (b.0 as i64 - a.0 as i64, b.1 as i64 - a.1 as i64);
                 assert!(MOVES.contains(&(dx, dy)), "path jumps {a:?} -> {b:?}");
-                assert!(
-                    legal(&cells, w, h, a.0 as i64, a.1 as i64, dx, dy),
-                    "illegal step"
-                );
-                total += step_cost(base, cells[b.1 * w + b.0], dx != 0 && dy != 0);
+                let legal = step(&cells, (w, h), u64::from(base), a, (dx, dy));
+                let (_, step_cost) = legal.expect("illegal step");
+                total += step_cost;
             }
             assert_eq!(total, want, "path steps do not sum to the cost");
         }
@@ -380,7 +347,7 @@ fn run(u: &mut Unstructured<'_>) -> Result<()> {
             // the closed flag, so g must stay below 2^31 - 1, and f = g + h below 2^32.
             let maxd = dist.iter().flatten().max().copied().unwrap_or(0);
             let maxh = u64::from(base) * 1414 * (w.max(h) as u64);
-            let maxg = maxd + step_cost(base, 255, true);
+            let maxg = maxd + 1414 * (u64::from(base) + 255); // the dearest step
             assert!(
                 maxg >= (1 << 31) - 1 || maxg + maxh >= u64::from(u32::MAX),
                 "spurious CostOverflow"
