@@ -399,8 +399,10 @@ impl SharedRun {
 /// contiguous slot ranges (it wraps at most once, being no wider than either window), so
 /// the row splits into at most three runs contiguous in both. The ring arithmetic
 /// (`rem_euclid`) is then paid per run instead of per cell, and each grid's merge keeps a
-/// tight slice loop the compiler can vectorise. (A per-cell callback walk measured
-/// 25–55 % slower than the hand-written loops it replaced.)
+/// tight slice loop the compiler can vectorise. Measured in `merge_surface_128`: a
+/// per-cell callback walk was 25–55 % slower than the per-cell loops this replaced, and a
+/// per-cell closure shared by both merges inside these runs about 2× slower, so each
+/// merge keeps its own slice loop over the runs ([`SharedRun::in_a`], [`SharedRun::in_b`]).
 struct SharedRuns {
     /// `(first slot in a, first slot in b, length)` of each run of a row.
     cols: [(usize, usize, usize); 3],
@@ -1000,13 +1002,16 @@ mod tests {
         assert!((cell_centre_metres(-1, 0.0, 0.2) + 0.1).abs() < 1e-12);
     }
 
+    /// A global cell and its ring slots in the first and the second window.
+    type VisitedCell = ((i64, i64), (usize, usize), (usize, usize));
+
     /// The cells the runs of [`SharedRuns`] cover, as `(global cell, slot in a, slot in b)`.
     fn run_cells(
         a: CellCoord,
         a_size: (usize, usize),
         b: CellCoord,
         b_size: (usize, usize),
-    ) -> std::vec::Vec<((i64, i64), (usize, usize), (usize, usize))> {
+    ) -> std::vec::Vec<VisitedCell> {
         let mut cells = std::vec::Vec::new();
         let x0 = i64::from(a.x).max(i64::from(b.x));
         let y0 = i64::from(a.y).max(i64::from(b.y));
@@ -1036,7 +1041,7 @@ mod tests {
         (aw, ah): (usize, usize),
         b: CellCoord,
         (bw, bh): (usize, usize),
-    ) -> std::vec::Vec<((i64, i64), (usize, usize), (usize, usize))> {
+    ) -> std::vec::Vec<VisitedCell> {
         let mut cells = std::vec::Vec::new();
         let x0 = i64::from(a.x).max(i64::from(b.x));
         let y0 = i64::from(a.y).max(i64::from(b.y));

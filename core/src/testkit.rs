@@ -13,7 +13,7 @@
 //!   Streams are unchanged, so every seeded test sees the same cases as before.
 //! - [`random_seeds`], [`fill_nearest_seed`], [`sprinkle`]: the pieces of the random
 //!   costmaps (class-like Voronoi regions, obstacles) the planner tests and benches build.
-//! - [`MOVES`], [`step`], [`octile`]: the planner's documented move model written out
+//! - [`MOVES`], [`step`], [`steps`], [`octile`]: the planner's documented move model written out
 //!   plainly (8-connected, no corner cutting, cost `L · (base + c)`), for the reference
 //!   searches the planner is checked against. It shares no code with [`crate::plan`].
 
@@ -145,6 +145,18 @@ pub fn step(
     Some((i, l * (base + u64::from(c))))
 }
 
+/// Every legal [`step`] from local `(x, y)`, in the order of [`MOVES`].
+pub fn steps<'a>(
+    cells: &'a [u8],
+    wh: (usize, usize),
+    base: u64,
+    at: (usize, usize),
+) -> impl Iterator<Item = (usize, u64)> + 'a {
+    MOVES
+        .into_iter()
+        .filter_map(move |m| step(cells, wh, base, at, m))
+}
+
 /// The octile distance in step-cost units for a displacement `(dx, dy)` over cells of
 /// cost 0: `base · (1000 · (max − min) + 1414 · min)` (the planner's admissible bound).
 pub fn octile(base: u64, dx: u64, dy: u64) -> u64 {
@@ -154,6 +166,8 @@ pub fn octile(base: u64, dx: u64, dy: u64) -> u64 {
 
 #[cfg(test)]
 mod tests {
+    extern crate std;
+
     use super::*;
 
     #[test]
@@ -178,6 +192,8 @@ mod tests {
         assert_eq!(step(&cells, wh, 1, (2, 1), (1, 0)), None, "off the map");
         assert_eq!(step(&cells, wh, 1, (1, 1), (1, -1)), None, "corner (1, 0)");
         assert_eq!(octile(2, 3, 1), 2 * (2000 + 1414));
+        let from_origin: std::vec::Vec<_> = steps(&cells, wh, 1, (0, 0)).collect();
+        assert_eq!(from_origin, [(3, 11_000)]);
     }
 
     #[test]

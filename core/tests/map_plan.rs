@@ -46,11 +46,8 @@ fn successors(
     base: u64,
     at: (usize, usize),
 ) -> Vec<((usize, usize), u64)> {
-    testkit::MOVES
-        .iter()
-        .filter_map(|&m| testkit::step(cells, (w, h), base, at, m))
-        .map(|(i, cost)| ((i % w, i / w), cost))
-        .collect()
+    let steps = testkit::steps(cells, (w, h), base, at);
+    steps.map(|(i, cost)| ((i % w, i / w), cost)).collect()
 }
 
 fn random_passable(rng: &mut SplitMix64, cells: &[u8], w: usize, h: usize) -> (usize, usize) {

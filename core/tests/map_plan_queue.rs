@@ -50,10 +50,7 @@ fn random_map(rng: &mut SplitMix64, w: usize, h: usize) -> Vec<u8> {
 
 /// Same moves, same rule (no corner cutting), same costs as the planner (u64).
 fn successors(cells: &[u8], w: usize, h: usize, base: u64, i: usize) -> Vec<(usize, u64)> {
-    testkit::MOVES
-        .iter()
-        .filter_map(|&m| testkit::step(cells, (w, h), base, (i % w, i / w), m))
-        .collect()
+    testkit::steps(cells, (w, h), base, (i % w, i / w)).collect()
 }
 
 fn octile(base: u64, w: usize, i: usize, goal: usize) -> u64 {

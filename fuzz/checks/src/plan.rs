@@ -23,7 +23,7 @@ use trackletmapper_core::costmap::{
 use trackletmapper_core::grid::CellCoord;
 use trackletmapper_core::plan::{plan, OpenEntry, PlanConfig, PlanError, ScratchMut, MAX_BASE};
 
-use trackletmapper_core::testkit::{step, MOVES};
+use trackletmapper_core::testkit::{step, steps, MOVES};
 
 use crate::gen::{f32_in, origin};
 
@@ -43,11 +43,7 @@ pub fn dijkstra(
         if dist[i] != Some(d) {
             continue;
         }
-        for m in MOVES {
-            let Some((ni, step_cost)) = step(cells, (w, h), u64::from(base), (i % w, i / w), m)
-            else {
-                continue;
-            };
+        for (ni, step_cost) in steps(cells, (w, h), u64::from(base), (i % w, i / w)) {
             let nd = d + step_cost;
             if dist[ni].is_none_or(|o| nd < o) {
                 dist[ni] = Some(nd);
