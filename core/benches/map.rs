@@ -168,18 +168,6 @@ fn city_costmap(seed: u64, w: usize, h: usize) -> Vec<u8> {
     cells
 }
 
-/// The documented move model (`testkit::step`), as `pathfinding` wants it.
-fn successors(
-    cells: &[u8],
-    w: usize,
-    h: usize,
-    base: u64,
-    at: (usize, usize),
-) -> Vec<((usize, usize), u64)> {
-    let steps = testkit::steps(cells, (w, h), base, at);
-    steps.map(|(i, cost)| ((i % w, i / w), cost)).collect()
-}
-
 fn octile(base: u64, (x, y): (usize, usize), (gx, gy): (usize, usize)) -> u64 {
     testkit::octile(base, x.abs_diff(gx) as u64, y.abs_diff(gy) as u64)
 }
@@ -284,7 +272,7 @@ fn bench_astar(c: &mut Criterion) {
     let reference = |cells: &[u8], s: (usize, usize), t: (usize, usize)| {
         pathfinding::prelude::astar(
             &s,
-            |&n| successors(cells, w, h, base, n),
+            |&n| testkit::steps_xy(cells, (w, h), base, n),
             |&n| octile(base, n, t),
             |&n| n == t,
         )

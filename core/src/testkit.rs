@@ -13,7 +13,7 @@
 //!   Streams are unchanged, so every seeded test sees the same cases as before.
 //! - [`random_seeds`], [`fill_nearest_seed`], [`sprinkle`]: the pieces of the random
 //!   costmaps (class-like Voronoi regions, obstacles) the planner tests and benches build.
-//! - [`MOVES`], [`step`], [`steps`], [`octile`]: the planner's documented move model written out
+//! - [`MOVES`], [`step`], [`steps`], [`steps_xy`], [`octile`]: the planner's documented move model written out
 //!   plainly (8-connected, no corner cutting, cost `L · (base + c)`), for the reference
 //!   searches the planner is checked against. It shares no code with [`crate::plan`].
 
@@ -157,6 +157,17 @@ pub fn steps<'a>(
         .filter_map(move |m| step(cells, wh, base, at, m))
 }
 
+/// [`steps`] as local coordinates `((x, y), cost)` of the cell entered.
+pub fn steps_xy<'a>(
+    cells: &'a [u8],
+    (w, h): (usize, usize),
+    base: u64,
+    at: (usize, usize),
+) -> impl Iterator<Item = ((usize, usize), u64)> + 'a {
+    let w = w.max(1);
+    steps(cells, (w, h), base, at).map(move |(i, cost)| ((i % w, i / w), cost))
+}
+
 /// The octile distance in step-cost units for a displacement `(dx, dy)` over cells of
 /// cost 0: `base · (1000 · (max − min) + 1414 · min)` (the planner's admissible bound).
 pub fn octile(base: u64, dx: u64, dy: u64) -> u64 {
@@ -194,6 +205,8 @@ mod tests {
         assert_eq!(octile(2, 3, 1), 2 * (2000 + 1414));
         let from_origin: std::vec::Vec<_> = steps(&cells, wh, 1, (0, 0)).collect();
         assert_eq!(from_origin, [(3, 11_000)]);
+        let from_origin: std::vec::Vec<_> = steps_xy(&cells, wh, 1, (0, 0)).collect();
+        assert_eq!(from_origin, [((0, 1), 11_000)]);
     }
 
     #[test]

@@ -38,18 +38,6 @@ fn passable(c: u8) -> bool {
     c < 253
 }
 
-/// The reference's successor function: the documented move model of `testkit::step`.
-fn successors(
-    cells: &[u8],
-    w: usize,
-    h: usize,
-    base: u64,
-    at: (usize, usize),
-) -> Vec<((usize, usize), u64)> {
-    let steps = testkit::steps(cells, (w, h), base, at);
-    steps.map(|(i, cost)| ((i % w, i / w), cost)).collect()
-}
-
 fn random_passable(rng: &mut SplitMix64, cells: &[u8], w: usize, h: usize) -> (usize, usize) {
     for _ in 0..1000 {
         let (x, y) = (rng.below(w as u64) as usize, rng.below(h as u64) as usize);
@@ -108,7 +96,7 @@ fn astar_cost_equals_dijkstra_on_1000_random_costmaps() {
         }
         let reference = dijkstra(
             &start,
-            |&n| successors(&cells, w, h, base, n),
+            |&n| testkit::steps_xy(&cells, (w, h), base, n),
             |&n| n == goal,
         );
         match reference {
@@ -133,8 +121,7 @@ fn astar_cost_equals_dijkstra_on_1000_random_costmaps() {
                         (pair[1].x - origin.x) as usize,
                         (pair[1].y - origin.y) as usize,
                     );
-                    let step = successors(&cells, w, h, base, a)
-                        .into_iter()
+                    let step = testkit::steps_xy(&cells, (w, h), base, a)
                         .find(|(n, _)| *n == b)
                         .unwrap_or_else(|| panic!("case {case}: illegal step {a:?} -> {b:?}"));
                     sum += step.1;
@@ -176,7 +163,11 @@ fn bounded_open_list_never_returns_a_wrong_cost() {
             &mut ScratchMut::new(&mut g, &mut open),
             &mut path,
         );
-        let reference = dijkstra(&start, |&n| successors(&cells, w, h, 30, n), |&n| n == goal);
+        let reference = dijkstra(
+            &start,
+            |&n| testkit::steps_xy(&cells, (w, h), 30, n),
+            |&n| n == goal,
+        );
         match (r, reference) {
             (Err(PlanError::OpenListFull), _) => full += 1,
             (Ok(out), Some((_, c))) => {
