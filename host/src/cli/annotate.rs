@@ -3,8 +3,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::{bail, Context};
-use indicatif::{ProgressBar, ProgressStyle};
+use super::common::{out_per_recording, read_config, CommonArgs};
 
 use trackletmapper::annotate::labels::Variant;
 use trackletmapper::annotate::stage::{annotate, AnnotateConfig, DEFAULT_DIR};
@@ -13,7 +12,7 @@ use trackletmapper::recording::Recording;
 #[derive(Debug, clap::Args)]
 pub struct AnnotateArgs {
     /// Recording directories (docs/FORMAT.md).
-    #[arg(required = true)]
+    #[arg(required = true, value_name = "REC")]
     pub recordings: Vec<PathBuf>,
     /// Output directory (default: REC/annotation); only with a single recording.
     #[arg(long)]
@@ -32,50 +31,23 @@ pub struct AnnotateArgs {
     /// Write a colour overlay for every n-th frame (0 = none).
     #[arg(long, default_value_t = 10)]
     pub overlay_every: usize,
-    /// Worker threads (0 = all cores).
-    #[arg(long, default_value_t = 0)]
-    pub threads: usize,
+    #[command(flatten)]
+    pub common: CommonArgs,
 }
 
 pub fn run(args: AnnotateArgs) -> anyhow::Result<()> {
-    if args.out.is_some() && args.recordings.len() > 1 {
-        bail!("--out takes one recording; without it each recording gets REC/{DEFAULT_DIR}");
-    }
-    let mut cfg = match &args.config {
-        Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .with_context(|| format!("{}: cannot read", path.display()))?;
-            toml::from_str::<AnnotateConfig>(&text).map_err(|e| {
-                anyhow::anyhow!(
-                    "{}: {}: {}",
-                    path.display(),
-                    trackletmapper::recording::calib_toml_location(&text, &e),
-                    e.message()
-                )
-            })?
-        }
-        None => AnnotateConfig::default(),
-    };
+    let outs = out_per_recording(args.out.as_deref(), &args.recordings, DEFAULT_DIR)?;
+    let mut cfg: AnnotateConfig = read_config(args.config.as_deref())?;
     cfg.variants = args.variant.clone();
     cfg.variants.dedup();
     cfg.overlay_every = args.overlay_every;
     if args.no_occlusion {
         cfg.labels.occlusion_test = false;
     }
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(args.threads)
-        .build()
-        .context("thread pool")?;
-    for path in &args.recordings {
+    for (path, out) in args.recordings.iter().zip(outs) {
         let rec = Recording::open(path)?;
-        let out = args.out.clone().unwrap_or_else(|| path.join(DEFAULT_DIR));
-        let bar = ProgressBar::new(0).with_style(
-            ProgressStyle::with_template(
-                "annotate {msg:>9} {bar:40} {pos}/{len} [{elapsed_precise}<{eta_precise}]",
-            )
-            .context("progress template")?,
-        );
-        let stats = pool.install(|| annotate(&rec, &out, &cfg, &bar))?;
+        let bar = args.common.bar(0, "annotate");
+        let stats = annotate(&rec, &out, &cfg, &bar)?;
         bar.finish_and_clear();
         for s in &stats {
             println!(

@@ -7,12 +7,13 @@ use std::time::Duration;
 
 use anyhow::{bail, Context};
 use clap::Args;
-use indicatif::{ProgressBar, ProgressStyle};
 use trackletmapper::coproc::replay::{compare_window, RecordingReplay, ReplayOptions};
 use trackletmapper::coproc::scenario::ScenarioConfig;
 use trackletmapper::coproc::{run_session, run_source, CoprocClient, LinkConfig, SessionOptions};
 use trackletmapper::recording::Recording;
 use trackletmapper::segment::infer::{parse_class_map, Segmenter};
+
+use super::common::CommonArgs;
 
 /// Stream observations to a map coprocessor, request plans, check every answer.
 ///
@@ -21,7 +22,7 @@ use trackletmapper::segment::infer::{parse_class_map, Segmenter};
 /// under QEMU (`qemu-system-arm -cpu cortex-m4 -machine mps2-an386 -nographic -monitor
 /// none -serial tcp:127.0.0.1:7878,server=on,wait=on,nodelay=on -kernel FW`). By default the
 /// built-in scripted street scene (road, sidewalks, zebra crossing, obstacles) is observed
-/// along a robot path and streamed frame by frame; with `--recording REC --model M.onnx`
+/// along a robot path and streamed frame by frame; with `REC --model M.onnx`
 /// an annotated recording is replayed as the robot would live (segment each frame,
 /// back-project onto the LiDAR ground, stream with the robot's pose, plan to where the
 /// robot will be). Every plan and the final map are recomputed on the host with the core
@@ -54,9 +55,18 @@ pub struct CoprocArgs {
     json: Option<PathBuf>,
     /// Replay this recording instead of the built-in scenario: per camera frame segment
     /// (--model), back-project onto its LiDAR ground (annotated first), stream.
-    #[arg(long, requires = "model")]
+    #[arg(value_name = "REC", requires = "model")]
     recording: Option<PathBuf>,
-    /// ONNX segmentation model for --recording.
+    /// The recording's former spelling `--recording REC` (scripts and docs use it).
+    #[arg(
+        long = "recording",
+        value_name = "REC",
+        hide = true,
+        conflicts_with = "recording",
+        requires = "model"
+    )]
+    recording_flag: Option<PathBuf>,
+    /// ONNX segmentation model for REC.
     #[arg(long)]
     model: Option<PathBuf>,
     /// For a model with K ≠ 4 outputs: K comma-separated train ids (255 drop).
@@ -65,6 +75,8 @@ pub struct CoprocArgs {
     /// Replay: plan to the robot's cell this many frames ahead.
     #[arg(long, default_value_t = 25)]
     goal_ahead: usize,
+    #[command(flatten)]
+    pub common: CommonArgs,
 }
 
 pub fn run(args: CoprocArgs) -> anyhow::Result<()> {
@@ -85,11 +97,8 @@ pub fn run(args: CoprocArgs) -> anyhow::Result<()> {
         plan_every: args.plan_every,
         ..SessionOptions::default()
     };
-    let bar = ProgressBar::new(0);
-    bar.set_style(
-        ProgressStyle::with_template("{spinner} streaming frames {pos}/{len} [{elapsed_precise}]")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
+    let bar = args.common.bar(0, "coproc");
+    bar.set_message("frames streamed");
     let report = {
         let bar_p = bar.clone();
         let mut progress = move |done: usize, total: usize| {
@@ -104,11 +113,14 @@ pub fn run(args: CoprocArgs) -> anyhow::Result<()> {
                 bar_l.println(line);
             }
         };
-        match (&args.recording, &args.model) {
+        match (
+            args.recording.as_ref().or(args.recording_flag.as_ref()),
+            &args.model,
+        ) {
             (Some(path), Some(model)) => {
                 let rec = Recording::open(path)?;
                 let class_map = args.class_map.as_deref().map(parse_class_map).transpose()?;
-                let seg = Segmenter::load(model, None, class_map, 0)?;
+                let seg = Segmenter::load(model, None, class_map, args.common.threads)?;
                 let replay_options = ReplayOptions {
                     goal_ahead: args.goal_ahead,
                     ..ReplayOptions::default()

@@ -1,4 +1,4 @@
-//! `trackletmapper demo [--out DIR] [--quick] [--world FILE] [--threads N]`: the whole
+//! `trackletmapper demo [--out DIR] [--quick] [--world FILE] [--threads N] [--quiet]`: the whole
 //! pipeline on the built-in synthetic city, in the paper's order, ending with
 //! `report.md`, `report.html` and `report.json` in DIR.
 //!
@@ -13,7 +13,6 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
 use clap::Parser;
-use indicatif::{ProgressBar, ProgressStyle};
 
 use trackletmapper::demo::config::DemoConfig;
 use trackletmapper::demo::pictures;
@@ -25,6 +24,8 @@ use trackletmapper::plan::route::{plan_routes, MapSource, PlanSettings, RouteReq
 use trackletmapper::recording::{BevMap, Recording};
 use trackletmapper::segment::infer::Segmenter;
 use trackletmapper::synth::World;
+
+use super::common::CommonArgs;
 
 #[derive(Debug, clap::Args)]
 pub struct DemoArgs {
@@ -38,12 +39,12 @@ pub struct DemoArgs {
     /// omitted.
     #[arg(long)]
     pub world: Option<PathBuf>,
-    /// Worker threads (0 = all cores).
-    #[arg(long, default_value_t = 0)]
-    pub threads: usize,
     /// Seconds the build took (scripts/demo.sh passes it), shown in the report.
     #[arg(long)]
     pub build_seconds: Option<f64>,
+    /// Passed on to every stage the demo runs.
+    #[command(flatten)]
+    pub common: CommonArgs,
 }
 
 /// FNV-1a of a text: a stable stage key for the world (not for security).
@@ -71,18 +72,15 @@ impl Command {
         self.0.push(a.into());
         self
     }
-    /// The stage key and the command shown in the report (no thread count: it does not
-    /// change the outputs).
+    /// The stage key and the command shown in the report (no `--threads` / `--quiet`:
+    /// they do not change the outputs).
     fn text(&self) -> String {
         format!("trackletmapper {}", self.0.join(" "))
     }
-    fn run(&self, threads: Option<usize>) -> anyhow::Result<()> {
+    fn run(&self, common: &CommonArgs) -> anyhow::Result<()> {
         let mut argv = vec!["trackletmapper".to_string()];
         argv.extend(self.0.iter().cloned());
-        if let Some(t) = threads {
-            argv.push("--threads".into());
-            argv.push(t.to_string());
-        }
+        argv.extend(common.to_args());
         let cli = super::Cli::try_parse_from(&argv)
             .map_err(|e| anyhow::anyhow!("demo: internal command {argv:?}: {e}"))?;
         cli.run()
@@ -105,12 +103,6 @@ fn train_command(layout: &Layout, cfg: &DemoConfig, labels: &str, name: &str) ->
         .arg("--resume")
 }
 
-fn bar(template: &str) -> ProgressBar {
-    ProgressBar::new(0).with_style(
-        ProgressStyle::with_template(template).unwrap_or_else(|_| ProgressStyle::default_bar()),
-    )
-}
-
 pub fn run(args: DemoArgs) -> anyhow::Result<()> {
     let mut cfg = if args.quick {
         DemoConfig::quick()
@@ -118,14 +110,15 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
         DemoConfig::full()
     };
     cfg.world = args.world.clone();
-    cfg.threads = args.threads;
-    if args.threads > 0 {
-        // Training and the pictures use the global pool; ignore "already built" (tests).
+    cfg.threads = args.common.threads;
+    if args.common.threads > 0 {
+        // Threads of their own (training's batch preparation, the replay's board) use the
+        // global pool; ignore "already built" (tests).
         let _ = rayon::ThreadPoolBuilder::new()
-            .num_threads(args.threads)
+            .num_threads(args.common.threads)
             .build_global();
     }
-    let threads = Some(args.threads);
+    let common = &args.common;
     let layout = Layout {
         out: args.out.clone(),
     };
@@ -227,7 +220,7 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
 
     // 1. synth
     runner.run("synth", &format!("synth {}", digest(&world_text)), || {
-        let (summaries, secs) = super::synth::synthesize(&world, &layout.data())?;
+        let (summaries, secs) = super::synth::synthesize(&world, &layout.data(), common)?;
         let info: Vec<RunInfo> = summaries
             .iter()
             .map(|r| RunInfo {
@@ -248,26 +241,26 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
         anyhow::Ok(())
     })?;
     // 2. annotate
-    runner.run("annotate", &annotate.text(), || annotate.run(threads))?;
+    runner.run("annotate", &annotate.text(), || annotate.run(common))?;
     // 3–4. train ego, d0 (training resumes from its checkpoint after an interruption)
     for (name, c) in &trains {
-        train_stage(&mut runner, &layout, name, c)?;
+        train_stage(&mut runner, &layout, name, c, common)?;
     }
     // 5. map with the D0 model (writes mesh.ply)
     runner.run("map-d0", &map_cmd("d0").text(), || {
-        map_cmd("d0").run(threads)
+        map_cmd("d0").run(common)
     })?;
     // 6. reproject: D1
-    runner.run("reproject-d1", &reproject.text(), || reproject.run(threads))?;
+    runner.run("reproject-d1", &reproject.text(), || reproject.run(common))?;
     // 7. train d1
-    train_stage(&mut runner, &layout, "train d1", &train_d1)?;
+    train_stage(&mut runner, &layout, "train d1", &train_d1, common)?;
     // 8. eval: images (held-out), labels + tracks + BEV
     runner.run(
         "eval",
         &format!("{}\n{}", eval_heldout.text(), eval_train.text()),
         || {
-            eval_heldout.run(None)?;
-            eval_train.run(None)
+            eval_heldout.run(common)?;
+            eval_train.run(common)
         },
     )?;
     // 9. map with the D1 model
@@ -275,8 +268,8 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
         "map-d1",
         &format!("{}\n{}", map_cmd("d1").text(), eval_map_d1.text()),
         || {
-            map_cmd("d1").run(threads)?;
-            eval_map_d1.run(None)
+            map_cmd("d1").run(common)?;
+            eval_map_d1.run(common)
         },
     )?;
     // 10. plan routes across the city
@@ -292,13 +285,13 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
             "replay {} frames of the eval run with d1",
             cfg.replay_frames
         ),
-        || replay_stage(&layout, cfg.replay_frames),
+        || replay_stage(&layout, cfg.replay_frames, common),
     )?;
     // 12. pictures
     runner.run(
         "pictures",
         &format!("pictures v2, {} samples", cfg.sample_frames),
-        || pictures_stage(&layout, cfg.sample_frames),
+        || pictures_stage(&layout, cfg.sample_frames, common),
     )?;
 
     let figures = report::collect(
@@ -321,7 +314,7 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
     commands.push((
         "replay (every frame; the demo streams the first ones)".into(),
         format!(
-            "trackletmapper-board --port 7878 &\ntrackletmapper coproc --connect 127.0.0.1:7878 --recording {} --model {}",
+            "trackletmapper-board --port 7878 &\ntrackletmapper coproc --connect 127.0.0.1:7878 {} --model {}",
             s(&layout.eval_run()),
             s(&layout.model("d1"))
         ),
@@ -381,6 +374,7 @@ fn train_stage(
     layout: &Layout,
     name: &str,
     c: &Command,
+    common: &CommonArgs,
 ) -> anyhow::Result<()> {
     let stage = name.replace(' ', "-");
     let model = name.trim_start_matches("train ");
@@ -395,7 +389,7 @@ fn train_stage(
                 format!("{}: cannot remove the stale checkpoint", ckpt.display())
             })?;
         }
-        c.run(None)
+        c.run(common)
     })
 }
 
@@ -428,8 +422,8 @@ fn plan_stage(layout: &Layout, n: usize) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn replay_stage(layout: &Layout, frames: usize) -> anyhow::Result<()> {
-    let b = bar("replay {bar:40} {pos}/{len} frames [{elapsed_precise}]");
+fn replay_stage(layout: &Layout, frames: usize, common: &CommonArgs) -> anyhow::Result<()> {
+    let b = common.bar(0, "replay");
     let mut progress = |done: usize, total: usize| {
         b.set_length(total as u64);
         b.set_position(done as u64);
@@ -473,11 +467,11 @@ fn on_raster_of(map: &BevMap, gt: &BevMap) -> Vec<u8> {
     ids
 }
 
-fn pictures_stage(layout: &Layout, samples: usize) -> anyhow::Result<()> {
+fn pictures_stage(layout: &Layout, samples: usize, common: &CommonArgs) -> anyhow::Result<()> {
     let dir = layout.pictures_dir();
     std::fs::create_dir_all(&dir).with_context(|| format!("{}: cannot create", dir.display()))?;
     let mut list: Vec<Picture> = Vec::new();
-    let b = bar("pictures {bar:40} {pos}/{len}");
+    let b = common.bar(0, "pictures");
 
     // Each model's prediction beside ground truth, held-out frames.
     let eval = Recording::open(layout.eval_run())?;

@@ -1,11 +1,12 @@
-//! `trackletmapper detect RECORDING --model DET.onnx`: a YOLOv8 / YOLO11 ONNX detector over
+//! `trackletmapper detect REC… --model DET.onnx`: a YOLOv8 / YOLO11 ONNX detector over
 //! every camera frame, written as `detections/det.txt` for `annotate`.
 
 use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::Args;
-use indicatif::{ProgressBar, ProgressStyle};
+
+use super::common::CommonArgs;
 
 use trackletmapper::detect::{
     detect_recording, ClassMap, DetectOptions, PostprocessOptions, YoloDetector, COCO_DEFAULT,
@@ -14,8 +15,9 @@ use trackletmapper::recording::Recording;
 
 #[derive(Debug, Args)]
 pub struct DetectArgs {
-    /// Recording directory (docs/FORMAT.md).
-    pub recording: PathBuf,
+    /// Recording directories (docs/FORMAT.md).
+    #[arg(required = true, value_name = "REC")]
+    pub recordings: Vec<PathBuf>,
     /// ONNX detector with the YOLOv8/YOLO11 layout: input N×3×H×W RGB in [0, 1]
     /// (letterboxed), output N×(4+C)×A (cx, cy, w, h, class scores).
     #[arg(long)]
@@ -39,12 +41,12 @@ pub struct DetectArgs {
     /// Frames per inference batch (ignored by models with a fixed batch size).
     #[arg(long, default_value_t = 8)]
     pub batch: usize,
-    /// ONNX Runtime intra-op threads (0 = its default: all cores).
-    #[arg(long, default_value_t = 0)]
-    pub threads: usize,
-    /// Output file (default RECORDING/detections/det.txt).
-    #[arg(long)]
+    /// Output file (default REC/detections/det.txt); only with a single recording.
+    #[arg(long, value_name = "FILE")]
     pub out: Option<PathBuf>,
+    /// `--threads` is also ONNX Runtime's intra-op thread count (0 = its default: all cores).
+    #[command(flatten)]
+    pub common: CommonArgs,
 }
 
 fn parse_size(text: &str) -> anyhow::Result<[usize; 2]> {
@@ -77,8 +79,12 @@ pub fn run(args: DetectArgs) -> anyhow::Result<()> {
         "--iou: expected a value in (0, 1], found {}",
         args.iou
     );
-    let rec = Recording::open(&args.recording)?;
-    let mut detector = YoloDetector::load(&args.model, parse_size(&args.imgsz)?, args.threads)?;
+    anyhow::ensure!(
+        args.out.is_none() || args.recordings.len() == 1,
+        "--out takes one recording; without it each recording gets REC/detections/det.txt"
+    );
+    let mut detector =
+        YoloDetector::load(&args.model, parse_size(&args.imgsz)?, args.common.threads)?;
     let opts = DetectOptions {
         post: PostprocessOptions {
             score_threshold: args.score,
@@ -89,25 +95,24 @@ pub fn run(args: DetectArgs) -> anyhow::Result<()> {
         batch: args.batch,
         out: args.out.clone(),
     };
-    let bar = ProgressBar::new(0).with_style(
-        ProgressStyle::with_template(
-            "detect {bar:40} {pos}/{len} frames [{elapsed_precise}<{eta_precise}]",
-        )
-        .context("progress template")?,
-    );
-    let summary = detect_recording(&rec, &mut detector, &opts, &bar)?;
-    bar.finish_and_clear();
-    println!(
-        "detected {} boxes ({} pedestrian, {} vehicle) in {} frames at {}×{} in {:.1} s ({:.1} frames/s) -> {}",
-        summary.detections,
-        summary.pedestrians,
-        summary.vehicles,
-        summary.frames,
-        detector.input_wh[0],
-        detector.input_wh[1],
-        summary.seconds,
-        summary.frames_per_second,
-        summary.out.display()
-    );
+    for path in &args.recordings {
+        let rec = Recording::open(path)?;
+        let bar = args.common.bar(0, "detect");
+        let summary = detect_recording(&rec, &mut detector, &opts, &bar)?;
+        bar.finish_and_clear();
+        println!(
+            "{}: detected {} boxes ({} pedestrian, {} vehicle) in {} frames at {}×{} in {:.1} s ({:.1} frames/s) -> {}",
+            path.display(),
+            summary.detections,
+            summary.pedestrians,
+            summary.vehicles,
+            summary.frames,
+            detector.input_wh[0],
+            detector.input_wh[1],
+            summary.seconds,
+            summary.frames_per_second,
+            summary.out.display()
+        );
+    }
     Ok(())
 }

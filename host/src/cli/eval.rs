@@ -17,6 +17,8 @@ use trackletmapper::recording::{read_mot, BevMap, Detection, MotClass, Recording
 use trackletmapper::segment::infer::{parse_class_map, Segmenter};
 use trackletmapper::track::metrics::{evaluate, MetricsConfig, TrackingMetrics};
 
+use super::common::CommonArgs;
+
 /// Tracking metrics of one class, or of all (`None`) with boxes of different classes never
 /// matched: each class's frames are moved to a range of their own, so the per-frame
 /// matching never sees two classes together while ids and counts pool.
@@ -41,6 +43,7 @@ fn evaluate_per_class(
 #[derive(Debug, clap::Args)]
 pub struct EvalArgs {
     /// Recording to grade against: its gt/ (or --gt for image IoU).
+    #[arg(value_name = "REC")]
     pub recording: PathBuf,
     /// ONNX models whose predictions to grade: image IoU per class and mean, confusion
     /// matrix (each with its MODEL.json sidecar if it has one).
@@ -75,6 +78,9 @@ pub struct EvalArgs {
     /// Output directory: eval.json, eval.md and the confusion matrices (CSV + PNG).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// `--threads` is also ONNX Runtime's intra-op thread count (0 = its default: all cores).
+    #[command(flatten)]
+    pub common: CommonArgs,
 }
 
 /// A file-name-safe name for a graded thing.
@@ -129,7 +135,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     let mut image_rows: Vec<(String, ImageEval)> = Vec::new();
     let class_map = args.class_map.as_deref().map(parse_class_map).transpose()?;
     for model in &args.model {
-        let mut seg = Segmenter::load(model, None, class_map.clone(), 0)?;
+        let mut seg = Segmenter::load(model, None, class_map.clone(), args.common.threads)?;
         let e = image_iou(&rec, Predictions::Model(&mut seg), &gt, args.stride, &|| {})
             .with_context(|| format!("grading model {}", model.display()))?;
         image_rows.push((model.display().to_string(), e));

@@ -4,7 +4,8 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::{Args, Subcommand};
-use indicatif::{ProgressBar, ProgressStyle};
+
+use super::common::CommonArgs;
 
 use trackletmapper::import::bag::{choose_defaults, import_bag, Bag, BagImportOptions};
 use trackletmapper::import::kitti::{import_kitti, KittiImportOptions, KITTI_DEFAULT_CLASSES};
@@ -13,6 +14,8 @@ use trackletmapper::import::kitti::{import_kitti, KittiImportOptions, KITTI_DEFA
 pub struct ImportArgs {
     #[command(subcommand)]
     source: Source,
+    #[command(flatten)]
+    pub common: CommonArgs,
 }
 
 #[derive(Debug, Subcommand)]
@@ -83,15 +86,6 @@ pub struct KittiArgs {
     pub force: bool,
 }
 
-fn bar(what: &str) -> anyhow::Result<ProgressBar> {
-    Ok(ProgressBar::new(0).with_style(
-        ProgressStyle::with_template(&format!(
-            "import {what} {{bar:40}} {{pos}}/{{len}} [{{elapsed_precise}}<{{eta_precise}}]"
-        ))
-        .context("progress template")?,
-    ))
-}
-
 pub fn run(args: ImportArgs) -> anyhow::Result<()> {
     match args.source {
         Source::Kitti(a) => {
@@ -102,7 +96,7 @@ pub fn run(args: ImportArgs) -> anyhow::Result<()> {
                 imu_height_m: a.imu_height,
                 force: a.force,
             };
-            let bar = bar("kitti")?;
+            let bar = args.common.bar(0, "import");
             let s = import_kitti(&a.drive, &a.out, &opts, &bar)?;
             bar.finish_and_clear();
             println!(
@@ -140,7 +134,7 @@ pub fn run(args: ImportArgs) -> anyhow::Result<()> {
                 return Ok(());
             }
             let out = a.out.clone().context("--out is required")?;
-            let bar = bar("bag")?;
+            let bar = args.common.bar(0, "import");
             let s = import_bag(&bag, &out, &opts, &bar)?;
             bar.finish_and_clear();
             println!(

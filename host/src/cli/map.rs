@@ -3,8 +3,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::Context;
-use indicatif::{ProgressBar, ProgressStyle};
+use super::common::{read_config, CommonArgs};
 
 use trackletmapper::map::stage::{build_map, merge_maps, MapConfig, ModelSource, PixelSource};
 use trackletmapper::segment::infer::parse_class_map;
@@ -12,7 +11,7 @@ use trackletmapper::segment::infer::parse_class_map;
 #[derive(Debug, clap::Args)]
 pub struct MapArgs {
     /// Recording directories, each annotated (`trackletmapper annotate`) for its ground map.
-    #[arg(required = true)]
+    #[arg(required = true, value_name = "REC")]
     pub recordings: Vec<PathBuf>,
     /// ONNX segmentation model (with its MODEL.json sidecar if it has one).
     #[arg(long, required_unless_present = "labels")]
@@ -37,29 +36,12 @@ pub struct MapArgs {
     /// Configuration overrides as a TOML file (docs/FORMAT.md "Map directory").
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Worker threads (0 = all cores).
-    #[arg(long, default_value_t = 0)]
-    pub threads: usize,
-}
-
-fn read_config(path: Option<&std::path::Path>) -> anyhow::Result<MapConfig> {
-    let Some(path) = path else {
-        return Ok(MapConfig::default());
-    };
-    let text = std::fs::read_to_string(path)
-        .with_context(|| format!("{}: cannot read", path.display()))?;
-    toml::from_str::<MapConfig>(&text).map_err(|e| {
-        anyhow::anyhow!(
-            "{}: {}: {}",
-            path.display(),
-            trackletmapper::recording::calib_toml_location(&text, &e),
-            e.message()
-        )
-    })
+    #[command(flatten)]
+    pub common: CommonArgs,
 }
 
 pub fn run(args: MapArgs) -> anyhow::Result<()> {
-    let mut cfg = read_config(args.config.as_deref())?;
+    let mut cfg: MapConfig = read_config(args.config.as_deref())?;
     if let Some(s) = args.cell_size {
         cfg.cell_size_m = s;
     }
@@ -69,23 +51,14 @@ pub fn run(args: MapArgs) -> anyhow::Result<()> {
                 model: model.clone(),
                 sidecar: args.sidecar.clone(),
                 class_map: args.class_map.as_deref().map(parse_class_map).transpose()?,
-                threads: args.threads,
+                threads: args.common.threads,
             }),
             None => None,
         },
         labels: args.labels.clone(),
     };
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(args.threads)
-        .build()
-        .context("thread pool")?;
-    let bar = ProgressBar::new(0).with_style(
-        ProgressStyle::with_template(
-            "{msg} {bar:40} {pos}/{len} [{elapsed_precise}<{eta_precise}]",
-        )
-        .context("progress template")?,
-    );
-    let s = pool.install(|| build_map(&args.recordings, &source, &args.out, &cfg, &bar))?;
+    let bar = args.common.bar(0, "map");
+    let s = build_map(&args.recordings, &source, &args.out, &cfg, &bar)?;
     bar.finish_and_clear();
     for r in &s.recordings {
         if r.built {
@@ -121,7 +94,7 @@ pub fn run(args: MapArgs) -> anyhow::Result<()> {
 #[derive(Debug, clap::Args)]
 pub struct MergeMapsArgs {
     /// Finished map directories (`trackletmapper map`), merged in this order.
-    #[arg(required = true)]
+    #[arg(required = true, value_name = "MAP")]
     pub maps: Vec<PathBuf>,
     /// Output map directory.
     #[arg(long)]
@@ -130,10 +103,12 @@ pub struct MergeMapsArgs {
     /// size and clamp must be those the inputs were built with.
     #[arg(long)]
     pub config: Option<PathBuf>,
+    #[command(flatten)]
+    pub common: CommonArgs,
 }
 
 pub fn run_merge(args: MergeMapsArgs) -> anyhow::Result<()> {
-    let cfg = read_config(args.config.as_deref())?;
+    let cfg: MapConfig = read_config(args.config.as_deref())?;
     let s = merge_maps(&args.maps, &args.out, &cfg)?;
     println!(
         "merged {} maps: {} cells, mesh {} vertices / {} faces -> {}",

@@ -5,6 +5,7 @@ use clap::{Parser, Subcommand};
 
 mod annotate;
 mod classes;
+mod common;
 mod coproc;
 mod demo;
 mod detect;
@@ -12,6 +13,8 @@ mod eval;
 mod import;
 mod map;
 mod plan;
+#[cfg(test)]
+mod readme_commands;
 mod reproject;
 mod segment;
 mod synth;
@@ -61,9 +64,39 @@ enum Command {
     Classes,
 }
 
+impl Command {
+    /// The shared options of a stage (`classes` has none).
+    fn common(&self) -> common::CommonArgs {
+        match self {
+            Command::Synth(a) => a.common,
+            Command::Import(a) => a.common,
+            Command::Detect(a) => a.common,
+            Command::Annotate(a) => a.common,
+            Command::Train(a) => a.common,
+            Command::Map(a) => a.common,
+            Command::MergeMaps(a) => a.common,
+            Command::Reproject(a) => a.common,
+            Command::Segment(a) => a.common,
+            Command::Eval(a) => a.common,
+            Command::Plan(a) => a.common,
+            Command::Coproc(a) => a.common,
+            Command::Demo(a) => a.common,
+            Command::Classes => common::CommonArgs::default(),
+        }
+    }
+}
+
 impl Cli {
+    /// Runs the stage on a pool of its `--threads` workers.
     pub fn run(self) -> anyhow::Result<()> {
-        match self.command {
+        let common = self.command.common();
+        common.install(move || self.command.dispatch())
+    }
+}
+
+impl Command {
+    fn dispatch(self) -> anyhow::Result<()> {
+        match self {
             Command::Classes => classes::run(),
             Command::Import(args) => import::run(args),
             Command::Detect(args) => detect::run(args),

@@ -3,7 +3,9 @@
 
 use std::path::PathBuf;
 
-use anyhow::{bail, Context};
+use anyhow::bail;
+
+use super::common::{read_config, CommonArgs};
 
 use trackletmapper::plan::map_server::PixelMeaning;
 use trackletmapper::plan::route::{
@@ -86,6 +88,8 @@ pub struct PlanArgs {
     /// everything else by nav2's occupancy rules), occupancy, costs.
     #[arg(long, value_name = "auto|occupancy|costs")]
     pub pixels: Option<String>,
+    #[command(flatten)]
+    pub common: CommonArgs,
 }
 
 fn point(s: &str, what: &str) -> anyhow::Result<(f64, f64)> {
@@ -99,21 +103,7 @@ fn point(s: &str, what: &str) -> anyhow::Result<(f64, f64)> {
 }
 
 fn settings(args: &PlanArgs) -> anyhow::Result<PlanSettings> {
-    let mut s = match &args.config {
-        None => PlanSettings::default(),
-        Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .with_context(|| format!("{}: cannot read", path.display()))?;
-            toml::from_str::<PlanSettings>(&text).map_err(|e| {
-                anyhow::anyhow!(
-                    "{}: {}: {}",
-                    path.display(),
-                    trackletmapper::recording::calib_toml_location(&text, &e),
-                    e.message()
-                )
-            })?
-        }
-    };
+    let mut s: PlanSettings = read_config(args.config.as_deref())?;
     if let Some(c) = &args.class_costs {
         let v: Vec<u8> = c
             .split(',')

@@ -3,8 +3,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::{bail, Context};
-use indicatif::{ProgressBar, ProgressStyle};
+use super::common::{out_per_recording, CommonArgs};
 
 use trackletmapper::recording::Recording;
 use trackletmapper::reproject::stage::{reproject, ReprojectConfig, DEFAULT_DIR};
@@ -12,7 +11,7 @@ use trackletmapper::reproject::stage::{reproject, ReprojectConfig, DEFAULT_DIR};
 #[derive(Debug, clap::Args)]
 pub struct ReprojectArgs {
     /// Recording directories (annotated: the obstacles come from annotation/d0).
-    #[arg(required = true)]
+    #[arg(required = true, value_name = "REC")]
     pub recordings: Vec<PathBuf>,
     /// Map directory written by `trackletmapper map`.
     #[arg(long)]
@@ -30,15 +29,12 @@ pub struct ReprojectArgs {
     /// Write a colour overlay for every n-th frame (0 = none).
     #[arg(long, default_value_t = 10)]
     pub overlay_every: usize,
-    /// Worker threads (0 = all cores).
-    #[arg(long, default_value_t = 0)]
-    pub threads: usize,
+    #[command(flatten)]
+    pub common: CommonArgs,
 }
 
 pub fn run(args: ReprojectArgs) -> anyhow::Result<()> {
-    if args.out.is_some() && args.recordings.len() > 1 {
-        bail!("--out takes one recording; without it each recording gets REC/{DEFAULT_DIR}");
-    }
+    let outs = out_per_recording(args.out.as_deref(), &args.recordings, DEFAULT_DIR)?;
     let cfg = ReprojectConfig {
         max_range_m: args.max_range,
         obstacles_from: (args.obstacles_from != "none")
@@ -46,20 +42,10 @@ pub fn run(args: ReprojectArgs) -> anyhow::Result<()> {
         overlay_every: args.overlay_every,
         ..ReprojectConfig::default()
     };
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(args.threads)
-        .build()
-        .context("thread pool")?;
-    for path in &args.recordings {
+    for (path, out) in args.recordings.iter().zip(outs) {
         let rec = Recording::open(path)?;
-        let out = args.out.clone().unwrap_or_else(|| path.join(DEFAULT_DIR));
-        let bar = ProgressBar::new(0).with_style(
-            ProgressStyle::with_template(
-                "{msg} {bar:40} {pos}/{len} [{elapsed_precise}<{eta_precise}]",
-            )
-            .context("progress template")?,
-        );
-        let s = pool.install(|| reproject(&rec, &args.map, &out, &cfg, &bar))?;
+        let bar = args.common.bar(0, "reproject");
+        let s = reproject(&rec, &args.map, &out, &cfg, &bar)?;
         bar.finish_and_clear();
         println!(
             "{}: {} frames, {:.1} % of pixels labelled ({:.1} % by the map), {:.0} frames/s -> {}",

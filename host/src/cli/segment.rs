@@ -1,11 +1,11 @@
-//! `trackletmapper segment RECORDING --model MODEL.onnx`: per-pixel class probabilities for
+//! `trackletmapper segment REC… --model MODEL.onnx [--out DIR]`: per-pixel class probabilities for
 //! every camera frame, through ONNX Runtime.
 
 use std::path::PathBuf;
 
-use anyhow::Context;
 use clap::Args;
-use indicatif::{ProgressBar, ProgressStyle};
+
+use super::common::{out_per_recording, CommonArgs};
 
 use trackletmapper::recording::Recording;
 use trackletmapper::segment::infer::{
@@ -14,8 +14,9 @@ use trackletmapper::segment::infer::{
 
 #[derive(Debug, Args)]
 pub struct SegmentArgs {
-    /// Recording directory (docs/FORMAT.md).
-    pub recording: PathBuf,
+    /// Recording directories (docs/FORMAT.md).
+    #[arg(required = true, value_name = "REC")]
+    pub recordings: Vec<PathBuf>,
     /// ONNX model: one NCHW float input with 3 channels, one N×K×h×w output.
     #[arg(long)]
     pub model: PathBuf,
@@ -26,61 +27,56 @@ pub struct SegmentArgs {
     /// 2 pedestrian, 3 crossing, 255 drop), one per output channel.
     #[arg(long)]
     pub class_map: Option<String>,
-    /// Output directory (default: RECORDING/segmentation).
+    /// Output directory (default: REC/segmentation); only with a single recording.
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Frames per inference batch.
     #[arg(long, default_value_t = 8)]
     pub batch: usize,
-    /// ONNX Runtime intra-op threads (0 = its default: all cores).
-    #[arg(long, default_value_t = 0)]
-    pub threads: usize,
     /// Write a colour overlay for every n-th frame (0 = none).
     #[arg(long, default_value_t = 10)]
     pub overlay_every: usize,
     /// Segment every n-th frame only.
     #[arg(long, default_value_t = 1)]
     pub stride: usize,
+    /// `--threads` is also ONNX Runtime's intra-op thread count (0 = its default: all cores).
+    #[command(flatten)]
+    pub common: CommonArgs,
 }
 
 pub fn run(args: SegmentArgs) -> anyhow::Result<()> {
-    let rec = Recording::open(&args.recording)?;
+    let outs = out_per_recording(args.out.as_deref(), &args.recordings, "segmentation")?;
     let class_map = args.class_map.as_deref().map(parse_class_map).transpose()?;
     let mut seg = Segmenter::load(
         &args.model,
         args.sidecar.as_deref(),
         class_map,
-        args.threads,
+        args.common.threads,
     )?;
-    let out_dir = args
-        .out
-        .clone()
-        .unwrap_or_else(|| args.recording.join("segmentation"));
-    let opts = SegmentOptions {
-        out_dir: out_dir.clone(),
-        batch: args.batch,
-        overlay_every: args.overlay_every,
-        stride: args.stride,
-    };
-    let bar = ProgressBar::new(0).with_style(
-        ProgressStyle::with_template(
-            "segment {bar:40} {pos}/{len} frames [{elapsed_precise}<{eta_precise}]",
-        )
-        .context("progress template")?,
-    );
-    let summary = segment_recording(&rec, &mut seg, &opts, &bar)?;
-    bar.finish_and_clear();
-    println!(
-        "segmented {} frames at {}×{} (model input) in {:.1} s ({:.1} frames/s) -> {}",
-        summary.frames,
-        summary.input_size[1],
-        summary.input_size[0],
-        summary.seconds,
-        summary.frames_per_second,
-        out_dir.display()
-    );
-    if let Some(m) = &summary.metrics {
-        println!("against ground truth: {}", m.one_line());
+    for (path, out_dir) in args.recordings.iter().zip(outs) {
+        let rec = Recording::open(path)?;
+        let opts = SegmentOptions {
+            out_dir: out_dir.clone(),
+            batch: args.batch,
+            overlay_every: args.overlay_every,
+            stride: args.stride,
+        };
+        let bar = args.common.bar(0, "segment");
+        let summary = segment_recording(&rec, &mut seg, &opts, &bar)?;
+        bar.finish_and_clear();
+        println!(
+            "{}: segmented {} frames at {}×{} (model input) in {:.1} s ({:.1} frames/s) -> {}",
+            path.display(),
+            summary.frames,
+            summary.input_size[1],
+            summary.input_size[0],
+            summary.seconds,
+            summary.frames_per_second,
+            out_dir.display()
+        );
+        if let Some(m) = &summary.metrics {
+            println!("against ground truth: {}", m.one_line());
+        }
     }
     Ok(())
 }

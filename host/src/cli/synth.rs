@@ -5,8 +5,9 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context;
-use indicatif::{ProgressBar, ProgressStyle};
 use trackletmapper::synth::{self, RunSummary, World};
+
+use super::common::CommonArgs;
 
 #[derive(Debug, clap::Args)]
 pub struct SynthArgs {
@@ -19,6 +20,8 @@ pub struct SynthArgs {
     /// Override the world's city seed (the runs keep their own seeds on top of it).
     #[arg(long)]
     pub seed: Option<u64>,
+    #[command(flatten)]
+    pub common: CommonArgs,
 }
 
 pub fn load_world(path: Option<&Path>, seed: Option<u64>) -> anyhow::Result<World> {
@@ -36,17 +39,13 @@ pub fn load_world(path: Option<&Path>, seed: Option<u64>) -> anyhow::Result<Worl
 }
 
 /// Synthesises with a progress bar; returns the run summaries and the wall time.
-pub fn synthesize(world: &World, out: &Path) -> anyhow::Result<(Vec<RunSummary>, f64)> {
-    let total = synth::total_work(world);
-    let bar = ProgressBar::new(total);
-    bar.set_style(
-        ProgressStyle::with_template(
-            "{msg:>10} [{bar:40}] {pos}/{len} frames+scans  {elapsed_precise} eta {eta}",
-        )
-        .unwrap_or_else(|_| ProgressStyle::default_bar())
-        .progress_chars("=> "),
-    );
-    bar.set_message(format!("synth {}", world.name));
+pub fn synthesize(
+    world: &World,
+    out: &Path,
+    common: &CommonArgs,
+) -> anyhow::Result<(Vec<RunSummary>, f64)> {
+    let bar = common.bar(synth::total_work(world), "synth");
+    bar.set_message(format!("frames + scans of {}", world.name));
     let start = Instant::now();
     let runs = synth::synthesize(world, out, &|| bar.inc(1))
         .with_context(|| format!("synthesising world {:?} into {}", world.name, out.display()))?;
@@ -56,7 +55,7 @@ pub fn synthesize(world: &World, out: &Path) -> anyhow::Result<(Vec<RunSummary>,
 
 pub fn run(args: SynthArgs) -> anyhow::Result<()> {
     let world = load_world(args.world.as_deref(), args.seed)?;
-    let (runs, secs) = synthesize(&world, &args.out)?;
+    let (runs, secs) = synthesize(&world, &args.out, &args.common)?;
     for r in &runs {
         println!(
             "{:>8} ({}): {} camera frames, {} LiDAR scans ({:.1} M points), {} detections, {} GT boxes, {:.0} m driven -> {}",

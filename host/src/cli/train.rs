@@ -5,10 +5,12 @@ use std::path::PathBuf;
 
 use clap::Args;
 
+use super::common::CommonArgs;
+
 #[derive(Debug, Args)]
 pub struct TrainArgs {
     /// Training recordings.
-    #[arg(required = true)]
+    #[arg(required = true, value_name = "REC")]
     pub recordings: Vec<PathBuf>,
     /// Held-out recordings with ground truth for per-epoch validation (default: the last
     /// 10 % of the frames of each training recording).
@@ -78,6 +80,8 @@ pub struct TrainArgs {
     /// timing comparisons).
     #[arg(long, hide = true)]
     pub no_pool: bool,
+    #[command(flatten)]
+    pub common: CommonArgs,
 }
 
 #[cfg(not(feature = "train"))]
@@ -96,7 +100,6 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
 mod imp {
     use super::TrainArgs;
     use anyhow::{bail, Context};
-    use indicatif::{ProgressBar, ProgressStyle};
     use serde_json::json;
 
     use trackletmapper::recording::Recording;
@@ -124,11 +127,6 @@ mod imp {
             bail!("--size: width and height must be at least 8, found {w}x{h}");
         }
         Ok([h, w])
-    }
-
-    fn bar(len: u64, template: &str) -> anyhow::Result<ProgressBar> {
-        Ok(ProgressBar::new(len)
-            .with_style(ProgressStyle::with_template(template).context("progress template")?))
     }
 
     pub fn run(args: TrainArgs) -> anyhow::Result<()> {
@@ -172,10 +170,10 @@ mod imp {
         let mut stats = LabelStats::default();
         for path in &args.recordings {
             let rec = Recording::open(path)?;
-            let b = bar(
+            let b = args.common.bar(
                 rec.camera_times.len().div_ceil(args.stride.max(1)) as u64,
-                "labels {bar:40} {pos}/{len} frames {msg}",
-            )?;
+                "labels",
+            );
             b.set_message(path.display().to_string());
             let (mut samples, st) = load_recording(&rec, &opts, &b)?;
             b.finish_and_clear();
@@ -192,10 +190,10 @@ mod imp {
         };
         for path in &args.val {
             let rec = Recording::open(path)?;
-            let b = bar(
+            let b = args.common.bar(
                 rec.camera_times.len().div_ceil(args.stride.max(1)) as u64,
-                "val    {bar:40} {pos}/{len} frames {msg}",
-            )?;
+                "val",
+            );
             b.set_message(path.display().to_string());
             let (samples, _) = load_recording(&rec, &val_opts, &b)?;
             b.finish_and_clear();
@@ -214,10 +212,7 @@ mod imp {
             .checkpoint
             .clone()
             .unwrap_or_else(|| args.out.with_extension("ckpt"));
-        let b = bar(
-            0,
-            "train  {bar:40} {pos}/{len} steps [{elapsed_precise}<{eta_precise}] {msg}",
-        )?;
+        let b = args.common.bar(0, "train");
         let start = std::time::Instant::now();
         let execution = Execution {
             overlap: !args.no_overlap,
