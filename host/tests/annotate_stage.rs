@@ -6,32 +6,16 @@
 //! * the layout of `docs/FORMAT.md` — every frame has labels, sources and colour PNGs of
 //!   the camera's size, with train ids in {0, 1, 2, 3, 255}, and `stats.json` adds up;
 //! * `train --labels DIR` reads the dataset back exactly.
-use std::collections::BTreeMap;
-use std::fs;
-use std::path::{Path, PathBuf};
+mod common;
+
+use std::path::Path;
+
+use common::{copy_dir, synthesize_small_world, tree};
 
 use trackletmapper::annotate::labels::Variant;
 use trackletmapper::annotate::stage::{annotate, AnnotateConfig, NoProgress};
 use trackletmapper::recording::Recording;
 use trackletmapper::segment::dataset::{load_recording, LabelSource, LoadOptions};
-
-/// Every file under `root`, relative path → bytes.
-fn tree(root: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
-    let mut files = BTreeMap::new();
-    let mut stack = vec![root.to_path_buf()];
-    while let Some(d) = stack.pop() {
-        for e in fs::read_dir(&d).expect("read dir").flatten() {
-            let p = e.path();
-            if p.is_dir() {
-                stack.push(p);
-            } else {
-                let rel = p.strip_prefix(root).expect("under root").to_path_buf();
-                files.insert(rel, fs::read(&p).expect("read"));
-            }
-        }
-    }
-    files
-}
 
 /// `stats.json` minus the timings and the recording's path.
 fn stats_without_run_details(bytes: &[u8]) -> serde_json::Value {
@@ -43,31 +27,10 @@ fn stats_without_run_details(bytes: &[u8]) -> serde_json::Value {
     v
 }
 
-fn copy_dir(from: &Path, to: &Path, skip: &[&str]) {
-    fs::create_dir_all(to).expect("mkdir");
-    for e in fs::read_dir(from).expect("read dir").flatten() {
-        let name = e.file_name();
-        if skip.iter().any(|s| name == *s) {
-            continue;
-        }
-        let (src, dst) = (e.path(), to.join(&name));
-        if src.is_dir() {
-            copy_dir(&src, &dst, &[]);
-        } else {
-            fs::copy(&src, &dst).expect("copy");
-        }
-    }
-}
-
 #[test]
 fn annotation_reads_no_ground_truth_and_is_deterministic() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let world = trackletmapper::synth::world::World::parse(
-        Path::new("worlds/small.toml"),
-        trackletmapper::synth::world::SMALL_WORLD,
-    )
-    .expect("small world");
-    trackletmapper::synth::synthesize(&world, &dir.path().join("data"), &|| {}).expect("synth");
+    synthesize_small_world(&dir.path().join("data"));
     let with_gt = dir.path().join("data/train");
     let without_gt = dir.path().join("no-gt");
     copy_dir(&with_gt, &without_gt, &["gt", "pictures"]);

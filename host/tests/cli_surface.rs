@@ -137,7 +137,11 @@ fn a_stage_runs_with_threads_and_quiet_and_prints_its_summary() {
         "--quiet",
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    assert!(stdout(&o).contains("1 routes on a 10 × 10 map"), "{}", stdout(&o));
+    assert!(
+        stdout(&o).contains("1 routes on a 10 × 10 map"),
+        "{}",
+        stdout(&o)
+    );
     assert_eq!(stderr(&o), "", "--quiet: nothing but errors on stderr");
     assert!(Path::new(out).join("routes.json").is_file());
 }

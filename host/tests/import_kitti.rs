@@ -3,8 +3,11 @@
 //! reader (`kitti::raw::RawDrive`, `kitti::tracking::read_labels`) gives; `annotate` runs
 //! on it; broken input leaves nothing under the output name.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 
+use common::copy_dir;
 use trackletmapper::annotate::stage::{annotate, AnnotateConfig, NoProgress};
 use trackletmapper::import::kitti::{
     grounded, import_kitti, KittiImportOptions, KITTI_IMU_HEIGHT_M,
@@ -137,23 +140,10 @@ fn imported_drive_equals_the_kitti_reader() {
     assert_eq!(stats[0].frames, 4);
 }
 
-fn copy_dir(src: &Path, dst: &Path) {
-    std::fs::create_dir_all(dst).expect("mkdir");
-    for e in std::fs::read_dir(src).expect("read_dir") {
-        let e = e.expect("entry");
-        let to = dst.join(e.file_name());
-        if e.file_type().expect("type").is_dir() {
-            copy_dir(&e.path(), &to);
-        } else {
-            std::fs::copy(e.path(), &to).expect("copy");
-        }
-    }
-}
-
 #[test]
 fn broken_drives_fail_naming_the_file_and_leave_nothing() {
     let tmp = tempfile::tempdir().expect("tmp");
-    copy_dir(&fixture(), &tmp.path().join("kitti"));
+    copy_dir(&fixture(), &tmp.path().join("kitti"), &[]);
     let drive = tmp
         .path()
         .join("kitti/2011_09_26/2011_09_26_drive_0001_sync");

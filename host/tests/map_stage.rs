@@ -10,13 +10,17 @@
 //! * D1 has the layout of D0 and `train --labels` reads it;
 //! * **bad input** — wrong class count, another cell size, poses outside the map, an
 //!   empty recording, a recording that was never annotated: clear errors.
+mod common;
+
 use std::collections::BTreeMap;
 use std::fs;
 use std::path::{Path, PathBuf};
+
+use common::{copy_dir, synthesize_small_world, tree};
 use std::sync::OnceLock;
 
 use trackletmapper::annotate::stage::{annotate, AnnotateConfig, NoProgress};
-use trackletmapper::eval::bev::bev_quality;
+use trackletmapper::eval::bev::{bev_quality, BevQuality};
 use trackletmapper::map::export::files as exports;
 use trackletmapper::map::stage::{
     build_map, files, merge_maps, read_map, MapConfig, ModelSource, PixelSource,
@@ -30,12 +34,7 @@ fn world() -> &'static Path {
     static DIR: OnceLock<tempfile::TempDir> = OnceLock::new();
     DIR.get_or_init(|| {
         let dir = tempfile::tempdir().expect("tempdir");
-        let world = trackletmapper::synth::world::World::parse(
-            Path::new("worlds/small.toml"),
-            trackletmapper::synth::world::SMALL_WORLD,
-        )
-        .expect("small world");
-        trackletmapper::synth::synthesize(&world, dir.path(), &|| {}).expect("synth");
+        synthesize_small_world(dir.path());
         for run in ["train", "eval"] {
             let rec = Recording::open(dir.path().join(run)).expect("open");
             let cfg = AnnotateConfig {
@@ -62,24 +61,6 @@ fn d0_labels() -> PixelSource {
     PixelSource::labels("annotation/d0")
 }
 
-/// Every file under `root`, relative path → bytes.
-fn tree(root: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
-    let mut files = BTreeMap::new();
-    let mut stack = vec![root.to_path_buf()];
-    while let Some(d) = stack.pop() {
-        for e in fs::read_dir(&d).expect("read dir").flatten() {
-            let p = e.path();
-            if p.is_dir() {
-                stack.push(p);
-            } else {
-                let rel = p.strip_prefix(root).expect("under root").to_path_buf();
-                files.insert(rel, fs::read(&p).expect("read"));
-            }
-        }
-    }
-    files
-}
-
 /// The map's data files (not the manifest or `map.json`, which name paths and times).
 fn map_data(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
     let mut t = tree(dir);
@@ -89,22 +70,6 @@ fn map_data(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
     });
     assert!(t.contains_key(Path::new(files::MESH)), "{:?}", t.keys());
     t
-}
-
-fn copy_dir(from: &Path, to: &Path, skip: &[&str]) {
-    fs::create_dir_all(to).expect("mkdir");
-    for e in fs::read_dir(from).expect("read dir").flatten() {
-        let name = e.file_name();
-        if skip.iter().any(|s| name == *s) {
-            continue;
-        }
-        let (src, dst) = (e.path(), to.join(&name));
-        if src.is_dir() {
-            copy_dir(&src, &dst, &[]);
-        } else {
-            fs::copy(&src, &dst).expect("copy");
-        }
-    }
 }
 
 #[test]
@@ -187,15 +152,13 @@ fn map_and_reproject_read_no_ground_truth() {
     }
 }
 
-#[test]
-fn fusing_ground_truth_labels_reproduces_the_ground_truth_map() {
-    let tmp = tempfile::tempdir().expect("tempdir");
-    let rec = world().join("train");
-    let out = tmp.path().join("oracle");
+/// The oracle ablation: `rec`'s ground-truth label images fused into a map at `out`; its
+/// cell count and its agreement with `gt/bev.png`.
+fn oracle_fusion(rec: &Path, out: &Path) -> (usize, BevQuality) {
     let s = build_map(
-        std::slice::from_ref(&rec),
+        &[rec.to_path_buf()],
         &PixelSource::labels("gt"),
-        &out,
+        out,
         &MapConfig::default(),
         &NoProgress,
     )
@@ -205,16 +168,23 @@ fn fusing_ground_truth_labels_reproduces_the_ground_truth_map() {
         &out.join(exports::BEV_TRAIN_IDS),
     )
     .expect("bev");
-    let gt = Recording::open(&rec)
+    let gt = Recording::open(rec)
         .expect("open")
         .gt_bev()
         .expect("gt bev");
-    let q = bev_quality(&ids, &gt);
+    (s.cells, bev_quality(&ids, &gt))
+}
+
+#[test]
+fn fusing_ground_truth_labels_reproduces_the_ground_truth_map() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let rec = world().join("train");
+    let out = tmp.path().join("oracle");
+    let (cells, q) = oracle_fusion(&rec, &out);
     assert!(
-        q.compared_cells as f64 > 0.9 * s.cells as f64,
-        "{} of {}",
-        q.compared_cells,
-        s.cells
+        q.compared_cells as f64 > 0.9 * cells as f64,
+        "{} of {cells}",
+        q.compared_cells
     );
     // Measured 98.0 % on this small world (24 frames, many cells seen once and at class
     // boundaries); 99.1 % on the default world (docs/BENCHMARKS.md).
@@ -433,24 +403,7 @@ fn default_world_oracle_fusion_agrees_on_99_percent_of_cells() {
         .join("train");
     let tmp = tempfile::tempdir().expect("tempdir");
     let out = tmp.path().join("oracle");
-    build_map(
-        std::slice::from_ref(&rec),
-        &PixelSource::labels("gt"),
-        &out,
-        &MapConfig::default(),
-        &NoProgress,
-    )
-    .expect("map");
-    let ids = BevMap::read(
-        &out.join(exports::BEV_TOML),
-        &out.join(exports::BEV_TRAIN_IDS),
-    )
-    .expect("bev");
-    let gt = Recording::open(&rec)
-        .expect("open")
-        .gt_bev()
-        .expect("gt bev");
-    let q = bev_quality(&ids, &gt);
+    let (_, q) = oracle_fusion(&rec, &out);
     println!(
         "{} cells compared, {:.2} % agree",
         q.compared_cells,

@@ -83,6 +83,12 @@ pub fn run(args: DetectArgs) -> anyhow::Result<()> {
         args.out.is_none() || args.recordings.len() == 1,
         "--out takes one recording; without it each recording gets REC/detections/det.txt"
     );
+    // Every recording opens before the model loads: a mistyped path fails at once.
+    let recs = args
+        .recordings
+        .iter()
+        .map(Recording::open)
+        .collect::<Result<Vec<_>, _>>()?;
     let mut detector =
         YoloDetector::load(&args.model, parse_size(&args.imgsz)?, args.common.threads)?;
     let opts = DetectOptions {
@@ -95,10 +101,9 @@ pub fn run(args: DetectArgs) -> anyhow::Result<()> {
         batch: args.batch,
         out: args.out.clone(),
     };
-    for path in &args.recordings {
-        let rec = Recording::open(path)?;
+    for (path, rec) in args.recordings.iter().zip(&recs) {
         let bar = args.common.bar(0, "detect");
-        let summary = detect_recording(&rec, &mut detector, &opts, &bar)?;
+        let summary = detect_recording(rec, &mut detector, &opts, &bar)?;
         bar.finish_and_clear();
         println!(
             "{}: detected {} boxes ({} pedestrian, {} vehicle) in {} frames at {}×{} in {:.1} s ({:.1} frames/s) -> {}",

@@ -46,6 +46,12 @@ pub struct SegmentArgs {
 
 pub fn run(args: SegmentArgs) -> anyhow::Result<()> {
     let outs = out_per_recording(args.out.as_deref(), &args.recordings, "segmentation")?;
+    // Every recording opens before the model loads: a mistyped path fails at once.
+    let recs = args
+        .recordings
+        .iter()
+        .map(Recording::open)
+        .collect::<Result<Vec<_>, _>>()?;
     let class_map = args.class_map.as_deref().map(parse_class_map).transpose()?;
     let mut seg = Segmenter::load(
         &args.model,
@@ -53,8 +59,7 @@ pub fn run(args: SegmentArgs) -> anyhow::Result<()> {
         class_map,
         args.common.threads,
     )?;
-    for (path, out_dir) in args.recordings.iter().zip(outs) {
-        let rec = Recording::open(path)?;
+    for ((path, rec), out_dir) in args.recordings.iter().zip(&recs).zip(outs) {
         let opts = SegmentOptions {
             out_dir: out_dir.clone(),
             batch: args.batch,
@@ -62,7 +67,7 @@ pub fn run(args: SegmentArgs) -> anyhow::Result<()> {
             stride: args.stride,
         };
         let bar = args.common.bar(0, "segment");
-        let summary = segment_recording(&rec, &mut seg, &opts, &bar)?;
+        let summary = segment_recording(rec, &mut seg, &opts, &bar)?;
         bar.finish_and_clear();
         println!(
             "{}: segmented {} frames at {}×{} (model input) in {:.1} s ({:.1} frames/s) -> {}",

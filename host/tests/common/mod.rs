@@ -1,0 +1,58 @@
+//! Helpers shared by the host's integration tests (`mod common;` in each test file): the
+//! small synthetic world, a directory's files as a map for byte-for-byte comparisons, and a
+//! directory copy that can leave entries out (the sensor-only checks copy a recording
+//! without `gt/`).
+//!
+//! Each test file compiles this module on its own and uses only some of it.
+#![allow(dead_code)]
+
+use std::collections::BTreeMap;
+use std::fs;
+use std::path::{Path, PathBuf};
+
+use trackletmapper::synth::world::{World, SMALL_WORLD};
+
+/// The built-in small world (worlds/small.toml).
+pub fn small_world() -> World {
+    World::parse(Path::new("worlds/small.toml"), SMALL_WORLD).expect("small world")
+}
+
+/// Synthesises the small world into `dir` (runs `train` and `eval`).
+pub fn synthesize_small_world(dir: &Path) {
+    trackletmapper::synth::synthesize(&small_world(), dir, &|| {}).expect("synth");
+}
+
+/// Every file under `root`, relative path → bytes.
+pub fn tree(root: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
+    let mut files = BTreeMap::new();
+    let mut stack = vec![root.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in fs::read_dir(&d).expect("read dir").flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                let rel = p.strip_prefix(root).expect("under root").to_path_buf();
+                files.insert(rel, fs::read(&p).expect("read"));
+            }
+        }
+    }
+    files
+}
+
+/// Copies `from` to `to` recursively, leaving out the top-level entries named in `skip`.
+pub fn copy_dir(from: &Path, to: &Path, skip: &[&str]) {
+    fs::create_dir_all(to).expect("mkdir");
+    for e in fs::read_dir(from).expect("read dir").flatten() {
+        let name = e.file_name();
+        if skip.iter().any(|s| name == *s) {
+            continue;
+        }
+        let (src, dst) = (e.path(), to.join(&name));
+        if src.is_dir() {
+            copy_dir(&src, &dst, &[]);
+        } else {
+            fs::copy(&src, &dst).expect("copy");
+        }
+    }
+}
