@@ -358,52 +358,40 @@ fn nan_and_inf_poses() {
     }
 }
 
+/// Replaces data line `k` of `rel` with `with` (a timestamp or a pose line).
+fn break_line(rel: &'static str, k: usize, with: &'static str) -> impl FnOnce(&Path) {
+    move |r| {
+        let l = data_line(r, rel, k);
+        edit(r, rel, |t| replace_line(t, l, with));
+    }
+}
+
 #[test]
 fn non_monotonic_timestamps() {
+    // (what, data line, replacement, whether the error says "greater than").
+    let timestamps = [
+        ("going backwards", 1, "-0.5", true),
+        ("repeating a timestamp", 1, "0", false),
+        ("with nan", 1, "nan", false),
+        ("with inf", 0, "inf", false),
+    ];
     for rel in [CAM_T, LIDAR_T] {
-        case(
-            &format!("{rel} going backwards"),
-            |r| {
-                let l = data_line(r, rel, 1);
-                edit(r, rel, |t| replace_line(t, l, "-0.5"));
-            },
-            open,
-            &[rel, "line ", "greater than"],
-        );
-        case(
-            &format!("{rel} repeating a timestamp"),
-            |r| {
-                let l = data_line(r, rel, 1);
-                edit(r, rel, |t| replace_line(t, l, "0"));
-            },
-            open,
-            &[rel, "line "],
-        );
-        case(
-            &format!("{rel} with nan"),
-            |r| {
-                let l = data_line(r, rel, 1);
-                edit(r, rel, |t| replace_line(t, l, "nan"));
-            },
-            open,
-            &[rel, "line "],
-        );
-        case(
-            &format!("{rel} with inf"),
-            |r| {
-                let l = data_line(r, rel, 0);
-                edit(r, rel, |t| replace_line(t, l, "inf"));
-            },
-            open,
-            &[rel, "line "],
-        );
+        for (what, k, with, greater) in timestamps {
+            let mut expected = vec![rel, "line "];
+            if greater {
+                expected.push("greater than");
+            }
+            case(
+                &format!("{rel} {what}"),
+                break_line(rel, k, with),
+                open,
+                &expected,
+            );
+        }
     }
     case(
         "poses going backwards",
-        |r| {
-            let l = data_line(r, POSES, 2);
-            edit(r, POSES, |t| replace_line(t, l, "0.25 1 0 0 0 0 0 1"));
-        },
+        break_line(POSES, 2, "0.25 1 0 0 0 0 0 1"),
         open,
         &[POSES, "line ", "greater than"],
     );
