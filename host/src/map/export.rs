@@ -129,24 +129,18 @@ impl Raster {
                 "costmap: class costs must be <= 254 and the unknown cost <= 252 ({e:?})"
             ))
         })?;
-        let kernel = GaussianKernel::new(cfg.smooth_sigma_cells, cfg.smooth_truncate)
-            .map_err(|e| MapError::Config(format!("costmap smoothing: {e:?}")))?;
         let mut costs: Vec<u8> = self
             .cells
             .iter()
             .map(|c| table.cost_of(c.and_then(|c| c.state.class())))
             .collect();
-        let mut ring = vec![0u16; RING_ROWS * self.width];
-        let mut acc = vec![0u32; self.width];
-        smooth_in_place(
+        smooth_costs(
             &mut costs,
             self.width,
             self.height,
-            &kernel,
-            &mut ring,
-            &mut acc,
-        )
-        .map_err(|e| MapError::Config(format!("costmap smoothing: {e:?}")))?;
+            cfg.smooth_sigma_cells,
+            cfg.smooth_truncate,
+        )?;
         Ok(costs)
     }
 
@@ -161,6 +155,27 @@ impl Raster {
         }
         Ok(costs)
     }
+}
+
+/// The core's Gaussian smoothing of a row-major cost raster (blur, lethal restored,
+/// passable costs ≤ 252; the filter is symmetric, so any row order): the one smoothing of
+/// every host costmap, pipeline maps here and map_server maps in `plan`.
+pub fn smooth_costs(
+    costs: &mut [u8],
+    width: usize,
+    height: usize,
+    sigma: f32,
+    truncate: f32,
+) -> Result<(), MapError> {
+    let kernel = GaussianKernel::new(sigma, truncate).map_err(|e| {
+        MapError::Config(format!(
+            "costmap smoothing sigma {sigma}, truncate {truncate}: {e:?}"
+        ))
+    })?;
+    let mut ring = vec![0u16; RING_ROWS * width];
+    let mut acc = vec![0u32; width];
+    smooth_in_place(costs, width, height, &kernel, &mut ring, &mut acc)
+        .map_err(|e| MapError::Config(format!("costmap smoothing: {e:?}")))
 }
 
 fn png(

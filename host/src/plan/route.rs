@@ -25,8 +25,7 @@ use image::ImageEncoder as _;
 use serde::{Deserialize, Serialize};
 use trackletmapper_core::classes::{train_id_colour, UNKNOWN_ID};
 use trackletmapper_core::costmap::{
-    smooth_in_place, CostView, GaussianKernel, COST_INSCRIBED, COST_LETHAL, COST_MAX_PASSABLE,
-    COST_NO_INFORMATION, RING_ROWS,
+    CostView, COST_INSCRIBED, COST_LETHAL, COST_MAX_PASSABLE, COST_NO_INFORMATION,
 };
 use trackletmapper_core::grid::CellCoord;
 use trackletmapper_core::plan::{
@@ -153,25 +152,6 @@ fn unknown_cost_checked(cost: u8, field: &str) -> Result<u8, PlanError> {
     Ok(cost)
 }
 
-/// The core's Gaussian smoothing of a row-major grid (any row order: the filter is symmetric).
-fn smooth(
-    costs: &mut [u8],
-    w: usize,
-    h: usize,
-    sigma: f32,
-    truncate: f32,
-) -> Result<(), PlanError> {
-    let kernel = GaussianKernel::new(sigma, truncate).map_err(|e| {
-        PlanError::Config(format!(
-            "smoothing sigma {sigma}, truncate {truncate}: {e:?}"
-        ))
-    })?;
-    let mut ring = vec![0u16; RING_ROWS * w];
-    let mut acc = vec![0u32; w];
-    smooth_in_place(costs, w, h, &kernel, &mut ring, &mut acc)
-        .map_err(|e| PlanError::Config(format!("smoothing: {e:?}")))
-}
-
 /// Flips a north-first raster to south-first (or back).
 fn flip_rows<T: Copy>(data: &[T], w: usize, h: usize) -> Vec<T> {
     let mut out = Vec::with_capacity(data.len());
@@ -245,7 +225,13 @@ impl CostGrid {
             .map(|&c| if c == COST_NO_INFORMATION { unknown } else { c })
             .collect();
         if s.smooth_sigma_cells > 0.0 {
-            smooth(&mut costs, w, h, s.smooth_sigma_cells, s.smooth_truncate)?;
+            crate::map::export::smooth_costs(
+                &mut costs,
+                w,
+                h,
+                s.smooth_sigma_cells,
+                s.smooth_truncate,
+            )?;
         }
         Ok(CostGrid {
             frame: CellFrame::MapServer,
