@@ -265,6 +265,18 @@ fn bad_inputs_get_clear_errors() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let train = world().join("train");
     let cfg = MapConfig::default();
+    // The error of a map build that must fail.
+    let map_error = |recordings: &[PathBuf], source: &PixelSource, out: &Path, cfg: &MapConfig| {
+        build_map(recordings, source, out, cfg, &NoProgress)
+            .expect_err("a bad input")
+            .to_string()
+    };
+    let reproject_error = |rec: &Recording, map: &Path| {
+        let cfg = ReprojectConfig::default();
+        reproject(rec, map, &tmp.path().join("d1"), &cfg, &NoProgress)
+            .expect_err("a bad input")
+            .to_string()
+    };
 
     // A model with K ≠ 4 outputs and no class map.
     let five = PixelSource::model(ModelSource {
@@ -273,15 +285,12 @@ fn bad_inputs_get_clear_errors() {
         class_map: None,
         threads: 1,
     });
-    let e = build_map(
+    let e = map_error(
         std::slice::from_ref(&train),
         &five,
         &tmp.path().join("m5"),
         &cfg,
-        &NoProgress,
-    )
-    .expect_err("5 channels")
-    .to_string();
+    );
     assert!(e.contains("5 channels") && e.contains("class map"), "{e}");
 
     // A map directory of another cell size, for map and for merge.
@@ -298,15 +307,7 @@ fn bad_inputs_get_clear_errors() {
         cell_size_m: 0.4,
         ..MapConfig::default()
     };
-    let e = build_map(
-        std::slice::from_ref(&train),
-        &d0_labels(),
-        &map,
-        &coarse,
-        &NoProgress,
-    )
-    .expect_err("cell size")
-    .to_string();
+    let e = map_error(std::slice::from_ref(&train), &d0_labels(), &map, &coarse);
     assert!(e.contains("cell size 0.2") && e.contains("0.4"), "{e}");
     let e = merge_maps(std::slice::from_ref(&map), &tmp.path().join("m"), &coarse)
         .expect_err("cell size")
@@ -329,43 +330,19 @@ fn bad_inputs_get_clear_errors() {
         .collect();
     fs::write(far.join("poses.txt"), shifted).expect("write");
     let rec = Recording::open(&far).expect("open");
-    let e = reproject(
-        &rec,
-        &map,
-        &tmp.path().join("d1"),
-        &ReprojectConfig::default(),
-        &NoProgress,
-    )
-    .expect_err("outside")
-    .to_string();
+    let e = reproject_error(&rec, &map);
     assert!(e.contains("not visible from any camera pose"), "{e}");
     assert!(
         !tmp.path().join("d1").exists(),
         "refused before writing anything"
     );
-    let e = reproject(
-        &rec,
-        &tmp.path().join("nope"),
-        &tmp.path().join("d1"),
-        &ReprojectConfig::default(),
-        &NoProgress,
-    )
-    .expect_err("no map")
-    .to_string();
+    let e = reproject_error(&rec, &tmp.path().join("nope"));
     assert!(e.contains("mesh.ply"), "{e}");
 
     // A recording that was never annotated (no ground map).
     let bare = tmp.path().join("bare");
     copy_dir(&train, &bare, &["annotation"]);
-    let e = build_map(
-        &[bare],
-        &d0_labels(),
-        &tmp.path().join("mb"),
-        &cfg,
-        &NoProgress,
-    )
-    .expect_err("no ground")
-    .to_string();
+    let e = map_error(&[bare], &d0_labels(), &tmp.path().join("mb"), &cfg);
     assert!(e.contains("trackletmapper annotate"), "{e}");
 
     // An empty recording: no camera frames.
@@ -374,15 +351,12 @@ fn bad_inputs_get_clear_errors() {
     fs::write(empty.join("camera/timestamps.txt"), "").expect("write");
     let e = match Recording::open(&empty) {
         Err(e) => e.to_string(),
-        Ok(_) => build_map(
+        Ok(_) => map_error(
             std::slice::from_ref(&empty),
             &d0_labels(),
             &tmp.path().join("me"),
             &cfg,
-            &NoProgress,
-        )
-        .expect_err("empty")
-        .to_string(),
+        ),
     };
     assert!(
         e.contains("timestamps") || e.contains("no camera frames"),
