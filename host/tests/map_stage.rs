@@ -10,13 +10,17 @@
 //! * D1 has the layout of D0 and `train --labels` reads it;
 //! * **bad input** — wrong class count, another cell size, poses outside the map, an
 //!   empty recording, a recording that was never annotated: clear errors.
+mod common;
+
 use std::collections::BTreeMap;
 use std::fs;
 use std::path::{Path, PathBuf};
+
+use common::{copy_dir, synthesize_small_world, tree};
 use std::sync::OnceLock;
 
 use trackletmapper::annotate::stage::{annotate, AnnotateConfig, NoProgress};
-use trackletmapper::eval::bev::bev_quality;
+use trackletmapper::eval::bev::{bev_quality, BevQuality};
 use trackletmapper::map::export::files as exports;
 use trackletmapper::map::stage::{
     build_map, files, merge_maps, read_map, MapConfig, ModelSource, PixelSource,
@@ -30,12 +34,7 @@ fn world() -> &'static Path {
     static DIR: OnceLock<tempfile::TempDir> = OnceLock::new();
     DIR.get_or_init(|| {
         let dir = tempfile::tempdir().expect("tempdir");
-        let world = trackletmapper::synth::world::World::parse(
-            Path::new("worlds/small.toml"),
-            trackletmapper::synth::world::SMALL_WORLD,
-        )
-        .expect("small world");
-        trackletmapper::synth::synthesize(&world, dir.path(), &|| {}).expect("synth");
+        synthesize_small_world(dir.path());
         for run in ["train", "eval"] {
             let rec = Recording::open(dir.path().join(run)).expect("open");
             let cfg = AnnotateConfig {
@@ -62,24 +61,6 @@ fn d0_labels() -> PixelSource {
     PixelSource::labels("annotation/d0")
 }
 
-/// Every file under `root`, relative path → bytes.
-fn tree(root: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
-    let mut files = BTreeMap::new();
-    let mut stack = vec![root.to_path_buf()];
-    while let Some(d) = stack.pop() {
-        for e in fs::read_dir(&d).expect("read dir").flatten() {
-            let p = e.path();
-            if p.is_dir() {
-                stack.push(p);
-            } else {
-                let rel = p.strip_prefix(root).expect("under root").to_path_buf();
-                files.insert(rel, fs::read(&p).expect("read"));
-            }
-        }
-    }
-    files
-}
-
 /// The map's data files (not the manifest or `map.json`, which name paths and times).
 fn map_data(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
     let mut t = tree(dir);
@@ -89,22 +70,6 @@ fn map_data(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
     });
     assert!(t.contains_key(Path::new(files::MESH)), "{:?}", t.keys());
     t
-}
-
-fn copy_dir(from: &Path, to: &Path, skip: &[&str]) {
-    fs::create_dir_all(to).expect("mkdir");
-    for e in fs::read_dir(from).expect("read dir").flatten() {
-        let name = e.file_name();
-        if skip.iter().any(|s| name == *s) {
-            continue;
-        }
-        let (src, dst) = (e.path(), to.join(&name));
-        if src.is_dir() {
-            copy_dir(&src, &dst, &[]);
-        } else {
-            fs::copy(&src, &dst).expect("copy");
-        }
-    }
 }
 
 #[test]
@@ -187,15 +152,13 @@ fn map_and_reproject_read_no_ground_truth() {
     }
 }
 
-#[test]
-fn fusing_ground_truth_labels_reproduces_the_ground_truth_map() {
-    let tmp = tempfile::tempdir().expect("tempdir");
-    let rec = world().join("train");
-    let out = tmp.path().join("oracle");
+/// The oracle ablation: `rec`'s ground-truth label images fused into a map at `out`; its
+/// cell count and its agreement with `gt/bev.png`.
+fn oracle_fusion(rec: &Path, out: &Path) -> (usize, BevQuality) {
     let s = build_map(
-        std::slice::from_ref(&rec),
+        &[rec.to_path_buf()],
         &PixelSource::labels("gt"),
-        &out,
+        out,
         &MapConfig::default(),
         &NoProgress,
     )
@@ -205,16 +168,23 @@ fn fusing_ground_truth_labels_reproduces_the_ground_truth_map() {
         &out.join(exports::BEV_TRAIN_IDS),
     )
     .expect("bev");
-    let gt = Recording::open(&rec)
+    let gt = Recording::open(rec)
         .expect("open")
         .gt_bev()
         .expect("gt bev");
-    let q = bev_quality(&ids, &gt);
+    (s.cells, bev_quality(&ids, &gt))
+}
+
+#[test]
+fn fusing_ground_truth_labels_reproduces_the_ground_truth_map() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let rec = world().join("train");
+    let out = tmp.path().join("oracle");
+    let (cells, q) = oracle_fusion(&rec, &out);
     assert!(
-        q.compared_cells as f64 > 0.9 * s.cells as f64,
-        "{} of {}",
-        q.compared_cells,
-        s.cells
+        q.compared_cells as f64 > 0.9 * cells as f64,
+        "{} of {cells}",
+        q.compared_cells
     );
     // Measured 98.0 % on this small world (24 frames, many cells seen once and at class
     // boundaries); 99.1 % on the default world (docs/BENCHMARKS.md).
@@ -295,6 +265,18 @@ fn bad_inputs_get_clear_errors() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let train = world().join("train");
     let cfg = MapConfig::default();
+    // The error of a map build that must fail.
+    let map_error = |recordings: &[PathBuf], source: &PixelSource, out: &Path, cfg: &MapConfig| {
+        build_map(recordings, source, out, cfg, &NoProgress)
+            .expect_err("a bad input")
+            .to_string()
+    };
+    let reproject_error = |rec: &Recording, map: &Path| {
+        let cfg = ReprojectConfig::default();
+        reproject(rec, map, &tmp.path().join("d1"), &cfg, &NoProgress)
+            .expect_err("a bad input")
+            .to_string()
+    };
 
     // A model with K ≠ 4 outputs and no class map.
     let five = PixelSource::model(ModelSource {
@@ -303,15 +285,12 @@ fn bad_inputs_get_clear_errors() {
         class_map: None,
         threads: 1,
     });
-    let e = build_map(
+    let e = map_error(
         std::slice::from_ref(&train),
         &five,
         &tmp.path().join("m5"),
         &cfg,
-        &NoProgress,
-    )
-    .expect_err("5 channels")
-    .to_string();
+    );
     assert!(e.contains("5 channels") && e.contains("class map"), "{e}");
 
     // A map directory of another cell size, for map and for merge.
@@ -328,15 +307,7 @@ fn bad_inputs_get_clear_errors() {
         cell_size_m: 0.4,
         ..MapConfig::default()
     };
-    let e = build_map(
-        std::slice::from_ref(&train),
-        &d0_labels(),
-        &map,
-        &coarse,
-        &NoProgress,
-    )
-    .expect_err("cell size")
-    .to_string();
+    let e = map_error(std::slice::from_ref(&train), &d0_labels(), &map, &coarse);
     assert!(e.contains("cell size 0.2") && e.contains("0.4"), "{e}");
     let e = merge_maps(std::slice::from_ref(&map), &tmp.path().join("m"), &coarse)
         .expect_err("cell size")
@@ -359,43 +330,19 @@ fn bad_inputs_get_clear_errors() {
         .collect();
     fs::write(far.join("poses.txt"), shifted).expect("write");
     let rec = Recording::open(&far).expect("open");
-    let e = reproject(
-        &rec,
-        &map,
-        &tmp.path().join("d1"),
-        &ReprojectConfig::default(),
-        &NoProgress,
-    )
-    .expect_err("outside")
-    .to_string();
+    let e = reproject_error(&rec, &map);
     assert!(e.contains("not visible from any camera pose"), "{e}");
     assert!(
         !tmp.path().join("d1").exists(),
         "refused before writing anything"
     );
-    let e = reproject(
-        &rec,
-        &tmp.path().join("nope"),
-        &tmp.path().join("d1"),
-        &ReprojectConfig::default(),
-        &NoProgress,
-    )
-    .expect_err("no map")
-    .to_string();
+    let e = reproject_error(&rec, &tmp.path().join("nope"));
     assert!(e.contains("mesh.ply"), "{e}");
 
     // A recording that was never annotated (no ground map).
     let bare = tmp.path().join("bare");
     copy_dir(&train, &bare, &["annotation"]);
-    let e = build_map(
-        &[bare],
-        &d0_labels(),
-        &tmp.path().join("mb"),
-        &cfg,
-        &NoProgress,
-    )
-    .expect_err("no ground")
-    .to_string();
+    let e = map_error(&[bare], &d0_labels(), &tmp.path().join("mb"), &cfg);
     assert!(e.contains("trackletmapper annotate"), "{e}");
 
     // An empty recording: no camera frames.
@@ -404,15 +351,12 @@ fn bad_inputs_get_clear_errors() {
     fs::write(empty.join("camera/timestamps.txt"), "").expect("write");
     let e = match Recording::open(&empty) {
         Err(e) => e.to_string(),
-        Ok(_) => build_map(
+        Ok(_) => map_error(
             std::slice::from_ref(&empty),
             &d0_labels(),
             &tmp.path().join("me"),
             &cfg,
-            &NoProgress,
-        )
-        .expect_err("empty")
-        .to_string(),
+        ),
     };
     assert!(
         e.contains("timestamps") || e.contains("no camera frames"),
@@ -433,24 +377,7 @@ fn default_world_oracle_fusion_agrees_on_99_percent_of_cells() {
         .join("train");
     let tmp = tempfile::tempdir().expect("tempdir");
     let out = tmp.path().join("oracle");
-    build_map(
-        std::slice::from_ref(&rec),
-        &PixelSource::labels("gt"),
-        &out,
-        &MapConfig::default(),
-        &NoProgress,
-    )
-    .expect("map");
-    let ids = BevMap::read(
-        &out.join(exports::BEV_TOML),
-        &out.join(exports::BEV_TRAIN_IDS),
-    )
-    .expect("bev");
-    let gt = Recording::open(&rec)
-        .expect("open")
-        .gt_bev()
-        .expect("gt bev");
-    let q = bev_quality(&ids, &gt);
+    let (_, q) = oracle_fusion(&rec, &out);
     println!(
         "{} cells compared, {:.2} % agree",
         q.compared_cells,
