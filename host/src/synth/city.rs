@@ -168,74 +168,42 @@ pub struct City {
 
 fn sidewalk_palette(rng: &mut Rng, asphalt_grey: f32) -> Paving {
     let seed = (rng.f64() * 4e9) as u32;
-    let jitter = |rng: &mut Rng, c: [f32; 3], s: f32| -> [f32; 3] {
-        let k = 1.0 + s * (rng.f64() as f32 - 0.5);
-        [c[0] * k, c[1] * k, c[2] * k]
-    };
-    match rng.below(7) {
-        // Square concrete slabs.
-        0 => Paving {
-            stone: [0.4, 0.4],
-            staggered: false,
-            colour: jitter(rng, [0.52, 0.51, 0.49], 0.3),
-            variation: 0.06,
-            joint: 0.5,
-            seed,
-        },
-        // Small grey setts.
-        1 => Paving {
-            stone: [0.12, 0.12],
-            staggered: true,
-            colour: jitter(rng, [0.42, 0.42, 0.43], 0.3),
-            variation: 0.12,
-            joint: 0.55,
-            seed,
-        },
-        // Red-brown clinker.
-        2 => Paving {
-            stone: [0.2, 0.1],
-            staggered: true,
-            colour: jitter(rng, [0.50, 0.36, 0.31], 0.25),
-            variation: 0.1,
-            joint: 0.6,
-            seed,
-        },
-        // Beige rectangular slabs.
-        3 => Paving {
-            stone: [0.6, 0.3],
-            staggered: true,
-            colour: jitter(rng, [0.60, 0.56, 0.49], 0.2),
-            variation: 0.05,
-            joint: 0.6,
-            seed,
-        },
+    let pick = rng.below(7);
+    if pick == 4 {
         // Asphalt sidewalk, as dark as a road: only context tells it apart.
-        4 => Paving {
+        return Paving {
             stone: [0.0, 0.0],
             staggered: false,
             colour: [asphalt_grey * 1.02, asphalt_grey * 1.0, asphalt_grey * 0.98],
             variation: 0.0,
             joint: 1.0,
             seed,
-        },
+        };
+    }
+    // Stone size, staggered, base colour, colour jitter, per-stone variation, joint share.
+    let (stone, staggered, base, spread, variation, joint) = match pick {
+        // Square concrete slabs.
+        0 => ([0.4, 0.4], false, [0.52, 0.51, 0.49], 0.3, 0.06, 0.5),
+        // Small grey setts.
+        1 => ([0.12, 0.12], true, [0.42, 0.42, 0.43], 0.3, 0.12, 0.55),
+        // Red-brown clinker.
+        2 => ([0.2, 0.1], true, [0.50, 0.36, 0.31], 0.25, 0.1, 0.6),
+        // Beige rectangular slabs.
+        3 => ([0.6, 0.3], true, [0.60, 0.56, 0.49], 0.2, 0.05, 0.6),
         // Charcoal slabs.
-        5 => Paving {
-            stone: [0.3, 0.3],
-            staggered: false,
-            colour: jitter(rng, [0.33, 0.33, 0.34], 0.3),
-            variation: 0.08,
-            joint: 0.7,
-            seed,
-        },
+        5 => ([0.3, 0.3], false, [0.33, 0.33, 0.34], 0.3, 0.08, 0.7),
         // Poured concrete with expansion joints every 1.5 m.
-        _ => Paving {
-            stone: [1.5, 1.5],
-            staggered: false,
-            colour: jitter(rng, [0.47, 0.46, 0.44], 0.3),
-            variation: 0.03,
-            joint: 0.75,
-            seed,
-        },
+        _ => ([1.5, 1.5], false, [0.47, 0.46, 0.44], 0.3, 0.03, 0.75),
+    };
+    // A brightness jitter of ±spread/2 on the base colour.
+    let k = 1.0 + spread * (rng.f64() as f32 - 0.5);
+    Paving {
+        stone,
+        staggered,
+        colour: [base[0] * k, base[1] * k, base[2] * k],
+        variation,
+        joint,
+        seed,
     }
 }
 

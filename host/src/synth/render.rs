@@ -11,7 +11,7 @@ use nalgebra::{Isometry3, Vector3};
 
 use super::city::City;
 use super::noise::{hash01, value_noise, Rng};
-use super::scene::{Object, Shape, V3};
+use super::scene::{Footprint, Object, V3};
 use super::texture::{ground_albedo, object_albedo, Rgb};
 use super::trace::{trace_ground, trace_objects};
 use crate::recording::CameraIntrinsics;
@@ -120,54 +120,12 @@ impl ShadowMap {
         let s = light.sun;
         let (ox, oy) = (-s[0] / s[2].max(0.05), -s[1] / s[2].max(0.05));
         for obj in objects {
-            let (ring, z0, z1, floating): (Vec<(f64, f64)>, f64, f64, bool) = match obj.shape {
-                Shape::Box {
-                    cx,
-                    cy,
-                    hx,
-                    hy,
-                    z0,
-                    z1,
-                    cos,
-                    sin,
-                } => {
-                    let r: Vec<(f64, f64)> = [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)]
-                        .iter()
-                        .map(|&(a, b2)| {
-                            let (lx, ly) = (a * hx, b2 * hy);
-                            (
-                                (cx + cos * lx - sin * ly) as f64,
-                                (cy + sin * lx + cos * ly) as f64,
-                            )
-                        })
-                        .collect();
-                    (r, z0 as f64, z1 as f64, z0 > 0.3)
-                }
-                Shape::Cylinder { cx, cy, r, z0, z1 } => {
-                    let ring = (0..8)
-                        .map(|k| {
-                            let a = k as f64 * std::f64::consts::FRAC_PI_4;
-                            (
-                                cx as f64 + r as f64 * a.cos(),
-                                cy as f64 + r as f64 * a.sin(),
-                            )
-                        })
-                        .collect();
-                    (ring, z0 as f64, z1 as f64, false)
-                }
-                Shape::Sphere { cx, cy, cz, r } => {
-                    let ring = (0..8)
-                        .map(|k| {
-                            let a = k as f64 * std::f64::consts::FRAC_PI_4;
-                            (
-                                cx as f64 + r as f64 * a.cos(),
-                                cy as f64 + r as f64 * a.sin(),
-                            )
-                        })
-                        .collect();
-                    (ring, (cz - r * 0.7) as f64, (cz + r * 0.7) as f64, true)
-                }
-            };
+            let Footprint {
+                ring,
+                z0,
+                z1,
+                floating,
+            } = obj.shape.footprint();
             let mut pts = Vec::with_capacity(ring.len() * 2);
             for &(x, y) in &ring {
                 let hb = if floating { z0 } else { 0.0 };

@@ -35,6 +35,107 @@ pub enum Shape {
     },
 }
 
+/// Where a shape stands on the ground: its outline seen from above and the heights it spans.
+/// The shadow map casts these; the bounding box is the outline's extent.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Footprint {
+    /// Outline corners (world x, y): a box's four corners, an octagon round a round shape.
+    pub ring: Vec<(f64, f64)>,
+    pub z0: f64,
+    pub z1: f64,
+    /// Whether the shape's underside is off the ground (a canopy, a raised box), so that its
+    /// shadow starts at `z0` rather than at the ground.
+    pub floating: bool,
+}
+
+impl Shape {
+    /// Axis-aligned bounding box (min, max).
+    pub fn bounds(&self) -> (V3, V3) {
+        match *self {
+            Shape::Box {
+                cx,
+                cy,
+                hx,
+                hy,
+                z0,
+                z1,
+                cos,
+                sin,
+            } => {
+                let ex = hx * cos.abs() + hy * sin.abs();
+                let ey = hx * sin.abs() + hy * cos.abs();
+                (V3::new(cx - ex, cy - ey, z0), V3::new(cx + ex, cy + ey, z1))
+            }
+            Shape::Cylinder { cx, cy, r, z0, z1 } => {
+                (V3::new(cx - r, cy - r, z0), V3::new(cx + r, cy + r, z1))
+            }
+            Shape::Sphere { cx, cy, cz, r } => (
+                V3::new(cx - r, cy - r, cz - r),
+                V3::new(cx + r, cy + r, cz + r),
+            ),
+        }
+    }
+
+    /// The outline and height span the shadow map casts. A box above 0.3 m counts as
+    /// floating; a sphere (a tree crown) always does and spans 0.7 r either side of its centre.
+    pub fn footprint(&self) -> Footprint {
+        match *self {
+            Shape::Box {
+                cx,
+                cy,
+                hx,
+                hy,
+                z0,
+                z1,
+                cos,
+                sin,
+            } => {
+                let ring = [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)]
+                    .iter()
+                    .map(|&(a, b)| {
+                        let (lx, ly) = (a * hx, b * hy);
+                        (
+                            (cx + cos * lx - sin * ly) as f64,
+                            (cy + sin * lx + cos * ly) as f64,
+                        )
+                    })
+                    .collect();
+                Footprint {
+                    ring,
+                    z0: z0 as f64,
+                    z1: z1 as f64,
+                    floating: z0 > 0.3,
+                }
+            }
+            Shape::Cylinder { cx, cy, r, z0, z1 } => Footprint {
+                ring: octagon(cx, cy, r),
+                z0: z0 as f64,
+                z1: z1 as f64,
+                floating: false,
+            },
+            Shape::Sphere { cx, cy, cz, r } => Footprint {
+                ring: octagon(cx, cy, r),
+                z0: (cz - r * 0.7) as f64,
+                z1: (cz + r * 0.7) as f64,
+                floating: true,
+            },
+        }
+    }
+}
+
+/// Eight points on the circle of radius `r` round (cx, cy), from +x counter-clockwise.
+fn octagon(cx: f32, cy: f32, r: f32) -> Vec<(f64, f64)> {
+    (0..8)
+        .map(|k| {
+            let a = k as f64 * std::f64::consts::FRAC_PI_4;
+            (
+                cx as f64 + r as f64 * a.cos(),
+                cy as f64 + r as f64 * a.sin(),
+            )
+        })
+        .collect()
+}
+
 /// Surface appearance of an object.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Material {
@@ -114,29 +215,7 @@ pub struct Hit {
 
 impl Object {
     pub fn new(shape: Shape, material: Material, instance: u32) -> Object {
-        let (lo, hi) = match shape {
-            Shape::Box {
-                cx,
-                cy,
-                hx,
-                hy,
-                z0,
-                z1,
-                cos,
-                sin,
-            } => {
-                let ex = hx * cos.abs() + hy * sin.abs();
-                let ey = hx * sin.abs() + hy * cos.abs();
-                (V3::new(cx - ex, cy - ey, z0), V3::new(cx + ex, cy + ey, z1))
-            }
-            Shape::Cylinder { cx, cy, r, z0, z1 } => {
-                (V3::new(cx - r, cy - r, z0), V3::new(cx + r, cy + r, z1))
-            }
-            Shape::Sphere { cx, cy, cz, r } => (
-                V3::new(cx - r, cy - r, cz - r),
-                V3::new(cx + r, cy + r, cz + r),
-            ),
-        };
+        let (lo, hi) = shape.bounds();
         Object {
             shape,
             material,

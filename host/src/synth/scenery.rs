@@ -130,31 +130,56 @@ fn tree(rng: &mut Rng, x: f32, y: f32, z: f32, out: &mut Vec<Object>) {
 }
 
 fn lamp(x: f32, y: f32, z: f32, out: &mut Vec<Object>) {
-    out.push(Object::new(
-        Shape::Cylinder {
-            cx: x,
-            cy: y,
-            r: 0.07,
-            z0: z,
-            z1: z + 5.5,
-        },
-        Material::Metal {
-            colour: [0.30, 0.31, 0.33],
-        },
-        0,
-    ));
-    out.push(Object::aabox(
-        x - 0.25,
-        y - 0.25,
-        x + 0.25,
-        y + 0.25,
-        z + 5.5,
-        z + 5.8,
-        Material::Metal {
-            colour: [0.25, 0.25, 0.27],
-        },
-        0,
-    ));
+    let lamp = Pole {
+        radius: 0.07,
+        top: 5.5,
+        head_half: 0.25,
+        head: [5.5, 5.8],
+        pole_colour: [0.30, 0.31, 0.33],
+        head_colour: [0.25, 0.25, 0.27],
+    };
+    lamp.place(x, y, z, out);
+}
+
+/// A metal pole standing at (x, y) from `z` up to `z + top`, with a square head of half width
+/// `head_half` between `z + head[0]` and `z + head[1]`: street lamps and crossing signs.
+struct Pole {
+    radius: f32,
+    top: f32,
+    head_half: f32,
+    head: [f32; 2],
+    pole_colour: [f32; 3],
+    head_colour: [f32; 3],
+}
+
+impl Pole {
+    fn place(&self, x: f32, y: f32, z: f32, out: &mut Vec<Object>) {
+        out.push(Object::new(
+            Shape::Cylinder {
+                cx: x,
+                cy: y,
+                r: self.radius,
+                z0: z,
+                z1: z + self.top,
+            },
+            Material::Metal {
+                colour: self.pole_colour,
+            },
+            0,
+        ));
+        out.push(Object::aabox(
+            x - self.head_half,
+            y - self.head_half,
+            x + self.head_half,
+            y + self.head_half,
+            z + self.head[0],
+            z + self.head[1],
+            Material::Metal {
+                colour: self.head_colour,
+            },
+            0,
+        ));
+    }
 }
 
 fn bench(side: &Side, along: f64, inset: f64, z: f32, out: &mut Vec<Object>) {
@@ -400,60 +425,24 @@ pub fn generate(city: &City, seed: u64) -> Vec<Object> {
         };
         for (x, y) in ends {
             match c.kind {
-                CrossingKind::Signal => {
-                    out.push(Object::new(
-                        Shape::Cylinder {
-                            cx: x,
-                            cy: y,
-                            r: 0.06,
-                            z0: zc,
-                            z1: zc + 3.1,
-                        },
-                        Material::Metal {
-                            colour: [0.2, 0.2, 0.2],
-                        },
-                        0,
-                    ));
-                    out.push(Object::aabox(
-                        x - 0.16,
-                        y - 0.16,
-                        x + 0.16,
-                        y + 0.16,
-                        zc + 2.2,
-                        zc + 3.0,
-                        Material::Metal {
-                            colour: [0.12, 0.12, 0.12],
-                        },
-                        0,
-                    ));
+                CrossingKind::Signal => Pole {
+                    radius: 0.06,
+                    top: 3.1,
+                    head_half: 0.16,
+                    head: [2.2, 3.0],
+                    pole_colour: [0.2, 0.2, 0.2],
+                    head_colour: [0.12, 0.12, 0.12],
                 }
-                CrossingKind::Zebra => {
-                    out.push(Object::new(
-                        Shape::Cylinder {
-                            cx: x,
-                            cy: y,
-                            r: 0.04,
-                            z0: zc,
-                            z1: zc + 2.7,
-                        },
-                        Material::Metal {
-                            colour: [0.55, 0.56, 0.58],
-                        },
-                        0,
-                    ));
-                    out.push(Object::aabox(
-                        x - 0.3,
-                        y - 0.3,
-                        x + 0.3,
-                        y + 0.3,
-                        zc + 2.1,
-                        zc + 2.7,
-                        Material::Metal {
-                            colour: [0.15, 0.3, 0.7],
-                        },
-                        0,
-                    ));
+                .place(x, y, zc, &mut out),
+                CrossingKind::Zebra => Pole {
+                    radius: 0.04,
+                    top: 2.7,
+                    head_half: 0.3,
+                    head: [2.1, 2.7],
+                    pole_colour: [0.55, 0.56, 0.58],
+                    head_colour: [0.15, 0.3, 0.7],
                 }
+                .place(x, y, zc, &mut out),
             }
         }
     }

@@ -136,23 +136,11 @@ fn crossing_colour(city: &City, k: usize, x: f64, y: f64, fp: f32) -> Rgb {
     let (xf, yf) = (x as f32, y as f32);
     let c = asphalt(road, xf, yf, fp);
     // `across`: coordinate across the road (walking direction); `along`: along the road.
-    let (across, lo, hi, along, alo, ahi) = match cr.road_axis {
-        Axis::Y => (
-            xf,
-            cr.rect.x0 as f32,
-            cr.rect.x1 as f32,
-            yf,
-            cr.rect.y0 as f32,
-            cr.rect.y1 as f32,
-        ),
-        Axis::X => (
-            yf,
-            cr.rect.y0 as f32,
-            cr.rect.y1 as f32,
-            xf,
-            cr.rect.x0 as f32,
-            cr.rect.x1 as f32,
-        ),
+    let on_x = (xf, cr.rect.x0 as f32, cr.rect.x1 as f32);
+    let on_y = (yf, cr.rect.y0 as f32, cr.rect.y1 as f32);
+    let ((across, lo, hi), (along, alo, ahi)) = match cr.road_axis {
+        Axis::Y => (on_x, on_y),
+        Axis::X => (on_y, on_x),
     };
     let paint = match cr.kind {
         CrossingKind::Zebra => {
