@@ -461,18 +461,6 @@ fn replay_stage(layout: &Layout, frames: usize) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Resamples `map` onto the raster of `gt` (unobserved / outside: 255).
-fn on_raster_of(map: &BevMap, gt: &BevMap) -> Vec<u8> {
-    let mut ids = Vec::with_capacity(gt.cells.len());
-    for row in 0..gt.height {
-        for col in 0..gt.width {
-            let (x, y) = gt.cell_centre(col, row);
-            ids.push(map.at(x, y).unwrap_or(255));
-        }
-    }
-    ids
-}
-
 fn pictures_stage(layout: &Layout, samples: usize) -> anyhow::Result<()> {
     let dir = layout.pictures_dir();
     std::fs::create_dir_all(&dir).with_context(|| format!("{}: cannot create", dir.display()))?;
@@ -515,30 +503,15 @@ fn pictures_stage(layout: &Layout, samples: usize) -> anyhow::Result<()> {
         b.inc(1);
     }
     // BEV maps on the ground-truth raster.
-    let gt = train.gt_bev()?;
-    let mut layers = Vec::new();
+    let mut maps = Vec::new();
     for m in ["d0", "d1"] {
         let d = layout.map(m);
-        let bev = BevMap::read(&d.join(files::BEV_TOML), &d.join(files::BEV_TRAIN_IDS))?;
-        layers.push(on_raster_of(&bev, &gt));
+        maps.push(BevMap::read(
+            &d.join(files::BEV_TOML),
+            &d.join(files::BEV_TRAIN_IDS),
+        )?);
     }
-    // Cut to what the robot observed (plus a margin), each panel ≤ 480 px.
-    let refs: Vec<&[u8]> = layers.iter().map(Vec::as_slice).collect();
-    let margin = (gt.width.max(gt.height) / 40).max(4);
-    let bbox = pictures::observed_box(&refs, gt.width, gt.height, margin);
-    let mut panels = vec![pictures::crop_and_scale(
-        &pictures::colourise(&gt.cells, gt.width, gt.height),
-        bbox,
-        480,
-    )];
-    for ids in &layers {
-        panels.push(pictures::crop_and_scale(
-            &pictures::colourise(ids, gt.width, gt.height),
-            bbox,
-            480,
-        ));
-    }
-    let img = pictures::hstack(&panels)?;
+    let img = pictures::bev_strip(&train, &maps, 480)?;
     pictures::write_png(&dir.join("bev.png"), &img)?;
     list.push(Picture {
         path: "pictures/bev.png".into(),

@@ -172,7 +172,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     }
     let mut tracking = serde_json::Map::new();
     if !args.tracks.is_empty() {
-        let gt = rec.gt_tracks()?;
+        let gt = trackletmapper::eval::truth::tracks(&rec)?;
         for file in &args.tracks {
             let pred = read_mot(&resolve(file))?;
             let mut per_class = serde_json::Map::new();
@@ -199,7 +199,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     }
     let mut maps = serde_json::Map::new();
     if !args.map.is_empty() {
-        let gt = rec.gt_bev()?;
+        let gt = trackletmapper::eval::truth::bev(&rec)?;
         for dir in &args.map {
             let ids = BevMap::read(
                 &dir.join(export::files::BEV_TOML),

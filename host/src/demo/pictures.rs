@@ -7,10 +7,13 @@
 //!   prediction, class colours (unknown black);
 //! - [`label_strip`]: one training frame as camera | D0 overlay | D1 overlay | ground truth
 //!   overlay, from the datasets' own overlays;
+//! - [`bev_strip`]: the ground-truth BEV map beside each model's fused map;
 //! - [`render_mesh`]: the semantic mesh seen from straight above, each triangle in its
 //!   argmax class colour shaded by its slope (Lambert, light from the north-west and
 //!   above), nearer-to-the-sky surfaces on top — a hill-shade that shows both the classes
 //!   and the relief (kerbs, ramps) the mesh carries.
+//!
+//! Ground truth is read through [`crate::eval::truth`], like every ground-truth read.
 
 use std::path::Path;
 
@@ -18,8 +21,9 @@ use image::{GenericImage, RgbImage};
 use trackletmapper_core::classes::{train_id_colour, UNKNOWN_ID};
 
 use super::DemoError;
+use crate::eval::truth;
 use crate::mesh::SemanticMesh;
-use crate::recording::Recording;
+use crate::recording::{BevMap, Recording};
 use crate::segment::infer::{overlay, Segmenter};
 
 /// Gap between panels, pixels (white).
@@ -85,9 +89,7 @@ pub fn prediction_strip(
 ) -> Result<RgbImage, DemoError> {
     let image = rec.image(i).map_err(|e| DemoError::Other(e.to_string()))?;
     let (w, h) = image.dimensions();
-    let gt = rec
-        .gt_labels(i)
-        .map_err(|e| DemoError::Other(e.to_string()))?;
+    let gt = truth::labels(rec, i).map_err(|e| DemoError::Other(e.to_string()))?;
     let mut panels = vec![image.clone(), colourise(gt.as_raw(), w, h)];
     for m in models.iter_mut() {
         let probs = m
@@ -108,15 +110,48 @@ pub fn prediction_strip(
 /// overlays: `REC/annotation/{d0,d1}/overlays/{i:06}.png`).
 pub fn label_strip(rec: &Recording, i: usize) -> Result<RgbImage, DemoError> {
     let image = rec.image(i).map_err(|e| DemoError::Other(e.to_string()))?;
-    let gt = rec
-        .gt_labels(i)
-        .map_err(|e| DemoError::Other(e.to_string()))?;
+    let gt = truth::labels(rec, i).map_err(|e| DemoError::Other(e.to_string()))?;
     let (w, h) = image.dimensions();
     let gt_overlay = RgbImage::from_raw(w, h, overlay(image.as_raw(), gt.as_raw()))
         .ok_or_else(|| DemoError::Other("ground-truth overlay size".into()))?;
     let d0 = read_rgb(&rec.root.join(format!("annotation/d0/overlays/{i:06}.png")))?;
     let d1 = read_rgb(&rec.root.join(format!("annotation/d1/overlays/{i:06}.png")))?;
     hstack(&[image, d0, d1, gt_overlay])
+}
+
+/// Ground-truth BEV | one panel per map, all on the ground-truth raster of `rec`, north up,
+/// cut to what the maps observed (plus a margin), each panel at most `max_px` wide.
+pub fn bev_strip(rec: &Recording, maps: &[BevMap], max_px: u32) -> Result<RgbImage, DemoError> {
+    let gt = truth::bev(rec).map_err(|e| DemoError::Other(e.to_string()))?;
+    let layers: Vec<Vec<u8>> = maps.iter().map(|m| on_raster_of(m, &gt)).collect();
+    let refs: Vec<&[u8]> = layers.iter().map(Vec::as_slice).collect();
+    let margin = (gt.width.max(gt.height) / 40).max(4);
+    let bbox = observed_box(&refs, gt.width, gt.height, margin);
+    let mut panels = vec![crop_and_scale(
+        &colourise(&gt.cells, gt.width, gt.height),
+        bbox,
+        max_px,
+    )];
+    for ids in &layers {
+        panels.push(crop_and_scale(
+            &colourise(ids, gt.width, gt.height),
+            bbox,
+            max_px,
+        ));
+    }
+    hstack(&panels)
+}
+
+/// Resamples `map` onto the raster of `gt` (unobserved / outside: 255).
+fn on_raster_of(map: &BevMap, gt: &BevMap) -> Vec<u8> {
+    let mut ids = Vec::with_capacity(gt.cells.len());
+    for row in 0..gt.height {
+        for col in 0..gt.width {
+            let (x, y) = gt.cell_centre(col, row);
+            ids.push(map.at(x, y).unwrap_or(255));
+        }
+    }
+    ids
 }
 
 /// Frames that have both a D0 and a D1 overlay, ascending.

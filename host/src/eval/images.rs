@@ -55,7 +55,7 @@ pub struct ImageEval {
 fn ground_truth(rec: &Recording, gt: &GroundTruth, i: usize) -> Result<Vec<u8>, SegmentError> {
     let cam = &rec.calibration.camera;
     match gt {
-        GroundTruth::Recording => Ok(rec.gt_labels(i)?.into_raw()),
+        GroundTruth::Recording => Ok(super::truth::labels(rec, i)?.into_raw()),
         GroundTruth::Dir(d) => {
             read_label_png(&LabelSource::frame_path(d, i), cam.width, cam.height)
         }

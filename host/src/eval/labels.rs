@@ -136,7 +136,7 @@ pub fn label_quality(rec: &Recording, dir: &Path) -> Result<LabelQuality, Segmen
         .into_par_iter()
         .map(|i| {
             let labels = read_label_png(&LabelSource::frame_path(dir, i), cam.width, cam.height)?;
-            let gt = rec.gt_labels(i)?.into_raw();
+            let gt = super::truth::labels(rec, i)?.into_raw();
             let sources = if with_sources {
                 Some(read_label_png(
                     &sources_dir.join(format!("{i:06}.png")),

@@ -1,5 +1,7 @@
 //! # Evaluation: the only part of the pipeline that reads ground truth (`gt/`)
 //!
+//! * [`truth`] — the one door to `gt/`: every ground-truth read outside tests goes through
+//!   it (the rule and why are in its docs).
 //! * [`oracle`] — ground-truth-shaped labels for the named ablations (`oracle-d0`).
 //! * [`bev`] — a fused map's classes against `gt/bev.png` (the paper's Table H).
 //! * [`images`] — image IoU and confusion matrices of predictions or label images.
@@ -8,3 +10,4 @@ pub mod bev;
 pub mod images;
 pub mod labels;
 pub mod oracle;
+pub mod truth;

@@ -74,7 +74,7 @@ impl<'r> OracleLabeler<'r> {
         })?;
         // Ground-truth poses (drift-free) match the ground-truth depth; fall back to SLAM.
         let world_from_base = if rec.path(layout::GT_POSES).is_file() {
-            rec.gt_poses()?
+            super::truth::poses(rec)?
         } else {
             rec.poses.clone()
         };
@@ -188,7 +188,11 @@ impl<'r> OracleLabeler<'r> {
         };
         let world_from_camera: Isometry3<f64> = world_from_base * rec.calibration.base_from_camera;
         let mut flags = vec![0u8; w * h];
-        self.paint_footprints(&world_from_camera, &rec.gt_depth(i)?, &mut flags)?;
+        self.paint_footprints(
+            &world_from_camera,
+            &super::truth::depth(rec, i)?,
+            &mut flags,
+        )?;
         for ((slot, &f), &g) in out.iter_mut().zip(&flags).zip(gt) {
             if f != 0 {
                 *slot = g;
@@ -254,7 +258,10 @@ impl<'r> OracleLabeler<'r> {
 /// (in the ground-truth tracks then), as a tracker would see them; split at re-entries.
 fn agent_tracks(rec: &Recording) -> Result<Vec<Track>, SegmentError> {
     let visible: std::collections::HashSet<(i64, u32)> = if rec.path(layout::GT_TRACKS).is_file() {
-        rec.gt_tracks()?.iter().map(|d| (d.id, d.frame)).collect()
+        super::truth::tracks(rec)?
+            .iter()
+            .map(|d| (d.id, d.frame))
+            .collect()
     } else {
         Default::default()
     };
@@ -267,7 +274,7 @@ fn agent_tracks(rec: &Recording) -> Result<Vec<Track>, SegmentError> {
             .map(|_| i as u32 + 1)
     };
     let mut paths: BTreeMap<i64, (i32, Vec<[f64; 4]>)> = BTreeMap::new();
-    for a in rec.gt_agents()? {
+    for a in super::truth::agents(rec)? {
         let seen =
             visible.is_empty() || frame_of_time(a.t).is_some_and(|f| visible.contains(&(a.id, f)));
         if seen {

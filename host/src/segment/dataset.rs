@@ -26,6 +26,7 @@ use trackletmapper_core::classes::NUM_CLASSES;
 use super::config::{AugmentConfig, SplitMix64};
 use super::{resize_labels, resize_rgb, SegmentError};
 use crate::eval::oracle::{OracleLabeler, OracleVariant};
+use crate::eval::truth;
 use crate::recording::{layout, Recording};
 
 /// Which labels a model is trained on.
@@ -177,7 +178,7 @@ pub fn load_recording(
 ) -> Result<(Vec<Sample>, LabelStats), SegmentError> {
     let cam = &rec.calibration.camera;
     let (w, h) = (cam.width as usize, cam.height as usize);
-    let has_gt = rec.path(&layout::gt_label(0)).is_file();
+    let has_gt = truth::has_labels(rec);
     let label_dir = match &opts.source {
         LabelSource::Dir(d) => {
             let dir = if d.is_absolute() {
@@ -216,7 +217,7 @@ pub fn load_recording(
         .map(|&i| {
             let rgb = rec.image(i)?.into_raw();
             let gt = if has_gt {
-                Some(rec.gt_labels(i)?.into_raw())
+                Some(truth::labels(rec, i)?.into_raw())
             } else {
                 None
             };

@@ -29,7 +29,8 @@ use trackletmapper_core::classes::{train_id_colour, NUM_CLASSES, UNKNOWN_ID};
 use super::metrics::{Confusion, MetricsReport};
 use super::runtime::OnnxSegmenter;
 use super::{resize_rgb, ModelSidecar, Normalisation, SegmentError};
-use crate::recording::{layout, Recording};
+use crate::eval::truth;
+use crate::recording::Recording;
 
 /// A model ready for inference: the session plus how to feed it and read it.
 pub struct Segmenter {
@@ -325,7 +326,7 @@ pub fn segment_recording(
         .step_by(opts.stride.max(1))
         .collect();
     let batch = seg.batch_size(opts.batch);
-    let has_gt = rec.path(&layout::gt_label(0)).is_file();
+    let has_gt = truth::has_labels(rec);
     let mut confusion = has_gt.then(Confusion::new);
     progress.set_length(frames.len() as u64);
     let start = Instant::now();
@@ -367,7 +368,7 @@ pub fn segment_recording(
                     )?;
                 }
                 if has_gt {
-                    let gt = rec.gt_labels(i)?.into_raw();
+                    let gt = truth::labels(rec, i)?.into_raw();
                     let mut c = Confusion::new();
                     c.add_frame(&gt, &labels);
                     Ok(Some(c))
