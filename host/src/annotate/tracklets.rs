@@ -846,12 +846,7 @@ pub fn parse_tracklets(path: &Path, text: &str) -> Result<Vec<Tracklet3d>, Annot
     };
     let mut out: Vec<Tracklet3d> = Vec::new();
     let mut seen: std::collections::HashSet<i64> = std::collections::HashSet::new();
-    for (n, line) in text.lines().enumerate() {
-        let lineno = n + 1;
-        let line = line.trim();
-        if line.is_empty() || line.starts_with('#') {
-            continue;
-        }
+    for (lineno, line) in crate::recording::data_lines(&text) {
         let f: Vec<&str> = line.split_whitespace().collect();
         if f.len() != FIELDS.len() {
             return Err(AnnotateError::invalid(

@@ -29,10 +29,7 @@ pub type Result<T> = std::result::Result<T, RecordingError>;
 /// Lines whose values are not numbers (`calib_time: 09-Jan-2012 13:57:47`) keep an empty
 /// value list.
 pub fn read_key_values(path: &Path) -> Result<Vec<(String, Vec<f64>, usize)>> {
-    let text = std::fs::read_to_string(path).map_err(|e| RecordingError::Io {
-        path: path.to_path_buf(),
-        source: e,
-    })?;
+    let text = crate::recording::read_text(path)?;
     let mut out = Vec::new();
     for (n, line) in text.lines().enumerate() {
         let line = line.trim();
@@ -124,10 +121,7 @@ pub fn parse_timestamp(path: &Path, line: usize, text: &str) -> Result<f64> {
 
 /// Reads a `timestamps.txt` of KITTI timestamps.
 pub fn read_timestamps(path: &Path) -> Result<Vec<f64>> {
-    let text = std::fs::read_to_string(path).map_err(|e| RecordingError::Io {
-        path: path.to_path_buf(),
-        source: e,
-    })?;
+    let text = crate::recording::read_text(path)?;
     text.lines()
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty())

@@ -25,10 +25,7 @@ pub struct Oxts {
 
 /// Reads one `oxts/data/NNNNNNNNNN.txt` (30 whitespace-separated numbers).
 pub fn read_oxts(path: &Path) -> Result<Oxts> {
-    let text = std::fs::read_to_string(path).map_err(|e| RecordingError::Io {
-        path: path.to_path_buf(),
-        source: e,
-    })?;
+    let text = crate::recording::read_text(path)?;
     let fields: Vec<&str> = text.split_whitespace().collect();
     if fields.len() != 30 {
         return Err(RecordingError::Format {

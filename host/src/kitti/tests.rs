@@ -1,4 +1,5 @@
-//! Fixtures written in exactly KITTI's layout (values from the 2011_09_26 calibration).
+//! Fixtures written in exactly KITTI's layout (values from the 2011_09_26 calibration: the
+//! committed `host/tests/fixtures/kitti` files).
 
 use std::fs;
 use std::path::Path;
@@ -9,30 +10,13 @@ use super::raw::{oxts_to_poses, Oxts, RawDrive, EARTH_RADIUS_M};
 use super::tracking::{read_sequence, tracklets};
 use super::*;
 
-const CAM_TO_CAM: &str = "calib_time: 09-Jan-2012 13:57:47
-corner_dist: 9.950000e-02
-S_00: 1.392000e+03 5.120000e+02
-K_00: 9.842439e+02 0.000000e+00 6.900000e+02 0.000000e+00 9.808141e+02 2.331966e+02 0.000000e+00 0.000000e+00 1.000000e+00
-D_00: -3.728755e-01 2.037299e-01 2.219027e-03 1.383707e-03 -7.233722e-02
-R_00: 1.000000e+00 0.000000e+00 0.000000e+00 0.000000e+00 1.000000e+00 0.000000e+00 0.000000e+00 0.000000e+00 1.000000e+00
-T_00: 2.573699e-16 -1.059758e-16 1.614870e-16
-S_rect_00: 1.242000e+03 3.750000e+02
-R_rect_00: 9.999239e-01 9.837760e-03 -7.445048e-03 -9.869795e-03 9.999421e-01 -4.278459e-03 7.402527e-03 4.351614e-03 9.999631e-01
-P_rect_00: 7.215377e+02 0.000000e+00 6.095593e+02 0.000000e+00 0.000000e+00 7.215377e+02 1.728540e+02 0.000000e+00 0.000000e+00 0.000000e+00 1.000000e+00 0.000000e+00
-S_rect_02: 1.242000e+03 3.750000e+02
-R_rect_02: 9.998817e-01 1.511453e-02 -2.841595e-03 -1.511724e-02 9.998853e-01 -9.338510e-04 2.827154e-03 9.766976e-04 9.999955e-01
-P_rect_02: 7.215377e+02 0.000000e+00 6.095593e+02 4.485728e+01 0.000000e+00 7.215377e+02 1.728540e+02 2.163791e-01 0.000000e+00 0.000000e+00 1.000000e+00 2.745884e-03
-";
-const VELO_TO_CAM: &str = "calib_time: 15-Mar-2012 11:37:16
-R: 7.533745e-03 -9.999714e-01 -6.166020e-04 1.480249e-02 7.280733e-04 -9.998902e-01 9.998621e-01 7.523790e-03 1.480755e-02
-T: -4.069766e-03 -7.631618e-02 -2.717806e-01
-delta_f: 0.000000e+00 0.000000e+00
-delta_c: 0.000000e+00 0.000000e+00
-";
-const IMU_TO_VELO: &str = "calib_time: 25-May-2012 16:47:16
-R: 9.999976e-01 7.553071e-04 -2.035826e-03 -7.854027e-04 9.998898e-01 -1.482298e-02 2.024406e-03 1.482454e-02 9.998881e-01
-T: -8.086759e-01 3.195559e-01 -7.997231e-01
-";
+// The calibration text is the committed fixture `scripts/reference/make_kitti_fixture.py`
+// writes (KITTI's own 2011_09_26 files), so the two cannot drift apart.
+const CAM_TO_CAM: &str = include_str!("../../tests/fixtures/kitti/2011_09_26/calib_cam_to_cam.txt");
+const VELO_TO_CAM: &str =
+    include_str!("../../tests/fixtures/kitti/2011_09_26/calib_velo_to_cam.txt");
+const IMU_TO_VELO: &str =
+    include_str!("../../tests/fixtures/kitti/2011_09_26/calib_imu_to_velo.txt");
 
 fn oxts_line(lat: f64, lon: f64, alt: f64, yaw: f64) -> String {
     let mut v = vec![lat, lon, alt, 0.0, 0.0, yaw];

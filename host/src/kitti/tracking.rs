@@ -40,10 +40,7 @@ pub struct Tracklet {
 }
 
 pub fn read_labels(path: &Path) -> Result<Vec<TrackLabel>> {
-    let text = std::fs::read_to_string(path).map_err(|e| RecordingError::Io {
-        path: path.to_path_buf(),
-        source: e,
-    })?;
+    let text = crate::recording::read_text(path)?;
     let mut out = Vec::new();
     for (n, line) in text.lines().enumerate() {
         let lineno = n + 1;

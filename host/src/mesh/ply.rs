@@ -127,18 +127,22 @@ pub fn read_ply(path: &Path) -> Result<SemanticMesh, MeshError> {
         detail,
     };
     let (vertex_count, face_count, body) = parse_header(&bytes).map_err(format)?;
+    // Bytes of `count` records of `each` bytes, if the `available` bytes hold them (then the
+    // product fits in memory: it is no more than the file we just read).
+    let element_bytes = |element: &'static str, count: u64, each: usize, available: usize| {
+        let needed = (count as u128) * each as u128;
+        if needed > available as u128 {
+            return Err(MeshError::PlyTruncated {
+                path: path.to_path_buf(),
+                element,
+                expected: u64::try_from(needed).unwrap_or(u64::MAX),
+                found: available as u64,
+            });
+        }
+        Ok(needed as usize)
+    };
 
-    let vertex_bytes = (vertex_count as u128) * VERTEX_BYTES as u128;
-    if vertex_bytes > body.len() as u128 {
-        return Err(MeshError::PlyTruncated {
-            path: path.to_path_buf(),
-            element: "vertex",
-            expected: u64::try_from(vertex_bytes).unwrap_or(u64::MAX),
-            found: body.len() as u64,
-        });
-    }
-    // Fits in memory: it is no more than the file we just read.
-    let vertex_bytes = vertex_bytes as usize;
+    let vertex_bytes = element_bytes("vertex", vertex_count, VERTEX_BYTES, body.len())?;
     let vertex_count = vertex_count as usize;
     if vertex_count > i32::MAX as usize {
         return Err(format(format!(
@@ -174,16 +178,7 @@ pub fn read_ply(path: &Path) -> Result<SemanticMesh, MeshError> {
     }
 
     let faces = &body[vertex_bytes..];
-    let face_bytes = (face_count as u128) * FACE_BYTES as u128;
-    if face_bytes > faces.len() as u128 {
-        return Err(MeshError::PlyTruncated {
-            path: path.to_path_buf(),
-            element: "face",
-            expected: u64::try_from(face_bytes).unwrap_or(u64::MAX),
-            found: faces.len() as u64,
-        });
-    }
-    let face_bytes = face_bytes as usize;
+    let face_bytes = element_bytes("face", face_count, FACE_BYTES, faces.len())?;
     if faces.len() > face_bytes {
         return Err(format(format!(
             "{} bytes after the {face_count} faces, expected the end of the file",

@@ -48,14 +48,9 @@ pub fn write_agents(path: &Path, agents: &[AgentState]) -> Result<()> {
 }
 
 pub fn read_agents(path: &Path) -> Result<Vec<AgentState>> {
-    let text = std::fs::read_to_string(path).map_err(|e| RecordingError::io(path, e))?;
+    let text = super::read_text(path)?;
     let mut out = Vec::new();
-    for (n, line) in text.lines().enumerate() {
-        let lineno = n + 1;
-        let line = line.trim();
-        if line.is_empty() || line.starts_with('#') {
-            continue;
-        }
+    for (lineno, line) in super::data_lines(&text) {
         let f: Vec<&str> = line.split_whitespace().collect();
         if f.len() != 10 {
             return Err(RecordingError::format(

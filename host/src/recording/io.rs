@@ -20,23 +20,19 @@ pub struct LidarPoint {
 
 /// Reads `timestamps.txt`: one finite f64 per line (`#` comments), strictly increasing.
 pub fn read_timestamps(path: &Path) -> Result<Vec<f64>> {
-    let text = std::fs::read_to_string(path).map_err(|e| RecordingError::io(path, e))?;
+    let text = super::read_text(path)?;
     parse_timestamps(path, &text)
 }
 
 pub fn parse_timestamps(path: &Path, text: &str) -> Result<Vec<f64>> {
     let mut out: Vec<f64> = Vec::new();
-    for (n, line) in text.lines().enumerate() {
-        let line = line.trim();
-        if line.is_empty() || line.starts_with('#') {
-            continue;
-        }
-        let t = parse_f64(path, n + 1, 1, "timestamp", line)?;
+    for (lineno, line) in super::data_lines(text) {
+        let t = parse_f64(path, lineno, 1, "timestamp", line)?;
         if let Some(&prev) = out.last() {
             if !(t > prev) {
                 return Err(RecordingError::format(
                     path,
-                    format!("line {}", n + 1),
+                    format!("line {lineno}"),
                     format!("a timestamp greater than the previous one ({prev})"),
                     line.to_string(),
                 ));
@@ -68,57 +64,68 @@ fn check_size(path: &Path, w: u32, h: u32, width: u32, height: u32) -> Result<()
     Ok(())
 }
 
-fn decode(path: &Path) -> Result<image::DynamicImage> {
+/// Decodes the PNG at `path`, checks it is `width×height`, and hands the image to `pick`,
+/// which returns its pixels if the colour type is the one the caller reads; otherwise the
+/// error names `expected` and the colour type found.
+fn read_png<T>(
+    path: &Path,
+    width: u32,
+    height: u32,
+    expected: &str,
+    pick: impl FnOnce(image::DynamicImage) -> std::result::Result<T, image::DynamicImage>,
+) -> Result<T> {
     let bytes = std::fs::read(path).map_err(|e| RecordingError::io(path, e))?;
-    image::load_from_memory_with_format(&bytes, image::ImageFormat::Png)
-        .map_err(|e| RecordingError::format(path, "PNG data", "a valid PNG image", e.to_string()))
+    let img =
+        image::load_from_memory_with_format(&bytes, image::ImageFormat::Png).map_err(|e| {
+            RecordingError::format(path, "PNG data", "a valid PNG image", e.to_string())
+        })?;
+    check_size(path, img.width(), img.height(), width, height)?;
+    pick(img).map_err(|other| {
+        RecordingError::format(
+            path,
+            "PNG colour type",
+            expected,
+            format!("{:?}", other.color()),
+        )
+    })
 }
 
 pub fn read_rgb(path: &Path, width: u32, height: u32) -> Result<RgbImage> {
-    let img = decode(path)?;
-    check_size(path, img.width(), img.height(), width, height)?;
-    match img {
+    read_png(path, width, height, "8-bit RGB", |img| match img {
         image::DynamicImage::ImageRgb8(i) => Ok(i),
-        other => Err(RecordingError::format(
-            path,
-            "PNG colour type",
-            "8-bit RGB",
-            format!("{:?}", other.color()),
-        )),
-    }
+        other => Err(other),
+    })
 }
 
 pub fn read_gray8(path: &Path, width: u32, height: u32) -> Result<GrayImage> {
-    let img = decode(path)?;
-    check_size(path, img.width(), img.height(), width, height)?;
-    match img {
-        image::DynamicImage::ImageLuma8(i) => Ok(i),
-        other => Err(RecordingError::format(
-            path,
-            "PNG colour type",
-            "8-bit grayscale (train ids)",
-            format!("{:?}", other.color()),
-        )),
-    }
+    read_png(
+        path,
+        width,
+        height,
+        "8-bit grayscale (train ids)",
+        |img| match img {
+            image::DynamicImage::ImageLuma8(i) => Ok(i),
+            other => Err(other),
+        },
+    )
 }
 
 /// Depth PNG: 16-bit grayscale, millimetres, 0 = no depth. Returns metres.
 pub fn read_depth_png(path: &Path, width: u32, height: u32) -> Result<Vec<f32>> {
-    let img = decode(path)?;
-    check_size(path, img.width(), img.height(), width, height)?;
-    match img {
-        image::DynamicImage::ImageLuma16(i) => Ok(i
-            .as_raw()
-            .iter()
-            .map(|&mm| mm as f32 / super::DEPTH_SCALE_MM)
-            .collect()),
-        other => Err(RecordingError::format(
-            path,
-            "PNG colour type",
-            "16-bit grayscale (depth in mm)",
-            format!("{:?}", other.color()),
-        )),
-    }
+    read_png(
+        path,
+        width,
+        height,
+        "16-bit grayscale (depth in mm)",
+        |img| match img {
+            image::DynamicImage::ImageLuma16(i) => Ok(i
+                .as_raw()
+                .iter()
+                .map(|&mm| mm as f32 / super::DEPTH_SCALE_MM)
+                .collect()),
+            other => Err(other),
+        },
+    )
 }
 
 fn encoder<W: std::io::Write>(w: W) -> PngEncoder<W> {

@@ -286,6 +286,21 @@ impl RecordingWriter {
     }
 }
 
+/// The whole text of `path`; a read error names the file.
+pub(crate) fn read_text(path: &Path) -> Result<String> {
+    std::fs::read_to_string(path).map_err(|e| RecordingError::io(path, e))
+}
+
+/// The data lines of one of our text files: `(1-based line number, trimmed line)`, without
+/// blank lines and `#` comments. Every text reader skips the same lines, so a comment or a
+/// trailing blank line means the same in all of them.
+pub(crate) fn data_lines(text: &str) -> impl Iterator<Item = (usize, &str)> {
+    text.lines()
+        .enumerate()
+        .map(|(n, line)| (n + 1, line.trim()))
+        .filter(|(_, line)| !line.is_empty() && !line.starts_with('#'))
+}
+
 /// Parses one whitespace- or comma-separated numeric field for the text readers.
 pub(crate) fn parse_field<T: std::str::FromStr>(
     path: &Path,

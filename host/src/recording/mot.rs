@@ -67,18 +67,13 @@ pub fn write_mot(path: &Path, dets: &[Detection]) -> Result<()> {
 }
 
 pub fn read_mot(path: &Path) -> Result<Vec<Detection>> {
-    let text = std::fs::read_to_string(path).map_err(|e| RecordingError::io(path, e))?;
+    let text = super::read_text(path)?;
     parse_mot(path, &text)
 }
 
 pub fn parse_mot(path: &Path, text: &str) -> Result<Vec<Detection>> {
     let mut out = Vec::new();
-    for (n, line) in text.lines().enumerate() {
-        let lineno = n + 1;
-        let line = line.trim();
-        if line.is_empty() || line.starts_with('#') {
-            continue;
-        }
+    for (lineno, line) in super::data_lines(&text) {
         let f: Vec<&str> = line.split(',').collect();
         if !(8..=10).contains(&f.len()) {
             return Err(RecordingError::format(

@@ -105,19 +105,14 @@ impl PoseTrack {
     }
 
     pub fn read(path: &Path) -> Result<PoseTrack> {
-        let text = std::fs::read_to_string(path).map_err(|e| RecordingError::io(path, e))?;
+        let text = super::read_text(path)?;
         Self::parse(path, &text)
     }
 
     pub fn parse(path: &Path, text: &str) -> Result<PoseTrack> {
         const NAMES: [&str; 8] = ["t", "x", "y", "z", "qx", "qy", "qz", "qw"];
         let mut poses: Vec<StampedPose> = Vec::new();
-        for (n, line) in text.lines().enumerate() {
-            let lineno = n + 1;
-            let line = line.trim();
-            if line.is_empty() || line.starts_with('#') {
-                continue;
-            }
+        for (lineno, line) in super::data_lines(&text) {
             let fields: Vec<&str> = line.split_whitespace().collect();
             if fields.len() != 8 {
                 return Err(RecordingError::format(
