@@ -18,7 +18,7 @@ use trackletmapper::segment::dataset::Sample;
 use trackletmapper::segment::export::export_onnx;
 use trackletmapper::segment::infer::Segmenter;
 use trackletmapper::segment::model::SurfaceNet;
-use trackletmapper::segment::train::train;
+use trackletmapper::segment::train::{train, TrainRun};
 
 fn frames(n: usize, w: usize, h: usize) -> Vec<Vec<u8>> {
     let mut rng = SplitMix64::new(1);
@@ -74,14 +74,12 @@ fn bench(c: &mut Criterion) {
         };
         group.bench_function(format!("train_step_{tw}x{th}_b{batch}"), |b| {
             b.iter(|| {
-                train(
+                train(&TrainRun::new(
                     &samples,
                     &[],
                     &cfg,
-                    None,
-                    false,
                     &indicatif::ProgressBar::hidden(),
-                )
+                ))
                 .expect("step")
             })
         });

@@ -212,14 +212,7 @@ fn one_hot(k: usize) -> [f32; 4] {
 
 /// Triangles given in the camera optical frame (rendered with the identity pose).
 fn mesh_of(triangles: &[([[f64; 3]; 3], usize)]) -> SemanticMesh {
-    let mut m = SemanticMesh::default();
-    for (tri, class) in triangles {
-        let base = m.positions.len() as u32;
-        m.positions.extend_from_slice(tri);
-        m.probabilities.extend([one_hot(*class); 3]);
-        m.faces.push([base, base + 1, base + 2]);
-    }
-    m
+    SemanticMesh::from_triangles(triangles)
 }
 
 const DISTORTED: [f64; 5] = [-0.1, 0.02, 0.001, 0.0, 0.0];

@@ -10,7 +10,7 @@ use trackletmapper::segment::config::{AugmentConfig, ModelConfig, SplitMix64, Tr
 use trackletmapper::segment::dataset::Sample;
 use trackletmapper::segment::export::export_onnx;
 use trackletmapper::segment::runtime::OnnxSegmenter;
-use trackletmapper::segment::train::{evaluate, train, train_with, Execution};
+use trackletmapper::segment::train::{evaluate, train, train_with, Execution, TrainRun};
 use trackletmapper::segment::Normalisation;
 
 const W: usize = 48;
@@ -130,7 +130,7 @@ fn training_reduces_loss_and_learns_the_toy_street() {
         4,
         &Normalisation::default(),
     );
-    let trained = train(&data, &val, &cfg, None, false, &quiet()).expect("train");
+    let trained = train(&TrainRun::new(&data, &val, &cfg, &quiet())).expect("train");
     assert_eq!(trained.steps, 24);
     let first = trained.history.first().expect("history").mean_loss;
     let last = trained.history.last().expect("history").mean_loss;
@@ -174,7 +174,7 @@ fn overlapped_and_pooled_training_equal_sequential() {
     ] {
         let run = |overlap, in_pool| {
             let execution = Execution { overlap, in_pool };
-            train_with(&data, &val, &cfg, None, false, &quiet(), &execution).expect("train")
+            train_with(&TrainRun::new(&data, &val, &cfg, &quiet()), &execution).expect("train")
         };
         let reference = run(false, false);
         let y_ref = burn_forward(&reference.model, &x, 2);
@@ -217,8 +217,8 @@ fn same_seed_same_model_and_resume_equals_uninterrupted() {
     let _serial = serial();
     let data = toy_samples(8, 2);
     let cfg = small_config();
-    let a = train(&data, &[], &cfg, None, false, &quiet()).expect("train a");
-    let b = train(&data, &[], &cfg, None, false, &quiet()).expect("train b");
+    let a = train(&TrainRun::new(&data, &[], &cfg, &quiet())).expect("train a");
+    let b = train(&TrainRun::new(&data, &[], &cfg, &quiet())).expect("train b");
     let x: Vec<f32> = toy_samples(1, 5)
         .iter()
         .flat_map(|s| {
@@ -242,10 +242,13 @@ fn same_seed_same_model_and_resume_equals_uninterrupted() {
         epochs: 1,
         ..cfg.clone()
     };
-    let first = train(&data, &[], &one_epoch, Some(&ckpt), false, &quiet()).expect("epoch 1");
+    let first =
+        train(&TrainRun::new(&data, &[], &one_epoch, &quiet()).with_checkpoint(&ckpt, false))
+            .expect("epoch 1");
     assert_eq!(first.history.len(), 1);
     assert!(ckpt.join("state.json").is_file() && ckpt.join("model-001.bpk").is_file());
-    let resumed = train(&data, &[], &cfg, Some(&ckpt), true, &quiet()).expect("resume");
+    let resumed = train(&TrainRun::new(&data, &[], &cfg, &quiet()).with_checkpoint(&ckpt, true))
+        .expect("resume");
     assert_eq!(resumed.history.len(), 2, "history carries over");
     assert!(ckpt.join("model-002.bpk").is_file() && !ckpt.join("model-001.bpk").exists());
     let yr = burn_forward(&resumed.model, &x, 1);
@@ -264,7 +267,7 @@ fn same_seed_same_model_and_resume_equals_uninterrupted() {
         seed: 4,
         ..cfg.clone()
     };
-    let err = train(&data, &[], &other, Some(&ckpt), true, &quiet())
+    let err = train(&TrainRun::new(&data, &[], &other, &quiet()).with_checkpoint(&ckpt, true))
         .err()
         .expect("mismatch must be refused");
     assert!(
@@ -279,7 +282,7 @@ fn exported_onnx_equals_burn_forward_on_held_out_inputs() {
     let data = toy_samples(8, 3);
     let mut cfg = small_config();
     cfg.epochs = 1;
-    let trained = train(&data, &[], &cfg, None, false, &quiet()).expect("train");
+    let trained = train(&TrainRun::new(&data, &[], &cfg, &quiet())).expect("train");
     let dir = tempfile::tempdir().expect("tempdir");
     let path = dir.path().join("m.onnx");
     let bytes = export_onnx(&trained.model, [H, W], &path).expect("export");

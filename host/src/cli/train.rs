@@ -106,7 +106,7 @@ mod imp {
         load_recording, LabelSource, LabelStats, LoadOptions, Sample,
     };
     use trackletmapper::segment::export::{export_onnx, sidecar_for, write_model};
-    use trackletmapper::segment::train::{train_with, Execution};
+    use trackletmapper::segment::train::{train_with, Execution, TrainRun};
 
     fn parse_size(s: &str) -> anyhow::Result<[usize; 2]> {
         let (w, h) = s
@@ -223,15 +223,8 @@ mod imp {
             overlap: !args.no_overlap,
             in_pool: !args.no_pool,
         };
-        let trained = train_with(
-            &train_set,
-            &val_set,
-            &cfg,
-            Some(&ckpt),
-            args.resume,
-            &b,
-            &execution,
-        )?;
+        let run = TrainRun::new(&train_set, &val_set, &cfg, &b).with_checkpoint(&ckpt, args.resume);
+        let trained = train_with(&run, &execution)?;
         b.finish_and_clear();
         let wall = start.elapsed().as_secs_f64();
 

@@ -38,6 +38,23 @@ pub struct SemanticMesh {
 }
 
 impl SemanticMesh {
+    /// A mesh of separate triangles (vertices not shared), each all of one class (train id,
+    /// probability 1): the renderer's and the exporters' test scenes.
+    pub fn from_triangles(triangles: &[([[f64; 3]; 3], usize)]) -> SemanticMesh {
+        let mut mesh = SemanticMesh::default();
+        for (corners, class) in triangles {
+            let base = mesh.positions.len() as u32;
+            let mut probabilities = [0.0; NUM_CLASSES];
+            if let Some(p) = probabilities.get_mut(*class) {
+                *p = 1.0;
+            }
+            mesh.positions.extend_from_slice(corners);
+            mesh.probabilities.extend([probabilities; 3]);
+            mesh.faces.push([base, base + 1, base + 2]);
+        }
+        mesh
+    }
+
     /// Argmax class of vertex `v` (ties to the lower train id).
     pub fn class_of(&self, v: usize) -> Option<u8> {
         let p = self.probabilities.get(v)?;

@@ -1045,22 +1045,8 @@ mod tests {
         }
     }
 
-    fn one_hot(k: usize) -> [f32; NUM_CLASSES] {
-        let mut p = [0.0; NUM_CLASSES];
-        p[k] = 1.0;
-        p
-    }
-
-    /// A mesh of triangles given directly in the camera optical frame (identity pose).
     fn mesh_of(triangles: &[([[f64; 3]; 3], usize)]) -> SemanticMesh {
-        let mut m = SemanticMesh::default();
-        for (tri, class) in triangles {
-            let base = m.positions.len() as u32;
-            m.positions.extend_from_slice(tri);
-            m.probabilities.extend([one_hot(*class); 3]);
-            m.faces.push([base, base + 1, base + 2]);
-        }
-        m
+        SemanticMesh::from_triangles(triangles)
     }
 
     fn draw(mesh: &SemanticMesh, pose: &Isometry3<f64>) -> (RenderTarget, RenderStats) {

@@ -182,26 +182,53 @@ pub fn evaluate(
     c
 }
 
-/// Trains a model on `train` (labels) and validates on `val` (ground truth) after every
-/// epoch. With `checkpoint`, state is saved there after each epoch and, if `resume`, loaded
-/// from there first.
-pub fn train(
-    train: &[Sample],
-    val: &[Sample],
-    cfg: &TrainConfig,
-    checkpoint: Option<&Path>,
-    resume: bool,
-    progress: &indicatif::ProgressBar,
-) -> Result<Trained, SegmentError> {
-    train_with(
-        train,
-        val,
-        cfg,
-        checkpoint,
-        resume,
-        progress,
-        &Execution::default(),
-    )
+/// One training run: the data, the configuration, and where to checkpoint.
+#[derive(Clone, Copy)]
+pub struct TrainRun<'a> {
+    /// Training samples (labels).
+    pub train: &'a [Sample],
+    /// Validation samples (ground truth), evaluated after every epoch.
+    pub val: &'a [Sample],
+    pub cfg: &'a TrainConfig,
+    /// With a directory, state is saved there after each epoch.
+    pub checkpoint: Option<&'a Path>,
+    /// Load the state saved in `checkpoint` first, if there is one.
+    pub resume: bool,
+    pub progress: &'a indicatif::ProgressBar,
+}
+
+impl<'a> TrainRun<'a> {
+    /// A run without checkpoints.
+    pub fn new(
+        train: &'a [Sample],
+        val: &'a [Sample],
+        cfg: &'a TrainConfig,
+        progress: &'a indicatif::ProgressBar,
+    ) -> TrainRun<'a> {
+        TrainRun {
+            train,
+            val,
+            cfg,
+            checkpoint: None,
+            resume: false,
+            progress,
+        }
+    }
+
+    /// Checkpoints in `dir`, resuming from the state saved there if `resume`.
+    pub fn with_checkpoint(self, dir: &'a Path, resume: bool) -> TrainRun<'a> {
+        TrainRun {
+            checkpoint: Some(dir),
+            resume,
+            ..self
+        }
+    }
+}
+
+/// Trains a model on `run.train` and validates on `run.val` after every epoch, with the
+/// default [`Execution`].
+pub fn train(run: &TrainRun) -> Result<Trained, SegmentError> {
+    train_with(run, &Execution::default())
 }
 
 /// How [`train_with`] schedules its work; none of it changes the weights.
@@ -223,33 +250,25 @@ impl Default for Execution {
 }
 
 /// [`train`] with an explicit [`Execution`] (tests compare the schedules).
-pub fn train_with(
-    train: &[Sample],
-    val: &[Sample],
-    cfg: &TrainConfig,
-    checkpoint: Option<&Path>,
-    resume: bool,
-    progress: &indicatif::ProgressBar,
-    execution: &Execution,
-) -> Result<Trained, SegmentError> {
+pub fn train_with(run: &TrainRun, execution: &Execution) -> Result<Trained, SegmentError> {
     if execution.in_pool {
         // On a rayon worker, each of the backend's parallel ops starts at once on this
         // thread instead of being handed to the pool and waited for.
-        rayon::scope(|_| train_inner(train, val, cfg, checkpoint, resume, progress, execution))
+        rayon::scope(|_| train_inner(run, execution))
     } else {
-        train_inner(train, val, cfg, checkpoint, resume, progress, execution)
+        train_inner(run, execution)
     }
 }
 
-fn train_inner(
-    train: &[Sample],
-    val: &[Sample],
-    cfg: &TrainConfig,
-    checkpoint: Option<&Path>,
-    resume: bool,
-    progress: &indicatif::ProgressBar,
-    execution: &Execution,
-) -> Result<Trained, SegmentError> {
+fn train_inner(run: &TrainRun, execution: &Execution) -> Result<Trained, SegmentError> {
+    let TrainRun {
+        train,
+        val,
+        cfg,
+        checkpoint,
+        resume,
+        progress,
+    } = *run;
     if train.is_empty() {
         return Err(SegmentError::Train("no training frames".into()));
     }

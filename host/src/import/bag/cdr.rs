@@ -205,21 +205,20 @@ pub struct Image<'a> {
     pub data: &'a [u8],
 }
 
+// The decoders below read the fields in message order as struct fields, which Rust
+// evaluates in the order written.
 pub fn image<'a>(c: &mut Cdr<'a>) -> Result<Image<'a>> {
-    let header = header(c, "header")?;
-    let height = c.u32("height")?;
-    let width = c.u32("width")?;
-    let encoding = c.string("encoding")?;
-    let _is_bigendian = c.u8("is_bigendian")?;
-    let step = c.u32("step")?;
-    let data = c.bytes("data")?;
     Ok(Image {
-        header,
-        height,
-        width,
-        encoding,
-        step,
-        data,
+        header: header(c, "header")?,
+        height: c.u32("height")?,
+        width: c.u32("width")?,
+        encoding: c.string("encoding")?,
+        step: {
+            // `is_bigendian` comes first; 8-bit encodings do not depend on it.
+            c.u8("is_bigendian")?;
+            c.u32("step")?
+        },
+        data: c.bytes("data")?,
     })
 }
 
@@ -250,19 +249,13 @@ pub struct CameraInfo {
 }
 
 pub fn camera_info(c: &mut Cdr) -> Result<CameraInfo> {
-    let header = header(c, "header")?;
-    let height = c.u32("height")?;
-    let width = c.u32("width")?;
-    let distortion_model = c.string("distortion_model")?;
-    let d = c.f64_seq("d")?;
-    let k = c.f64_array::<9>("k")?;
     Ok(CameraInfo {
-        header,
-        height,
-        width,
-        distortion_model,
-        d,
-        k,
+        header: header(c, "header")?,
+        height: c.u32("height")?,
+        width: c.u32("width")?,
+        distortion_model: c.string("distortion_model")?,
+        d: c.f64_seq("d")?,
+        k: c.f64_array::<9>("k")?,
     })
 }
 
