@@ -83,13 +83,10 @@ pub struct PixelRays {
 impl PixelRays {
     pub fn new(camera: &CameraIntrinsics) -> PixelRays {
         let (w, h) = (camera.width as usize, camera.height as usize);
-        let mut rays = Vec::with_capacity(w * h);
-        for v in 0..h {
-            for u in 0..w {
-                let (x, y) = camera.unproject_normalised(u as f64, v as f64);
-                rays.push(Vector3::new(x, y, 1.0));
-            }
-        }
+        let rays = camera
+            .unproject_all_pixels()
+            .map(|(x, y)| Vector3::new(x, y, 1.0))
+            .collect();
         PixelRays {
             width: w,
             height: h,

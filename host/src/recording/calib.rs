@@ -50,6 +50,13 @@ impl CameraIntrinsics {
         Some((self.fx * xd + self.cx, self.fy * yd + self.cy))
     }
 
+    /// [`Self::unproject_normalised`] of every pixel, row-major (`v` outer, `u` inner): the
+    /// per-pixel viewing rays the renderer and the map's observation model precompute.
+    pub fn unproject_all_pixels(&self) -> impl Iterator<Item = (f64, f64)> + '_ {
+        let (w, h) = (self.width as usize, self.height as usize);
+        (0..h).flat_map(move |v| (0..w).map(move |u| self.unproject_normalised(u as f64, v as f64)))
+    }
+
     /// Undistorted normalised coordinates `(x/z, y/z)` of pixel `(u, v)`, by fixed-point
     /// iteration followed by Gauss–Newton refinement (accurate to ~1e-12 for the modest
     /// distortion of real lenses).

@@ -212,13 +212,10 @@ pub struct CameraModel {
 impl CameraModel {
     pub fn new(intr: &CameraIntrinsics) -> CameraModel {
         let (w, h) = (intr.width as usize, intr.height as usize);
-        let mut dirs = Vec::with_capacity(w * h);
-        for v in 0..h {
-            for u in 0..w {
-                let (x, y) = intr.unproject_normalised(u as f64, v as f64);
-                dirs.push((x as f32, y as f32));
-            }
-        }
+        let dirs: Vec<(f32, f32)> = intr
+            .unproject_all_pixels()
+            .map(|(x, y)| (x as f32, y as f32))
+            .collect();
         let tiles_x = w.div_ceil(TILE);
         let tiles_y = h.div_ceil(TILE);
         let mut tile_bounds = Vec::with_capacity(tiles_x * tiles_y);
