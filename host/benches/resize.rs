@@ -6,7 +6,9 @@
 //!
 //! Run: `cargo bench -p trackletmapper --bench resize`.
 
-use criterion::{black_box, criterion_group, criterion_main, Criterion};
+use std::hint::black_box;
+
+use criterion::{criterion_group, criterion_main, Criterion};
 
 use trackletmapper::segment::config::SplitMix64;
 use trackletmapper::segment::{resize_labels, resize_rgb, Normalisation};

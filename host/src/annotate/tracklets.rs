@@ -846,7 +846,7 @@ pub fn parse_tracklets(path: &Path, text: &str) -> Result<Vec<Tracklet3d>, Annot
     };
     let mut out: Vec<Tracklet3d> = Vec::new();
     let mut seen: std::collections::HashSet<i64> = std::collections::HashSet::new();
-    for (lineno, line) in crate::recording::data_lines(&text) {
+    for (lineno, line) in crate::recording::data_lines(text) {
         let f: Vec<&str> = line.split_whitespace().collect();
         if f.len() != FIELDS.len() {
             return Err(AnnotateError::invalid(

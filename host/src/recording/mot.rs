@@ -73,7 +73,7 @@ pub fn read_mot(path: &Path) -> Result<Vec<Detection>> {
 
 pub fn parse_mot(path: &Path, text: &str) -> Result<Vec<Detection>> {
     let mut out = Vec::new();
-    for (lineno, line) in super::data_lines(&text) {
+    for (lineno, line) in super::data_lines(text) {
         let f: Vec<&str> = line.split(',').collect();
         if !(8..=10).contains(&f.len()) {
             return Err(RecordingError::format(

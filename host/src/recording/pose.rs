@@ -112,7 +112,7 @@ impl PoseTrack {
     pub fn parse(path: &Path, text: &str) -> Result<PoseTrack> {
         const NAMES: [&str; 8] = ["t", "x", "y", "z", "qx", "qy", "qz", "qw"];
         let mut poses: Vec<StampedPose> = Vec::new();
-        for (lineno, line) in super::data_lines(&text) {
+        for (lineno, line) in super::data_lines(text) {
             let fields: Vec<&str> = line.split_whitespace().collect();
             if fields.len() != 8 {
                 return Err(RecordingError::format(
