@@ -4,7 +4,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use image::codecs::png::{CompressionType, FilterType, PngEncoder};
-use image::{GrayImage, ImageBuffer, ImageEncoder, Luma, RgbImage};
+use image::{GrayImage, ImageBuffer, Luma, RgbImage};
 
 use super::{parse_f64, RecordingError, Result};
 use crate::fsutil::write_atomic;
@@ -136,32 +136,23 @@ fn io_err(e: image::ImageError) -> std::io::Error {
     std::io::Error::other(e.to_string())
 }
 
-pub fn write_png_rgb(path: &Path, img: &RgbImage) -> Result<()> {
-    write_atomic(path, |w| {
-        encoder(w)
-            .write_image(
-                img.as_raw(),
-                img.width(),
-                img.height(),
-                image::ExtendedColorType::Rgb8,
-            )
-            .map_err(io_err)
-    })?;
+/// Writes `img` as a PNG atomically, with the one encoder set-up every PNG we write uses.
+fn write_png_image<P, C>(path: &Path, img: &ImageBuffer<P, C>) -> Result<()>
+where
+    P: image::PixelWithColorType,
+    [P::Subpixel]: image::EncodableLayout,
+    C: std::ops::Deref<Target = [P::Subpixel]>,
+{
+    write_atomic(path, |w| img.write_with_encoder(encoder(w)).map_err(io_err))?;
     Ok(())
 }
 
+pub fn write_png_rgb(path: &Path, img: &RgbImage) -> Result<()> {
+    write_png_image(path, img)
+}
+
 pub fn write_png_gray8(path: &Path, img: &GrayImage) -> Result<()> {
-    write_atomic(path, |w| {
-        encoder(w)
-            .write_image(
-                img.as_raw(),
-                img.width(),
-                img.height(),
-                image::ExtendedColorType::L8,
-            )
-            .map_err(io_err)
-    })?;
-    Ok(())
+    write_png_image(path, img)
 }
 
 /// Writes depth in metres as 16-bit millimetres (rounded; 0 for none, NaN, ≤ 0 or > 65.535 m).
@@ -186,8 +177,7 @@ pub fn write_depth_png(path: &Path, width: u32, height: u32, depth_m: &[f32]) ->
                 format!("{}", depth_m.len()),
             )
         })?;
-    write_atomic(path, |w| img.write_with_encoder(encoder(w)).map_err(io_err))?;
-    Ok(())
+    write_png_image(path, &img)
 }
 
 /// Reads a KITTI-style scan: little-endian float32 quadruples x, y, z, intensity.

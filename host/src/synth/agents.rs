@@ -7,7 +7,7 @@
 
 use super::city::{Axis, BlockKind, City};
 use super::noise::Rng;
-use super::scene::{Material, Object, Shape};
+use super::scene::{Material, Object, Shape, YawedBox};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum AgentKind {
@@ -174,7 +174,7 @@ impl Agent {
                 let (c, s) = ((yaw as f32).cos(), (yaw as f32).sin());
                 let (hl, hw) = ((self.length * 0.5) as f32, (self.width * 0.5) as f32);
                 out.push(Object::new(
-                    Shape::Box {
+                    Shape::Box(YawedBox {
                         cx: x,
                         cy: y,
                         hx: hl,
@@ -183,7 +183,7 @@ impl Agent {
                         z1: z + 0.95,
                         cos: c,
                         sin: s,
-                    },
+                    }),
                     Material::CarPaint {
                         colour: self.colour_a,
                     },
@@ -191,7 +191,7 @@ impl Agent {
                 ));
                 let back = -0.15 * hl;
                 out.push(Object::new(
-                    Shape::Box {
+                    Shape::Box(YawedBox {
                         cx: x + back * c,
                         cy: y + back * s,
                         hx: hl * 0.55,
@@ -200,7 +200,7 @@ impl Agent {
                         z1: z + self.height as f32,
                         cos: c,
                         sin: s,
-                    },
+                    }),
                     Material::Glass,
                     self.id,
                 ));

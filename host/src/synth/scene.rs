@@ -7,19 +7,48 @@ use nalgebra::Vector3;
 
 pub type V3 = Vector3<f32>;
 
+/// A box standing upright: footprint centre (cx, cy), half extents (hx, hy) in its frame
+/// yawed by the angle whose cosine and sine are `cos`, `sin`; from `z0` up to `z1`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct YawedBox {
+    pub cx: f32,
+    pub cy: f32,
+    pub hx: f32,
+    pub hy: f32,
+    pub z0: f32,
+    pub z1: f32,
+    pub cos: f32,
+    pub sin: f32,
+}
+
+impl YawedBox {
+    fn bounds(&self) -> (V3, V3) {
+        let ex = self.hx * self.cos.abs() + self.hy * self.sin.abs();
+        let ey = self.hx * self.sin.abs() + self.hy * self.cos.abs();
+        (
+            V3::new(self.cx - ex, self.cy - ey, self.z0),
+            V3::new(self.cx + ex, self.cy + ey, self.z1),
+        )
+    }
+
+    /// The four footprint corners in the world frame.
+    fn corners(&self) -> Vec<(f64, f64)> {
+        [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)]
+            .iter()
+            .map(|&(a, b)| {
+                let (lx, ly) = (a * self.hx, b * self.hy);
+                (
+                    (self.cx + self.cos * lx - self.sin * ly) as f64,
+                    (self.cy + self.sin * lx + self.cos * ly) as f64,
+                )
+            })
+            .collect()
+    }
+}
+
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Shape {
-    /// Box with footprint centre (cx, cy), half extents (hx, hy) in its yawed frame.
-    Box {
-        cx: f32,
-        cy: f32,
-        hx: f32,
-        hy: f32,
-        z0: f32,
-        z1: f32,
-        cos: f32,
-        sin: f32,
-    },
+    Box(YawedBox),
     Cylinder {
         cx: f32,
         cy: f32,
@@ -52,20 +81,7 @@ impl Shape {
     /// Axis-aligned bounding box (min, max).
     pub fn bounds(&self) -> (V3, V3) {
         match *self {
-            Shape::Box {
-                cx,
-                cy,
-                hx,
-                hy,
-                z0,
-                z1,
-                cos,
-                sin,
-            } => {
-                let ex = hx * cos.abs() + hy * sin.abs();
-                let ey = hx * sin.abs() + hy * cos.abs();
-                (V3::new(cx - ex, cy - ey, z0), V3::new(cx + ex, cy + ey, z1))
-            }
+            Shape::Box(b) => b.bounds(),
             Shape::Cylinder { cx, cy, r, z0, z1 } => {
                 (V3::new(cx - r, cy - r, z0), V3::new(cx + r, cy + r, z1))
             }
@@ -80,33 +96,12 @@ impl Shape {
     /// floating; a sphere (a tree crown) always does and spans 0.7 r either side of its centre.
     pub fn footprint(&self) -> Footprint {
         match *self {
-            Shape::Box {
-                cx,
-                cy,
-                hx,
-                hy,
-                z0,
-                z1,
-                cos,
-                sin,
-            } => {
-                let ring = [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)]
-                    .iter()
-                    .map(|&(a, b)| {
-                        let (lx, ly) = (a * hx, b * hy);
-                        (
-                            (cx + cos * lx - sin * ly) as f64,
-                            (cy + sin * lx + cos * ly) as f64,
-                        )
-                    })
-                    .collect();
-                Footprint {
-                    ring,
-                    z0: z0 as f64,
-                    z1: z1 as f64,
-                    floating: z0 > 0.3,
-                }
-            }
+            Shape::Box(b) => Footprint {
+                ring: b.corners(),
+                z0: b.z0 as f64,
+                z1: b.z1 as f64,
+                floating: b.z0 > 0.3,
+            },
             Shape::Cylinder { cx, cy, r, z0, z1 } => Footprint {
                 ring: octagon(cx, cy, r),
                 z0: z0 as f64,
@@ -236,7 +231,7 @@ impl Object {
         material: Material,
         instance: u32,
     ) -> Object {
-        let shape = Shape::Box {
+        let shape = Shape::Box(YawedBox {
             cx: 0.5 * (x0 + x1),
             cy: 0.5 * (y0 + y1),
             hx: 0.5 * (x1 - x0).abs(),
@@ -245,7 +240,7 @@ impl Object {
             z1,
             cos: 1.0,
             sin: 0.0,
-        };
+        });
         Object::new(shape, material, instance)
     }
 
@@ -268,7 +263,7 @@ impl Object {
     #[inline]
     pub fn intersect(&self, o: &V3, d: &V3, t_min: f32, t_max: f32) -> Option<Hit> {
         match self.shape {
-            Shape::Box {
+            Shape::Box(YawedBox {
                 cx,
                 cy,
                 hx,
@@ -277,7 +272,7 @@ impl Object {
                 z1,
                 cos,
                 sin,
-            } => {
+            }) => {
                 // Into the box frame (rotate by −yaw).
                 let px = o.x - cx;
                 let py = o.y - cy;
