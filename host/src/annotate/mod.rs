@@ -26,6 +26,10 @@
 //! * [`labels`] — footprints of the ego path and the tracklets painted with the core's
 //!   annotator (occlusion-tested against the LiDAR depth), obstacles on top.
 //! * [`stage`] — runs them in order over a recording and writes the outputs atomically.
+//!
+//! Owns: the sparse label datasets (D0, ego) and the LiDAR ground map, from sensor data.
+//! Must not: read `gt/` (the `annotate_stage` test runs it with `gt/` deleted), or train
+//! and map (those stages read its outputs from disk).
 
 pub mod ground;
 pub mod labels;

@@ -1,5 +1,9 @@
 //! Argument parsing and dispatch. Each stage's arguments and driver live in their own
 //! file here; the stage's logic lives in the library.
+//!
+//! Owns: argument parsing, thread pools, progress bars and the one-line error of each
+//! stage. Must not: hold stage logic — a stage's work is a library call, so tests and
+//! `demo` run the same code.
 
 use clap::{Parser, Subcommand};
 

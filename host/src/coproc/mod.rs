@@ -13,6 +13,10 @@
 //! * [`mirror`]: the host-side reference computation.
 //! * [`run_source`]: the whole exchange for any [`FrameSource`], as `trackletmapper coproc`
 //!   runs it ([`run_session`]: the built-in scenario).
+//!
+//! Owns: the host side of the wire protocol and the checks of every answer. Must not:
+//! compute map or plan results its own way — the mirror calls the core, the same code the
+//! board runs.
 
 pub mod client;
 pub mod mirror;

@@ -20,6 +20,10 @@
 //! The stages themselves are the CLI subcommands (the binary's `cli` module builds their
 //! argument lists), so the demo runs exactly what a user would type — the report lists
 //! each stage's command for running it on one's own recording.
+//!
+//! Owns: the demo's configuration, stage markers, report and pictures. Must not: do a
+//! stage's work itself — each stage is the CLI subcommand a user would run — or read `gt/`
+//! except through `crate::eval`.
 
 pub mod config;
 pub mod html;

@@ -19,6 +19,10 @@
 //! boxes) and [`Letterbox::to_image`] (undo the letterbox, clip). NMS runs per mapped class
 //! rather than per COCO class because COCO's car / truck / bus often fire on the same
 //! object, and two "vehicle" boxes on one car would become two tracks.
+//!
+//! Owns: detector inference and its post-processing into `det.txt`. Must not: track or
+//! filter by time (that is `crate::track`), or depend on a model's class list beyond the
+//! COCO → surface mapping.
 
 pub mod model;
 pub mod stage;

@@ -6,6 +6,11 @@
 //! * [`bev`] — a fused map's classes against `gt/bev.png` (the paper's Table H).
 //! * [`images`] — image IoU and confusion matrices of predictions or label images.
 //! * [`labels`] — precision / recall / share of a label dataset against `gt/labels`.
+//!
+//! Owns: every comparison with ground truth, and `truth`, the one door to `gt/`. Must not:
+//! give a pipeline stage ground truth to make labels, maps or models — only `eval`, the
+//! demo's report, training's validation figure, the named `oracle-*` ablations and tests
+//! read through it.
 pub mod bev;
 pub mod images;
 pub mod labels;

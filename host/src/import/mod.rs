@@ -12,6 +12,9 @@
 //! Both write into a temporary directory beside the output and rename it into place only
 //! when everything was written ([`write_recording_dir`]), so an interrupted or failed import
 //! leaves nothing under the final name — the same guarantee `fsutil` gives single files.
+//!
+//! Owns: translation of outside formats into a recording directory. Must not: be needed
+//! downstream — no stage knows where a recording came from.
 
 pub mod bag;
 pub mod kitti;

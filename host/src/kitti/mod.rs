@@ -12,6 +12,9 @@
 //!   `calib/SSSS.txt`), labels grouped into tracklets.
 //!
 //! Every parse error names the file, the line and the field.
+//!
+//! Owns: parsing KITTI's files. Must not: write recordings (that is
+//! `crate::import::kitti`).
 
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 

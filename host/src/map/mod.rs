@@ -22,6 +22,10 @@
 //! The pieces: [`observe`] (pixels → per-frame cell samples, shared with `coproc`),
 //! [`tiles`] (the tiled map of core grids), [`store`] (cell files), [`export`] (rasters
 //! and the costmap), [`stage`] (the driver: resume, shards, merge, exports).
+//!
+//! Owns: the fused map directory and its exports. Must not: read `gt/` (the `map_stage`
+//! test runs it with `gt/` deleted), or fuse its own way — back-projection and fusion are
+//! the core's (`LogOddsGrid`), shared with `coproc`.
 
 pub mod export;
 pub mod observe;

@@ -13,6 +13,9 @@
 //!   bridges an unobserved gap);
 //! - [`mod@smooth`]: Taubin λ|μ smoothing, equal to `trimesh.smoothing.filter_taubin`;
 //! - [`mod@ply`]: the `mesh.ply` file (binary little endian) and its strict reader.
+//!
+//! Owns: the semantic mesh and `mesh.ply`. Must not: know about cameras or recordings (that
+//! is `crate::reproject`).
 
 pub mod ply;
 pub mod smooth;

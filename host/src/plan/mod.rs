@@ -28,6 +28,9 @@
 //! planning: a start or goal outside the map or on an impassable cell is an error naming
 //! the coordinate and why, and nothing is written. An unreachable goal is not an error of
 //! the input: the route gets `status: "no_path"` and the CLI exits non-zero after writing.
+//!
+//! Owns: costmaps from maps, routes and their pictures. Must not: search or smooth its own
+//! way — A* and the smoothing are the core's, the coprocessor's code.
 
 pub mod map_server;
 pub mod route;

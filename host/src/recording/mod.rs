@@ -19,6 +19,9 @@
 //!
 //! Every reader returns [`RecordingError`], which names the file, the line or field, and what
 //! was expected, so that a broken recording can be fixed by hand.
+//!
+//! Owns: the recording format, its readers and writer, and the `gt/` file layout. Must not:
+//! interpret ground truth — reading `gt/` for a grade belongs to `crate::eval`.
 
 // Comparisons are written `!(a > b)` on purpose: they also reject NaN.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]

@@ -11,6 +11,9 @@
 //! * [`render`] — the CPU z-buffer rasterizer of the mesh (distortion, clipping, culling).
 //! * [`stage`] — the driver: per frame (in parallel) render, put the obstacles on top,
 //!   write the images; `stats.json` last.
+//!
+//! Owns: the D1 label dataset rendered from a map. Must not: read `gt/` (the `map_stage`
+//! test runs it with `gt/` deleted).
 
 pub mod render;
 pub mod stage;

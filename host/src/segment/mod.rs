@@ -24,6 +24,10 @@
 //! Pixel convention everywhere: images are RGB8 row-major; model input is NCHW float,
 //! `(rgb / 255 − mean) / std` per channel with the sidecar's mean/std; logits are in
 //! train-id order (0 Obstacle, 1 Road, 2 Pedestrian, 3 Crossing).
+//!
+//! Owns: the model — datasets, training, export, ONNX inference. Must not: make labels (it
+//! reads label directories other stages wrote) or read `gt/` except through `crate::eval`
+//! for the validation figure and the named `oracle-d0` ablation.
 
 use std::path::PathBuf;
 

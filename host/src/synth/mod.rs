@@ -15,6 +15,10 @@
 //! filtered: road, crossing and sidewalk share colours across blocks and runs (asphalt
 //! sidewalks exist; signalled crossings are plain asphalt between two dashed borders), so
 //! only texture and context — curbs, stripes, position — tell them apart.
+//!
+//! Owns: the synthetic city and the recordings it writes, ground truth included. Must not:
+//! be used by a stage on a recording — the pipeline treats a synthetic recording like a
+//! real one.
 
 // Comparisons are written `!(a > b)` on purpose: they also reject NaN. Renderer entry
 // points take the whole scene description as separate borrowed parts.

@@ -13,6 +13,9 @@
 //!
 //! Neither module reads a recording: both work on in-memory MOT rows, so the same code
 //! grades our tracker, a user's tracker output, or KITTI tracking labels.
+//!
+//! Owns: the tracker and the tracking metrics on in-memory MOT rows. Must not: read files
+//! or `gt/` directly.
 
 pub mod assign;
 pub mod bytetrack;

@@ -3,7 +3,7 @@
 //! `00 00` big-endian); primitives are aligned to their size relative to the byte after
 //! that header; strings are a u32 length (with the NUL) and bytes; sequences a u32 count.
 //! Every read names the field it reads, so a truncated or foreign message fails with
-//! "field fields[1].offset: needs 4 bytes at offset 96, message has 98".
+//! "field fields\[1\].offset: needs 4 bytes at offset 96, message has 98".
 
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 
