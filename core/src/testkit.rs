@@ -164,8 +164,14 @@ pub fn steps_xy<'a>(
     base: u64,
     at: (usize, usize),
 ) -> impl Iterator<Item = ((usize, usize), u64)> + 'a {
-    let w = w.max(1);
-    steps(cells, (w, h), base, at).map(move |(i, cost)| ((i % w, i / w), cost))
+    // The entered cell's coordinates from the move, not from its index: no division per
+    // step (the A* benchmark gives this to `pathfinding::astar`, so it must not be slow).
+    MOVES.into_iter().filter_map(move |m| {
+        let (_, cost) = step(cells, (w, h), base, at, m)?;
+        let nx = (at.0 as i64 + m.0) as usize;
+        let ny = (at.1 as i64 + m.1) as usize;
+        Some(((nx, ny), cost))
+    })
 }
 
 /// The octile distance in step-cost units for a displacement `(dx, dy)` over cells of
