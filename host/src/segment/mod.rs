@@ -105,11 +105,10 @@ impl Normalisation {
             self.mean[1] / self.std[1],
             self.mean[2] / self.std[2],
         ];
-        for (i, px) in rgb.chunks_exact(3).take(plane).enumerate() {
-            for c in 0..3 {
-                if let Some(slot) = out.get_mut(c * plane + i) {
-                    *slot = px[c] as f32 * scale[c] - offset[c];
-                }
+        // One plane at a time: a plain loop per channel, no per-sample bounds check.
+        for (c, dst) in out.chunks_mut(plane.max(1)).take(3).enumerate() {
+            for (slot, px) in dst.iter_mut().zip(rgb.chunks_exact(3).take(plane)) {
+                *slot = px[c] as f32 * scale[c] - offset[c];
             }
         }
     }
@@ -212,9 +211,20 @@ pub fn resize_rgb(src: &[u8], sw: usize, sh: usize, dw: usize, dh: usize) -> Vec
         [dw, dh],
         3,
         |i| src[i] as f32,
-        |i, v| out[i] = v.round().clamp(0.0, 255.0) as u8,
+        |i, v| out[i] = round_to_u8(v),
     );
     out
+}
+
+/// `v.round().clamp(0.0, 255.0) as u8` without the `roundf` call the baseline x86-64 target
+/// makes for `round` (no SSE4.1): the same value for every `f32`, NaN included (→ 0). The
+/// fraction `v − trunc(v)` of a float is exact, so comparing it with 0.5 rounds half away
+/// from zero exactly as `round` does.
+#[inline]
+fn round_to_u8(v: f32) -> u8 {
+    let t = v as u32; // truncates; negatives and NaN saturate to 0
+    let up = u32::from(v - t as f32 >= 0.5);
+    (t.min(255) + up).min(255) as u8
 }
 
 /// Bilinear resampling of an interleaved `channels`-channel `sw×sh` image to `dw×dh`
@@ -229,20 +239,26 @@ pub(crate) fn resize_bilinear(
 ) {
     let sx = sw as f32 / dw as f32;
     let sy = sh as f32 / dh as f32;
+    // The column taps are the same for every row: computed once (same arithmetic, so the
+    // same values as computing them per pixel).
+    let columns: Vec<(usize, usize, f32)> = (0..dw)
+        .map(|x| {
+            let fx = ((x as f32 + 0.5) * sx - 0.5).max(0.0);
+            let x0 = (fx as usize).min(sw - 1);
+            (x0, (x0 + 1).min(sw - 1), fx - x0 as f32)
+        })
+        .collect();
     for y in 0..dh {
         let fy = ((y as f32 + 0.5) * sy - 0.5).max(0.0);
         let y0 = (fy as usize).min(sh - 1);
         let y1 = (y0 + 1).min(sh - 1);
         let ty = fy - y0 as f32;
-        for x in 0..dw {
-            let fx = ((x as f32 + 0.5) * sx - 0.5).max(0.0);
-            let x0 = (fx as usize).min(sw - 1);
-            let x1 = (x0 + 1).min(sw - 1);
-            let tx = fx - x0 as f32;
+        let (row0, row1) = (y0 * sw * channels, y1 * sw * channels);
+        for (x, &(x0, x1, tx)) in columns.iter().enumerate() {
+            let (a, b) = (x0 * channels, x1 * channels);
             for c in 0..channels {
-                let p = |xx: usize, yy: usize| sample((yy * sw + xx) * channels + c);
-                let top = p(x0, y0) * (1.0 - tx) + p(x1, y0) * tx;
-                let bot = p(x0, y1) * (1.0 - tx) + p(x1, y1) * tx;
+                let top = sample(row0 + a + c) * (1.0 - tx) + sample(row0 + b + c) * tx;
+                let bot = sample(row1 + a + c) * (1.0 - tx) + sample(row1 + b + c) * tx;
                 store((y * dw + x) * channels + c, top * (1.0 - ty) + bot * ty);
             }
         }
@@ -254,13 +270,14 @@ pub fn resize_labels(src: &[u8], sw: usize, sh: usize, dw: usize, dh: usize) -> 
     if sw == dw && sh == dh {
         return src.to_vec();
     }
-    let mut out = vec![0u8; dw * dh];
+    let columns: Vec<usize> = (0..dw)
+        .map(|x| (((x as f32 + 0.5) * sw as f32 / dw as f32) as usize).min(sw - 1))
+        .collect();
+    let mut out = Vec::with_capacity(dw * dh);
     for y in 0..dh {
         let sy = (((y as f32 + 0.5) * sh as f32 / dh as f32) as usize).min(sh - 1);
-        for x in 0..dw {
-            let sx = (((x as f32 + 0.5) * sw as f32 / dw as f32) as usize).min(sw - 1);
-            out[y * dw + x] = src[sy * sw + sx];
-        }
+        let row = &src[sy * sw..(sy + 1) * sw];
+        out.extend(columns.iter().map(|&sx| row[sx]));
     }
     out
 }
@@ -280,6 +297,40 @@ mod tests {
     fn size(v: &serde_json::Value) -> [usize; 2] {
         let s = numbers(v);
         [s[0] as usize, s[1] as usize]
+    }
+
+    #[test]
+    fn round_to_u8_equals_round_and_clamp() {
+        let edges = [
+            0.0f32,
+            -0.0,
+            0.5,
+            0.499_999_97,
+            -0.499_999_97,
+            -0.5,
+            1.5,
+            2.5,
+            254.5,
+            254.499_98,
+            255.0,
+            255.4,
+            255.5,
+            256.0,
+            1e10,
+            -1e10,
+            f32::MAX,
+            f32::MIN,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::NAN,
+            f32::MIN_POSITIVE,
+            4_294_967_296.0,
+        ];
+        // Every 4099th bit pattern too: all signs, exponents and fractions.
+        let sweep = (0..u32::MAX / 4099).map(|k| f32::from_bits(k * 4099));
+        for v in edges.into_iter().chain(sweep) {
+            assert_eq!(round_to_u8(v), v.round().clamp(0.0, 255.0) as u8, "{v:e}");
+        }
     }
 
     /// Against `cv2.resize(INTER_LINEAR)` (fixture: `scripts/reference/resize_opencv.py`).
