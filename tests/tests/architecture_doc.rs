@@ -3,7 +3,8 @@
 //! A newcomer follows README.md to ARCHITECTURE.md and its "Where to start" recipes. Folds and
 //! renames move files; this test fails the moment a path the map names (in backticks, with a
 //! `/` in it) no longer exists, and it checks that each of the four recipes issue #16 asks for
-//! is there and names files to touch.
+//! is there and names files to touch. It also checks the sensor-only rule on the source: no
+//! host library code outside `eval`, `recording` and `synth` calls a `gt/` reader.
 use std::fs;
 use std::path::{Path, PathBuf};
 
@@ -117,5 +118,49 @@ fn readme_leads_to_the_code_map() {
     assert!(
         read("README.md").contains("ARCHITECTURE.md"),
         "README.md must point a newcomer to ARCHITECTURE.md"
+    );
+}
+
+/// The sensor-only rule, checked on the source: outside `eval/` (whose `truth` module is the
+/// one door to `gt/`), `recording/` (the format, which defines the readers) and `synth/`
+/// (which writes ground truth), no host library file calls a `Recording::gt_*` reader.
+#[test]
+fn ground_truth_is_read_only_through_eval() {
+    let src = repo_root().join("host/src");
+    let allowed = ["eval", "recording", "synth"].map(|d| src.join(d));
+    let mut offenders = Vec::new();
+    let mut stack = vec![src.clone()];
+    while let Some(dir) = stack.pop() {
+        for entry in fs::read_dir(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display())) {
+            let path = entry.expect("dir entry").path();
+            if allowed.iter().any(|a| path.starts_with(a)) {
+                continue;
+            }
+            if path.is_dir() {
+                stack.push(path);
+            } else if path.extension().is_some_and(|e| e == "rs") {
+                let text = fs::read_to_string(&path).expect("source");
+                for (n, line) in text.lines().enumerate() {
+                    let code = line.split("//").next().unwrap_or("");
+                    if [
+                        ".gt_labels(",
+                        ".gt_depth(",
+                        ".gt_poses(",
+                        ".gt_tracks(",
+                        ".gt_agents(",
+                        ".gt_bev(",
+                    ]
+                    .iter()
+                    .any(|reader| code.contains(reader))
+                    {
+                        offenders.push(format!("{}:{}", path.display(), n + 1));
+                    }
+                }
+            }
+        }
+    }
+    assert!(
+        offenders.is_empty(),
+        "gt/ read outside eval::truth (use crate::eval::truth): {offenders:?}"
     );
 }
