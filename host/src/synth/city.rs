@@ -9,7 +9,7 @@
 //! city off so every camera ray ends on something.
 
 use super::noise::Rng;
-use super::world::CityConfig;
+use super::world::{CityConfig, PavingKind};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Axis {
@@ -166,11 +166,14 @@ pub struct City {
     pub curb_h: f64,
 }
 
-fn sidewalk_palette(rng: &mut Rng, asphalt_grey: f32) -> Paving {
+fn sidewalk_palette(rng: &mut Rng, kinds: &[PavingKind], asphalt_grey: f32) -> Paving {
     let seed = (rng.f64() * 4e9) as u32;
-    let pick = rng.below(7);
-    if pick == 4 {
-        // Asphalt sidewalk, as dark as a road: only context tells it apart.
+    let kind = kinds
+        .get(rng.below(kinds.len()))
+        .copied()
+        .unwrap_or(PavingKind::Slabs);
+    if kind == PavingKind::Asphalt {
+        // As dark as a road: only context tells it apart.
         return Paving {
             stone: [0.0, 0.0],
             staggered: false,
@@ -181,19 +184,16 @@ fn sidewalk_palette(rng: &mut Rng, asphalt_grey: f32) -> Paving {
         };
     }
     // Stone size, staggered, base colour, colour jitter, per-stone variation, joint share.
-    let (stone, staggered, base, spread, variation, joint) = match pick {
-        // Square concrete slabs.
-        0 => ([0.4, 0.4], false, [0.52, 0.51, 0.49], 0.3, 0.06, 0.5),
-        // Small grey setts.
-        1 => ([0.12, 0.12], true, [0.42, 0.42, 0.43], 0.3, 0.12, 0.55),
-        // Red-brown clinker.
-        2 => ([0.2, 0.1], true, [0.50, 0.36, 0.31], 0.25, 0.1, 0.6),
-        // Beige rectangular slabs.
-        3 => ([0.6, 0.3], true, [0.60, 0.56, 0.49], 0.2, 0.05, 0.6),
-        // Charcoal slabs.
-        5 => ([0.3, 0.3], false, [0.33, 0.33, 0.34], 0.3, 0.08, 0.7),
-        // Poured concrete with expansion joints every 1.5 m.
-        _ => ([1.5, 1.5], false, [0.47, 0.46, 0.44], 0.3, 0.03, 0.75),
+    let (stone, staggered, base, spread, variation, joint) = match kind {
+        PavingKind::Slabs => ([0.4, 0.4], false, [0.52, 0.51, 0.49], 0.3, 0.06, 0.5),
+        PavingKind::Setts => ([0.12, 0.12], true, [0.42, 0.42, 0.43], 0.3, 0.12, 0.55),
+        PavingKind::Clinker => ([0.2, 0.1], true, [0.50, 0.36, 0.31], 0.25, 0.1, 0.6),
+        PavingKind::Beige => ([0.6, 0.3], true, [0.60, 0.56, 0.49], 0.2, 0.05, 0.6),
+        PavingKind::Charcoal => ([0.3, 0.3], false, [0.33, 0.33, 0.34], 0.3, 0.08, 0.7),
+        PavingKind::Granite => ([0.9, 0.45], true, [0.66, 0.65, 0.63], 0.15, 0.07, 0.4),
+        PavingKind::Concrete | PavingKind::Asphalt => {
+            ([1.5, 1.5], false, [0.47, 0.46, 0.44], 0.3, 0.03, 0.75)
+        }
     };
     // A brightness jitter of ±spread/2 on the base colour.
     let k = 1.0 + spread * (rng.f64() as f32 - 0.5);
@@ -232,7 +232,7 @@ impl City {
                 parking_w,
                 half_width,
                 sidewalk_w: rng.range(cfg.sidewalk_min_m, cfg.sidewalk_max_m),
-                grey: rng.range(0.27, 0.46) as f32,
+                grey: rng.range(cfg.asphalt_grey[0], cfg.asphalt_grey[1]) as f32,
                 tint: rng.range(-1.0, 1.0) as f32,
                 wear: rng.range(0.0, 1.0) as f32,
                 seed: (rng.f64() * 4e9) as u32,
@@ -334,8 +334,8 @@ impl City {
                     BlockKind::Buildings
                 };
                 let asphalt_grey = roads.first().map_or(0.35, |r| r.grey);
-                let sidewalk = sidewalk_palette(&mut rng, asphalt_grey);
-                let mut plaza = sidewalk_palette(&mut rng, asphalt_grey);
+                let sidewalk = sidewalk_palette(&mut rng, &cfg.pavings, asphalt_grey);
+                let mut plaza = sidewalk_palette(&mut rng, &cfg.pavings, asphalt_grey);
                 if plaza.stone[0] == 0.0 {
                     plaza.stone = [0.8, 0.8];
                     plaza.joint = 0.6;

@@ -14,6 +14,7 @@ use super::noise::{hash01, value_noise, Rng};
 use super::scene::{Footprint, Object, V3};
 use super::texture::{ground_albedo, object_albedo, Rgb};
 use super::trace::{trace_ground, trace_objects};
+use super::world::LightPreset;
 use crate::recording::CameraIntrinsics;
 
 const TILE: usize = 16;
@@ -34,23 +35,28 @@ pub struct Lighting {
 }
 
 impl Lighting {
-    pub fn random(rng: &mut Rng) -> Lighting {
-        let elev = rng.range(18.0f64, 62.0).to_radians();
+    /// The light of one run under `preset`. Every preset draws the same random numbers in
+    /// the same order, so a world's other random choices do not depend on its light.
+    pub fn random(rng: &mut Rng, preset: LightPreset) -> Lighting {
+        let mut elev = rng.range(18.0f64, 62.0).to_radians();
         let az = rng.range(0.0, std::f64::consts::TAU);
-        let overcast = rng.chance(0.3);
+        let drawn_overcast = rng.chance(0.3);
         let warm = rng.range(-1.0, 1.0) as f32;
-        let sun_k = if overcast {
-            rng.range(0.15, 0.3)
+        let sun_draw = rng.f64();
+        let amb_draw = rng.f64();
+        let overcast = match preset {
+            LightPreset::Varied => drawn_overcast,
+            LightPreset::Overcast => true,
+            LightPreset::Sunny | LightPreset::Dusk => false,
+        };
+        let lerp = |a: f64, b: f64, t: f64| (a + (b - a) * t) as f32;
+        let (sun_k, amb_k) = if overcast {
+            (lerp(0.15, 0.3, sun_draw), lerp(0.75, 0.95, amb_draw))
         } else {
-            rng.range(0.75, 1.0)
-        } as f32;
-        let amb_k = if overcast {
-            rng.range(0.75, 0.95)
-        } else {
-            rng.range(0.35, 0.5)
-        } as f32;
-        Lighting {
-            sun: [elev.cos() * az.cos(), elev.cos() * az.sin(), elev.sin()],
+            (lerp(0.75, 1.0, sun_draw), lerp(0.35, 0.5, amb_draw))
+        };
+        let mut light = Lighting {
+            sun: [0.0; 3],
             sun_colour: [
                 sun_k * (1.0 + 0.08 * warm),
                 sun_k,
@@ -71,7 +77,23 @@ impl Lighting {
             haze_m: rng.range(250.0, 600.0) as f32,
             noise: rng.range(0.006, 0.02) as f32,
             seed: (rng.f64() * 4e9) as u32,
+        };
+        if preset == LightPreset::Dusk {
+            // Sun 4-12 degrees up, orange; a dim blue sky; the camera's gain up, so more
+            // sensor noise and a shorter haze.
+            elev = (4.0 + 8.0 * sun_draw).to_radians();
+            let k = lerp(0.55, 0.8, sun_draw);
+            light.sun_colour = [k * 1.25, k * 0.78, k * 0.45];
+            let a = lerp(0.26, 0.36, amb_draw);
+            light.ambient = [a * 0.85, a * 0.9, a * 1.2];
+            light.sky_horizon = [0.62, 0.42, 0.32];
+            light.sky_zenith = [0.12, 0.16, 0.3];
+            light.exposure *= 1.8;
+            light.noise = light.noise * 1.5 + 0.01;
+            light.haze_m *= 0.6;
         }
+        light.sun = [elev.cos() * az.cos(), elev.cos() * az.sin(), elev.sin()];
+        light
     }
 }
 

@@ -393,7 +393,7 @@ pub fn record_run(
     let duration = clk.slam.last().copied().unwrap_or(0.0);
     let traffic = super::agents::generate(city, world, run_seed, duration);
     let mut lrng = Rng::new(mix(&[run_seed, 0x116]));
-    let light = Lighting::random(&mut lrng);
+    let light = Lighting::random(&mut lrng, world.light);
     let shadows = ShadowMap::build(city, statics, &light);
     let model = CameraModel::new(&calib.camera);
     let writer = RecordingWriter::new(dir);

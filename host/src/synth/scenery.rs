@@ -5,7 +5,9 @@
 use super::city::{BlockKind, City, CrossingKind, Rect};
 use super::noise::Rng;
 use super::scene::{Material, Object, Shape};
+use super::world::FacadePalette;
 
+/// `mixed`: sandstone, ochre, brick, grey, white render, sage, terracotta, dark, lilac.
 const FACADE_COLOURS: [[f32; 3]; 9] = [
     [0.78, 0.74, 0.66],
     [0.70, 0.62, 0.48],
@@ -18,6 +20,25 @@ const FACADE_COLOURS: [[f32; 3]; 9] = [
     [0.70, 0.66, 0.72],
 ];
 
+/// `brick`: red, brown and dark clinker, with a few sandstone fronts.
+const BRICK_COLOURS: [[f32; 3]; 6] = [
+    [0.58, 0.30, 0.24],
+    [0.50, 0.28, 0.22],
+    [0.64, 0.40, 0.30],
+    [0.40, 0.26, 0.22],
+    [0.72, 0.62, 0.50],
+    [0.55, 0.36, 0.32],
+];
+
+/// `pale`: white and light grey render, cream.
+const PALE_COLOURS: [[f32; 3]; 5] = [
+    [0.86, 0.85, 0.82],
+    [0.80, 0.80, 0.80],
+    [0.88, 0.84, 0.74],
+    [0.74, 0.76, 0.78],
+    [0.90, 0.88, 0.86],
+];
+
 fn jitter(rng: &mut Rng, c: [f32; 3], s: f64) -> [f32; 3] {
     let k = rng.range(1.0 - s, 1.0 + s) as f32;
     [
@@ -27,8 +48,13 @@ fn jitter(rng: &mut Rng, c: [f32; 3], s: f64) -> [f32; 3] {
     ]
 }
 
-fn facade(rng: &mut Rng) -> Material {
-    let colour = *rng.pick(&FACADE_COLOURS).unwrap_or(&[0.7, 0.7, 0.7]);
+fn facade(rng: &mut Rng, palette: FacadePalette) -> Material {
+    let colours: &[[f32; 3]] = match palette {
+        FacadePalette::Mixed => &FACADE_COLOURS,
+        FacadePalette::Brick => &BRICK_COLOURS,
+        FacadePalette::Pale => &PALE_COLOURS,
+    };
+    let colour = *rng.pick(colours).unwrap_or(&[0.7, 0.7, 0.7]);
     Material::Facade {
         colour: jitter(rng, colour, 0.12),
         window: jitter(rng, [0.16, 0.19, 0.24], 0.3),
@@ -364,7 +390,7 @@ pub fn generate(city: &City, seed: u64) -> Vec<Object> {
                                     y1,
                                     zc,
                                     zc + height as f32,
-                                    facade(&mut rng),
+                                    facade(&mut rng, city.cfg.facades),
                                     0,
                                 ));
                             }
@@ -384,7 +410,7 @@ pub fn generate(city: &City, seed: u64) -> Vec<Object> {
                                 y1,
                                 zc,
                                 zc + height as f32,
-                                facade(&mut rng),
+                                facade(&mut rng, city.cfg.facades),
                                 0,
                             ));
                         }
@@ -402,7 +428,7 @@ pub fn generate(city: &City, seed: u64) -> Vec<Object> {
                         (cy + hy) as f32,
                         zc,
                         zc + 6.0,
-                        facade(&mut rng),
+                        facade(&mut rng, city.cfg.facades),
                         0,
                     ));
                 }

@@ -26,6 +26,9 @@ pub struct World {
     pub lidar: LidarConfig,
     pub slam: SlamConfig,
     pub detector: DetectorConfig,
+    /// Light of every run: `varied` (each run draws sun, 30 % of runs overcast), `sunny`,
+    /// `overcast` or `dusk` (low warm sun, dim sky, high gain and sensor noise).
+    pub light: LightPreset,
     /// Recording runs in this city; each has its own seed (robot route, traffic,
     /// lighting), so training and held-out evaluation runs never share a trajectory.
     pub runs: Vec<RunConfig>,
@@ -64,6 +67,53 @@ pub struct CityConfig {
     pub building_max_height_m: f64,
     /// Share of building lots replaced by a wall with a yard behind.
     pub wall_share: f64,
+    /// Range of the asphalt base grey (0 = black, 1 = white), drawn per road.
+    pub asphalt_grey: [f64; 2],
+    /// Sidewalk and plaza pavings to draw from, uniformly.
+    pub pavings: Vec<PavingKind>,
+    /// Facade colours: `mixed` (sandstone, brick, render, grey), `brick` or `pale`.
+    pub facades: FacadePalette,
+}
+
+/// The light a world's runs are recorded under.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LightPreset {
+    Varied,
+    Sunny,
+    Overcast,
+    Dusk,
+}
+
+/// A sidewalk paving texture.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PavingKind {
+    /// Square concrete slabs.
+    Slabs,
+    /// Small grey setts.
+    Setts,
+    /// Red-brown clinker.
+    Clinker,
+    /// Beige rectangular slabs.
+    Beige,
+    /// Asphalt, as dark as the road: only context tells it apart.
+    Asphalt,
+    /// Charcoal slabs.
+    Charcoal,
+    /// Poured concrete with expansion joints every 1.5 m.
+    Concrete,
+    /// Large pale granite flags.
+    Granite,
+}
+
+/// Facade colour palettes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FacadePalette {
+    Mixed,
+    Brick,
+    Pale,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -156,6 +206,7 @@ impl Default for World {
             lidar: LidarConfig::default(),
             slam: SlamConfig::default(),
             detector: DetectorConfig::default(),
+            light: LightPreset::Varied,
             runs: vec![RunConfig::default()],
         }
     }
@@ -186,6 +237,17 @@ impl Default for CityConfig {
             building_min_height_m: 7.0,
             building_max_height_m: 24.0,
             wall_share: 0.15,
+            asphalt_grey: [0.27, 0.46],
+            pavings: vec![
+                PavingKind::Slabs,
+                PavingKind::Setts,
+                PavingKind::Clinker,
+                PavingKind::Beige,
+                PavingKind::Asphalt,
+                PavingKind::Charcoal,
+                PavingKind::Concrete,
+            ],
+            facades: FacadePalette::Mixed,
         }
     }
 }
@@ -313,6 +375,17 @@ impl World {
                 "20 <= min <= max <= 300",
                 format!("{} / {}", c.block_min_m, c.block_max_m),
             ));
+        }
+        let [g0, g1] = c.asphalt_grey;
+        if !(0.05 <= g0 && g0 <= g1 && g1 <= 0.9) {
+            return Err(err(
+                "city.asphalt_grey",
+                "[min, max] with 0.05 <= min <= max <= 0.9",
+                format!("{:?}", c.asphalt_grey),
+            ));
+        }
+        if c.pavings.is_empty() {
+            return Err(err("city.pavings", "at least one paving", "[]".into()));
         }
         if !(c.sidewalk_min_m >= 2.0
             && c.sidewalk_max_m >= c.sidewalk_min_m
