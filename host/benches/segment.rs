@@ -62,6 +62,7 @@ fn bench(c: &mut Criterion) {
                 rgb,
                 labels: (0..tw * th).map(|p| ((p / tw) * 4 / th) as u8).collect(),
                 gt: None,
+                camera: None,
                 origin: format!("bench:{i}"),
             })
             .collect();

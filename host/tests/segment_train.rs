@@ -63,6 +63,7 @@ fn toy_samples(n: usize, seed: u64) -> Vec<Sample> {
                 rgb,
                 labels,
                 gt: Some(gt),
+                camera: None,
                 origin: format!("toy:{i}"),
             }
         })

@@ -5,6 +5,8 @@ use std::path::PathBuf;
 
 use clap::Args;
 
+use trackletmapper::segment::config::AugmentConfig;
+
 use super::common::CommonArgs;
 
 #[derive(Debug, Args)]
@@ -51,21 +53,50 @@ pub struct TrainArgs {
     /// Disable all augmentation.
     #[arg(long)]
     pub no_augment: bool,
-    /// Horizontal flip probability.
-    #[arg(long, default_value_t = 0.5)]
-    pub flip: f32,
-    /// Brightness jitter (fraction of full scale).
-    #[arg(long, default_value_t = 0.15)]
-    pub brightness: f32,
-    /// Contrast jitter (fraction).
-    #[arg(long, default_value_t = 0.2)]
-    pub contrast: f32,
+    /// Augmentation; defaults are `AugmentConfig::default()` (segment/config.rs), what each
+    /// does is in segment/augment.rs. Probability of a virtual camera (roll, pitch, focal
+    /// length and height drawn from the ranges below).
+    #[arg(long, default_value_t = AugmentConfig::default().camera)]
+    pub camera: f32,
+    /// Virtual camera roll range (degrees, ±).
+    #[arg(long, default_value_t = AugmentConfig::default().roll_deg)]
+    pub roll: f32,
+    /// Virtual camera pitch range (degrees, ±).
+    #[arg(long, default_value_t = AugmentConfig::default().pitch_deg)]
+    pub pitch: f32,
+    /// Virtual focal-length range (fraction, ±).
+    #[arg(long, default_value_t = AugmentConfig::default().focal)]
+    pub focal: f32,
+    /// Virtual camera height range (fraction, ±).
+    #[arg(long, default_value_t = AugmentConfig::default().height)]
+    pub height: f32,
     /// Random-crop probability.
-    #[arg(long, default_value_t = 0.5)]
+    #[arg(long, default_value_t = AugmentConfig::default().crop)]
     pub crop: f32,
     /// Smallest crop side as a fraction of the image.
-    #[arg(long, default_value_t = 0.7)]
+    #[arg(long, default_value_t = AugmentConfig::default().crop_min_scale)]
     pub crop_min: f32,
+    /// Horizontal flip probability.
+    #[arg(long, default_value_t = AugmentConfig::default().flip)]
+    pub flip: f32,
+    /// Blur probability.
+    #[arg(long, default_value_t = AugmentConfig::default().blur)]
+    pub blur: f32,
+    /// Exposure range: gamma exp(±e).
+    #[arg(long, default_value_t = AugmentConfig::default().exposure)]
+    pub exposure: f32,
+    /// White-balance range: red and blue gains 1 ± w.
+    #[arg(long, default_value_t = AugmentConfig::default().white_balance)]
+    pub white_balance: f32,
+    /// Brightness jitter (fraction of full scale).
+    #[arg(long, default_value_t = AugmentConfig::default().brightness)]
+    pub brightness: f32,
+    /// Contrast jitter (fraction).
+    #[arg(long, default_value_t = AugmentConfig::default().contrast)]
+    pub contrast: f32,
+    /// Largest sensor-noise σ (fraction of full scale).
+    #[arg(long, default_value_t = AugmentConfig::default().noise)]
+    pub noise: f32,
     /// Checkpoint directory (default: MODEL.ckpt beside the output).
     #[arg(long)]
     pub checkpoint: Option<PathBuf>,
@@ -98,13 +129,13 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
 
 #[cfg(feature = "train")]
 mod imp {
-    use super::TrainArgs;
+    use super::{AugmentConfig, TrainArgs};
     use anyhow::{bail, Context};
     use serde_json::json;
 
     use trackletmapper::recording::Recording;
     use trackletmapper::segment::baseline::ColourBaseline;
-    use trackletmapper::segment::config::{AugmentConfig, ModelConfig, TrainConfig};
+    use trackletmapper::segment::config::{ModelConfig, TrainConfig};
     use trackletmapper::segment::dataset::{
         load_recording, LabelSource, LabelStats, LoadOptions, Sample,
     };
@@ -139,11 +170,20 @@ mod imp {
             AugmentConfig::none()
         } else {
             AugmentConfig {
-                flip: args.flip,
-                brightness: args.brightness,
-                contrast: args.contrast,
+                camera: args.camera,
+                roll_deg: args.roll,
+                pitch_deg: args.pitch,
+                focal: args.focal,
+                height: args.height,
                 crop: args.crop,
                 crop_min_scale: args.crop_min,
+                flip: args.flip,
+                blur: args.blur,
+                exposure: args.exposure,
+                white_balance: args.white_balance,
+                brightness: args.brightness,
+                contrast: args.contrast,
+                noise: args.noise,
             }
         };
         let cfg = TrainConfig {

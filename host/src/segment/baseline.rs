@@ -100,6 +100,7 @@ mod tests {
             rgb: rgb.clone(),
             labels: vec![0, 1, 2, 3],
             gt: Some(vec![0, 1, 2, 3]),
+            camera: None,
             origin: "t".into(),
         };
         let b = ColourBaseline::fit(std::slice::from_ref(&s), false);

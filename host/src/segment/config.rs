@@ -32,30 +32,58 @@ impl Default for ModelConfig {
     }
 }
 
-/// Data augmentation, applied on the fly with a seeded RNG per (epoch, sample).
+/// Data augmentation, applied on the fly with a seeded RNG per (epoch, sample); what each
+/// does is in [`super::augment`]. Ranges are symmetric: a draw is `U(−a, a)`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct AugmentConfig {
-    /// Probability of a horizontal flip.
-    pub flip: f32,
-    /// Brightness jitter: add `U(−b, b)·255`.
-    pub brightness: f32,
-    /// Contrast jitter: scale around the mean by `U(1−c, 1+c)`.
-    pub contrast: f32,
+    /// Probability of a virtual camera (needs the recording's calibration).
+    pub camera: f32,
+    /// Virtual camera roll (degrees).
+    pub roll_deg: f32,
+    /// Virtual camera pitch (degrees).
+    pub pitch_deg: f32,
+    /// Virtual focal length: scale `1 + U(−f, f)` (field of view).
+    pub focal: f32,
+    /// Virtual camera height above the ground: scale `1 + U(−h, h)`.
+    pub height: f32,
     /// Random crop probability; a crop keeps `U(crop_min_scale, 1)` of each side and is
     /// resized back to the training resolution.
     pub crop: f32,
     pub crop_min_scale: f32,
+    /// Probability of a horizontal flip.
+    pub flip: f32,
+    /// Probability of a blur (one or two passes of a [1 2 1] kernel).
+    pub blur: f32,
+    /// Exposure: gamma `exp(U(−e, e))`.
+    pub exposure: f32,
+    /// White balance: red and blue gains `1 + U(−w, w)`.
+    pub white_balance: f32,
+    /// Brightness jitter: add `U(−b, b)·255`.
+    pub brightness: f32,
+    /// Contrast jitter: scale around the mean by `U(1−c, 1+c)`.
+    pub contrast: f32,
+    /// Sensor noise: Gaussian with σ = `U(0, n)·255`.
+    pub noise: f32,
 }
 
 impl Default for AugmentConfig {
     fn default() -> Self {
         AugmentConfig {
-            flip: 0.5,
-            brightness: 0.15,
-            contrast: 0.2,
+            camera: 0.7,
+            roll_deg: 3.0,
+            pitch_deg: 4.0,
+            focal: 0.15,
+            height: 0.3,
             crop: 0.5,
             crop_min_scale: 0.7,
+            flip: 0.5,
+            blur: 0.3,
+            exposure: 0.35,
+            white_balance: 0.12,
+            brightness: 0.15,
+            contrast: 0.2,
+            noise: 0.03,
         }
     }
 }
@@ -64,11 +92,20 @@ impl AugmentConfig {
     /// No augmentation at all.
     pub fn none() -> Self {
         AugmentConfig {
-            flip: 0.0,
-            brightness: 0.0,
-            contrast: 0.0,
+            camera: 0.0,
+            roll_deg: 0.0,
+            pitch_deg: 0.0,
+            focal: 0.0,
+            height: 0.0,
             crop: 0.0,
             crop_min_scale: 1.0,
+            flip: 0.0,
+            blur: 0.0,
+            exposure: 0.0,
+            white_balance: 0.0,
+            brightness: 0.0,
+            contrast: 0.0,
+            noise: 0.0,
         }
     }
 }

@@ -1,5 +1,5 @@
 //! Training and evaluation frames: images and labels from recordings, at the training
-//! resolution, plus the seeded augmentation.
+//! resolution, with the camera each was taken with (for [`super::augment`]).
 //!
 //! # Label sources (`train --labels`)
 //!
@@ -23,7 +23,7 @@ use serde::{Deserialize, Serialize};
 
 use trackletmapper_core::classes::NUM_CLASSES;
 
-use super::config::{AugmentConfig, SplitMix64};
+use super::augment::SampleCamera;
 use super::{resize_labels, resize_rgb, SegmentError};
 use crate::eval::oracle::{OracleLabeler, OracleVariant};
 use crate::eval::truth;
@@ -91,6 +91,8 @@ pub struct Sample {
     pub labels: Vec<u8>,
     /// Dense ground truth for evaluation, when the recording has it.
     pub gt: Option<Vec<u8>>,
+    /// The camera at this resolution, for the virtual-camera augmentation.
+    pub camera: Option<SampleCamera>,
     /// `recording-dir:frame` for messages.
     pub origin: String,
 }
@@ -212,6 +214,7 @@ pub fn load_recording(
         .step_by(opts.stride.max(1))
         .collect();
     let [th, tw] = opts.size;
+    let camera = SampleCamera::from_calibration(&rec.calibration, tw, th);
     let results: Vec<Result<(Sample, LabelStats), SegmentError>> = frames
         .par_iter()
         .map(|&i| {
@@ -245,6 +248,7 @@ pub fn load_recording(
                     rgb: resize_rgb(&rgb, w, h, tw, th),
                     labels: resize_labels(&labels, w, h, tw, th),
                     gt: gt.map(|g| resize_labels(&g, w, h, tw, th)),
+                    camera,
                     origin: format!("{}:{i}", rec.root.display()),
                 },
                 stats,
@@ -261,108 +265,9 @@ pub fn load_recording(
     Ok((samples, stats))
 }
 
-/// One augmented copy of `s` (same size): crop + resize, horizontal flip, brightness and
-/// contrast jitter; labels follow the geometry (nearest neighbour).
-pub fn augment(s: &Sample, cfg: &AugmentConfig, rng: &mut SplitMix64) -> (Vec<u8>, Vec<u8>) {
-    let (w, h) = (s.width, s.height);
-    let mut rgb = s.rgb.clone();
-    let mut labels = s.labels.clone();
-    if cfg.crop > 0.0 && rng.next_f32() < cfg.crop {
-        let scale = rng.uniform(cfg.crop_min_scale.clamp(0.1, 1.0), 1.0);
-        let cw = ((w as f32 * scale).round() as usize).clamp(1, w);
-        let ch = ((h as f32 * scale).round() as usize).clamp(1, h);
-        let x0 = rng.below(w - cw + 1);
-        let y0 = rng.below(h - ch + 1);
-        let mut crgb = Vec::with_capacity(cw * ch * 3);
-        let mut clab = Vec::with_capacity(cw * ch);
-        for y in y0..y0 + ch {
-            crgb.extend_from_slice(&rgb[(y * w + x0) * 3..(y * w + x0 + cw) * 3]);
-            clab.extend_from_slice(&labels[y * w + x0..y * w + x0 + cw]);
-        }
-        rgb = resize_rgb(&crgb, cw, ch, w, h);
-        labels = resize_labels(&clab, cw, ch, w, h);
-    }
-    if cfg.flip > 0.0 && rng.next_f32() < cfg.flip {
-        for y in 0..h {
-            labels[y * w..(y + 1) * w].reverse();
-            let row = &mut rgb[y * w * 3..(y + 1) * w * 3];
-            for x in 0..w / 2 {
-                for c in 0..3 {
-                    row.swap(x * 3 + c, (w - 1 - x) * 3 + c);
-                }
-            }
-        }
-    }
-    let b = if cfg.brightness > 0.0 {
-        rng.uniform(-cfg.brightness, cfg.brightness) * 255.0
-    } else {
-        0.0
-    };
-    let k = if cfg.contrast > 0.0 {
-        rng.uniform(1.0 - cfg.contrast, 1.0 + cfg.contrast)
-    } else {
-        1.0
-    };
-    if b != 0.0 || k != 1.0 {
-        let mean = rgb.iter().map(|&v| v as f64).sum::<f64>() as f32 / rgb.len().max(1) as f32;
-        for v in rgb.iter_mut() {
-            *v = ((*v as f32 - mean) * k + mean + b)
-                .round()
-                .clamp(0.0, 255.0) as u8;
-        }
-    }
-    (rgb, labels)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn sample(w: usize, h: usize) -> Sample {
-        Sample {
-            width: w,
-            height: h,
-            rgb: (0..w * h * 3).map(|i| (i % 251) as u8).collect(),
-            labels: (0..w * h).map(|i| (i % w < w / 2) as u8).collect(),
-            gt: None,
-            origin: "test".into(),
-        }
-    }
-
-    #[test]
-    fn flip_moves_pixels_and_labels_together() {
-        let s = sample(8, 3);
-        let cfg = AugmentConfig {
-            flip: 1.0,
-            ..AugmentConfig::none()
-        };
-        let (rgb, lab) = augment(&s, &cfg, &mut SplitMix64::new(1));
-        for y in 0..3 {
-            for x in 0..8 {
-                assert_eq!(lab[y * 8 + x], s.labels[y * 8 + 7 - x]);
-                assert_eq!(
-                    rgb[(y * 8 + x) * 3..(y * 8 + x) * 3 + 3],
-                    s.rgb[(y * 8 + 7 - x) * 3..(y * 8 + 7 - x) * 3 + 3]
-                );
-            }
-        }
-    }
-
-    #[test]
-    fn augmentation_is_deterministic_and_keeps_label_values() {
-        let s = sample(32, 24);
-        let cfg = AugmentConfig {
-            crop: 1.0,
-            ..AugmentConfig::default()
-        };
-        let a = augment(&s, &cfg, &mut SplitMix64::derived(5, 1, 2));
-        let b = augment(&s, &cfg, &mut SplitMix64::derived(5, 1, 2));
-        assert_eq!(a, b);
-        let c = augment(&s, &cfg, &mut SplitMix64::derived(5, 1, 3));
-        assert_ne!(a, c);
-        assert!(a.1.iter().all(|&l| l <= 1));
-        assert_eq!(a.0.len(), s.rgb.len());
-    }
 
     #[test]
     fn label_sources_parse_and_resolve_frames() {

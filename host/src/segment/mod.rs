@@ -5,7 +5,9 @@
 //! segmentation model through ONNX Runtime:
 //!
 //! * [`dataset`] — frames of recordings with their labels (`d0`, `d1`, `ego`, or ground
-//!   truth), resized to the training resolution, and the seeded augmentation.
+//!   truth), resized to the training resolution.
+//! * [`augment`] — the seeded training augmentation: a virtual camera (roll, pitch, focal
+//!   length, height), crop, flip, blur, exposure, white balance, brightness, contrast, noise.
 //! * [`model`] (feature `train`) — a DeepLabv3+-style network in `burn`: a strided encoder
 //!   whose last stage keeps output stride 8 with atrous (dilated) residual blocks, a light
 //!   ASPP (1×1, dilated 3×3 branches, image pooling), and a decoder that upsamples ×2 and
@@ -33,6 +35,7 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
+pub mod augment;
 pub mod baseline;
 pub mod config;
 pub mod dataset;

@@ -233,6 +233,61 @@ fn world_file_errors_name_the_place() {
     assert!(e.contains("w.toml: field camera.width"), "{e}");
     World::parse(Path::new("default.toml"), super::world::DEFAULT_WORLD)
         .expect("default world parses");
+    let e = World::parse(Path::new("w.toml"), "light = \"night\"\n")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("w.toml: line 1") && e.contains("dusk"), "{e}");
+    let e = World::parse(Path::new("w.toml"), "[city]\npavings = []\n")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("field city.pavings"), "{e}");
+}
+
+/// The cross-city worlds (issue 17) must differ from the default world in what a new city
+/// and robot change: layout, camera mount, light, paving and facades, detector.
+#[test]
+fn bundled_worlds_parse_and_differ_from_the_default_in_layout_camera_light_and_detector() {
+    use super::world::LightPreset;
+    let default = World::parse(Path::new("default.toml"), super::world::DEFAULT_WORLD)
+        .expect("default world parses");
+    for (name, text) in [
+        ("worlds/suburb.toml", include_str!("../../../worlds/suburb.toml")),
+        ("worlds/oldtown.toml", include_str!("../../../worlds/oldtown.toml")),
+    ] {
+        let w = World::parse(Path::new(name), text).expect(name);
+        assert_ne!(w.seed, default.seed, "{name}: layout seed");
+        assert_ne!(w.city.block_max_m, default.city.block_max_m, "{name}: blocks");
+        assert_ne!(w.city.plaza_share, default.city.plaza_share, "{name}: plazas");
+        assert_ne!(w.camera.position_m[2], default.camera.position_m[2], "{name}: height");
+        assert_ne!(w.camera.pitch_deg, default.camera.pitch_deg, "{name}: pitch");
+        assert_ne!(w.camera.hfov_deg, default.camera.hfov_deg, "{name}: field of view");
+        assert_ne!(w.light, LightPreset::Varied, "{name}: light");
+        assert_ne!(w.city.pavings, default.city.pavings, "{name}: pavings");
+        assert_ne!(w.city.facades, default.city.facades, "{name}: facades");
+        assert_ne!(w.detector, default.detector, "{name}: detector");
+    }
+}
+
+#[test]
+fn light_presets_draw_the_same_numbers_and_dusk_is_darker_and_warmer() {
+    use super::noise::Rng;
+    use super::render::Lighting;
+    use super::world::LightPreset;
+    let draw = |preset| {
+        let mut rng = Rng::new(42);
+        let light = Lighting::random(&mut rng, preset);
+        (light, rng.f64())
+    };
+    let (varied, next) = draw(LightPreset::Varied);
+    for preset in [LightPreset::Sunny, LightPreset::Overcast, LightPreset::Dusk] {
+        assert_eq!(draw(preset).1, next, "{preset:?} consumed other random numbers");
+    }
+    let (dusk, _) = draw(LightPreset::Dusk);
+    let (sunny, _) = draw(LightPreset::Sunny);
+    assert!(dusk.sun[2] < 12f64.to_radians().sin() + 1e-9, "{:?}", dusk.sun);
+    assert!(dusk.ambient[1] < sunny.ambient[1]);
+    assert!(dusk.sun_colour[0] > dusk.sun_colour[2] * 2.0);
+    assert!(varied.seed == sunny.seed);
 }
 
 #[test]
