@@ -19,7 +19,7 @@ fn bench(c: &mut Criterion) {
     let city = City::generate(&world.city, world.seed);
     let statics = scenery::generate(&city, world.seed);
     let traffic = agents::generate(&city, &world, 1, 60.0);
-    let light = Lighting::random(&mut Rng::new(3));
+    let light = Lighting::random(&mut Rng::new(3), world.light);
     let shadows = ShadowMap::build(&city, &statics, &light);
     let t = 20.0;
     let mut objects = statics.clone();

@@ -27,8 +27,8 @@ pub struct TrainArgs {
     /// Output model; MODEL.json (sidecar) is written beside it.
     #[arg(long)]
     pub out: PathBuf,
-    /// Epochs (the default reaches the 70 % mIoU target on the default world in < 10 min on
-    /// 2 cores at 160×120, see docs/BENCHMARKS.md).
+    /// Epochs (the default trains in about 5 min on 2 cores at 160×120; held-out mIoU on the
+    /// default world 68–69 % with oracle-d0 labels, see docs/BENCHMARKS.md).
     #[arg(long, default_value_t = 20)]
     pub epochs: usize,
     #[arg(long, default_value_t = 8)]

@@ -142,7 +142,10 @@ fn photometric(rgb: &mut [u8], cfg: &AugmentConfig, rng: &mut SplitMix64) {
     };
     let (gain_r, gain_b) = if cfg.white_balance > 0.0 {
         let wb = cfg.white_balance;
-        (rng.uniform(1.0 - wb, 1.0 + wb), rng.uniform(1.0 - wb, 1.0 + wb))
+        (
+            rng.uniform(1.0 - wb, 1.0 + wb),
+            rng.uniform(1.0 - wb, 1.0 + wb),
+        )
     } else {
         (1.0, 1.0)
     };
@@ -467,6 +470,9 @@ mod tests {
         let up = Vector3::from(cam.up);
         assert!((up.norm() - 1.0).abs() < 1e-9);
         assert!(up.y < -0.9, "{up:?}");
-        assert!((up.z.abs() - 12f64.to_radians().sin()).abs() < 1e-6, "{up:?}");
+        assert!(
+            (up.z.abs() - 12f64.to_radians().sin()).abs() < 1e-6,
+            "{up:?}"
+        );
     }
 }

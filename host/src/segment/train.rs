@@ -35,8 +35,8 @@ use serde::{Deserialize, Serialize};
 
 use trackletmapper_core::classes::NUM_CLASSES;
 
-use super::config::{SplitMix64, TrainConfig};
 use super::augment::augment;
+use super::config::{SplitMix64, TrainConfig};
 use super::dataset::Sample;
 use super::metrics::{Confusion, MetricsReport};
 use super::model::SurfaceNet;

@@ -251,16 +251,37 @@ fn bundled_worlds_parse_and_differ_from_the_default_in_layout_camera_light_and_d
     let default = World::parse(Path::new("default.toml"), super::world::DEFAULT_WORLD)
         .expect("default world parses");
     for (name, text) in [
-        ("worlds/suburb.toml", include_str!("../../../worlds/suburb.toml")),
-        ("worlds/oldtown.toml", include_str!("../../../worlds/oldtown.toml")),
+        (
+            "worlds/suburb.toml",
+            include_str!("../../../worlds/suburb.toml"),
+        ),
+        (
+            "worlds/oldtown.toml",
+            include_str!("../../../worlds/oldtown.toml"),
+        ),
     ] {
         let w = World::parse(Path::new(name), text).expect(name);
         assert_ne!(w.seed, default.seed, "{name}: layout seed");
-        assert_ne!(w.city.block_max_m, default.city.block_max_m, "{name}: blocks");
-        assert_ne!(w.city.plaza_share, default.city.plaza_share, "{name}: plazas");
-        assert_ne!(w.camera.position_m[2], default.camera.position_m[2], "{name}: height");
-        assert_ne!(w.camera.pitch_deg, default.camera.pitch_deg, "{name}: pitch");
-        assert_ne!(w.camera.hfov_deg, default.camera.hfov_deg, "{name}: field of view");
+        assert_ne!(
+            w.city.block_max_m, default.city.block_max_m,
+            "{name}: blocks"
+        );
+        assert_ne!(
+            w.city.plaza_share, default.city.plaza_share,
+            "{name}: plazas"
+        );
+        assert_ne!(
+            w.camera.position_m[2], default.camera.position_m[2],
+            "{name}: height"
+        );
+        assert_ne!(
+            w.camera.pitch_deg, default.camera.pitch_deg,
+            "{name}: pitch"
+        );
+        assert_ne!(
+            w.camera.hfov_deg, default.camera.hfov_deg,
+            "{name}: field of view"
+        );
         assert_ne!(w.light, LightPreset::Varied, "{name}: light");
         assert_ne!(w.city.pavings, default.city.pavings, "{name}: pavings");
         assert_ne!(w.city.facades, default.city.facades, "{name}: facades");
@@ -280,11 +301,19 @@ fn light_presets_draw_the_same_numbers_and_dusk_is_darker_and_warmer() {
     };
     let (varied, next) = draw(LightPreset::Varied);
     for preset in [LightPreset::Sunny, LightPreset::Overcast, LightPreset::Dusk] {
-        assert_eq!(draw(preset).1, next, "{preset:?} consumed other random numbers");
+        assert_eq!(
+            draw(preset).1,
+            next,
+            "{preset:?} consumed other random numbers"
+        );
     }
     let (dusk, _) = draw(LightPreset::Dusk);
     let (sunny, _) = draw(LightPreset::Sunny);
-    assert!(dusk.sun[2] < 12f64.to_radians().sin() + 1e-9, "{:?}", dusk.sun);
+    assert!(
+        dusk.sun[2] < 12f64.to_radians().sin() + 1e-9,
+        "{:?}",
+        dusk.sun
+    );
     assert!(dusk.ambient[1] < sunny.ambient[1]);
     assert!(dusk.sun_colour[0] > dusk.sun_colour[2] * 2.0);
     assert!(varied.seed == sunny.seed);
