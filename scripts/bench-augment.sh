@@ -5,7 +5,8 @@
 # on the default world's eval run (in distribution) and on worlds/oldtown.toml's eval run
 # (a city no model is trained on). A row whose model exists is not trained again.
 #   scripts/bench-augment.sh OUT [ROW...]      rows: none old photometric camera all mild
-#                                              old+suburb all+suburb (default: all eight);
+#                                              old+suburb all+suburb (default: all eight),
+#                                              all+suburb-long (20 epochs: 2500 steps);
 #                                              ROW:SEED trains with another seed (e.g. all:8)
 # Needs out/default, out/suburb and out/oldtown (`trackletmapper synth --world
 # worlds/NAME.toml --out out/NAME`) and a release binary built with --features train.
@@ -16,7 +17,7 @@ rows=("$@")
 [ ${#rows[@]} -gt 0 ] || rows=(none old photometric camera all mild old+suburb all+suburb)
 bin=${TM:-target/release/trackletmapper}
 export ORT_DYLIB_PATH="${ORT_DYLIB_PATH:-$(ls .ort/onnxruntime/capi/libonnxruntime.so.* | head -n1)}"
-old="--camera 0 --blur 0 --exposure 0 --white-balance 0 --noise 0"
+old="--virtual-camera 0 --blur 0 --exposure 0 --white-balance 0 --noise 0"
 mkdir -p "$out"
 for spec in "${rows[@]}"; do
   row=${spec%%:*}
@@ -25,15 +26,16 @@ for spec in "${rows[@]}"; do
   case $row in
     none) flags="--no-augment" ;;
     old | old+suburb) flags=$old ;;
-    photometric) flags="--camera 0" ;;
+    photometric) flags="--virtual-camera 0" ;;
     camera) flags="--blur 0 --exposure 0 --white-balance 0 --noise 0" ;;
-    all | all+suburb) flags="" ;;
+    all | all+suburb | all+suburb-long) flags="" ;;
     mild) flags="--blur 0.15 --noise 0.02 --exposure 0.25 --white-balance 0.1" ;;
     *) echo "unknown row $row" >&2; exit 2 ;;
   esac
   recs="out/default/train"
   epochs=20
-  if [[ $row == *+suburb ]]; then recs="out/default/train out/suburb/train"; epochs=12; fi
+  if [[ $row == *+suburb* ]]; then recs="out/default/train out/suburb/train"; epochs=12; fi
+  [[ $row == *-long ]] && epochs=20
   name=$row
   [ "$seed" = 7 ] || name="$row.seed$seed"
   model="$out/$name.onnx"

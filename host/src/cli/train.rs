@@ -56,8 +56,8 @@ pub struct TrainArgs {
     /// Augmentation; defaults are `AugmentConfig::default()` (segment/config.rs), what each
     /// does is in segment/augment.rs. Probability of a virtual camera (roll, pitch, focal
     /// length and height drawn from the ranges below).
-    #[arg(long, default_value_t = AugmentConfig::default().camera)]
-    pub camera: f32,
+    #[arg(long, default_value_t = AugmentConfig::default().virtual_camera)]
+    pub virtual_camera: f32,
     /// Virtual camera roll range (degrees, ±).
     #[arg(long, default_value_t = AugmentConfig::default().roll_deg)]
     pub roll: f32,
@@ -170,7 +170,7 @@ mod imp {
             AugmentConfig::none()
         } else {
             AugmentConfig {
-                camera: args.camera,
+                virtual_camera: args.virtual_camera,
                 roll_deg: args.roll,
                 pitch_deg: args.pitch,
                 focal: args.focal,

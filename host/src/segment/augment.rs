@@ -85,7 +85,7 @@ pub fn augment(s: &Sample, cfg: &AugmentConfig, rng: &mut SplitMix64) -> (Vec<u8
     let mut rgb = s.rgb.clone();
     let mut labels = s.labels.clone();
     if let Some(cam) = &s.camera {
-        if cfg.camera > 0.0 && rng.next_f32() < cfg.camera {
+        if cfg.virtual_camera > 0.0 && rng.next_f32() < cfg.virtual_camera {
             let sym = |rng: &mut SplitMix64, a: f32| rng.uniform(-a, a) as f64;
             let v = VirtualCamera {
                 roll_rad: sym(rng, cfg.roll_deg).to_radians(),
@@ -426,7 +426,7 @@ mod tests {
         let mut s = sample(32, 24);
         s.camera = Some(level_camera(32, 24));
         let cfg = AugmentConfig {
-            camera: 1.0,
+            virtual_camera: 1.0,
             crop: 1.0,
             ..AugmentConfig::default()
         };

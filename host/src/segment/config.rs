@@ -38,7 +38,7 @@ impl Default for ModelConfig {
 #[serde(default, deny_unknown_fields)]
 pub struct AugmentConfig {
     /// Probability of a virtual camera (needs the recording's calibration).
-    pub camera: f32,
+    pub virtual_camera: f32,
     /// Virtual camera roll (degrees).
     pub roll_deg: f32,
     /// Virtual camera pitch (degrees).
@@ -70,7 +70,7 @@ pub struct AugmentConfig {
 impl Default for AugmentConfig {
     fn default() -> Self {
         AugmentConfig {
-            camera: 0.7,
+            virtual_camera: 0.7,
             roll_deg: 3.0,
             pitch_deg: 4.0,
             focal: 0.15,
@@ -92,7 +92,7 @@ impl AugmentConfig {
     /// No augmentation at all.
     pub fn none() -> Self {
         AugmentConfig {
-            camera: 0.0,
+            virtual_camera: 0.0,
             roll_deg: 0.0,
             pitch_deg: 0.0,
             focal: 0.0,
