@@ -168,32 +168,27 @@ pub struct City {
 
 fn sidewalk_palette(rng: &mut Rng, kinds: &[PavingKind], asphalt_grey: f32) -> Paving {
     let seed = (rng.f64() * 4e9) as u32;
-    let kind = kinds
-        .get(rng.below(kinds.len()))
-        .copied()
-        .unwrap_or(PavingKind::Slabs);
-    if kind == PavingKind::Asphalt {
-        // As dark as a road: only context tells it apart.
-        return Paving {
-            stone: [0.0, 0.0],
-            staggered: false,
-            colour: [asphalt_grey * 1.02, asphalt_grey * 1.0, asphalt_grey * 0.98],
-            variation: 0.0,
-            joint: 1.0,
-            seed,
-        };
-    }
+    let kind = rng.pick(kinds).copied().unwrap_or(PavingKind::Slabs);
     // Stone size, staggered, base colour, colour jitter, per-stone variation, joint share.
     let (stone, staggered, base, spread, variation, joint) = match kind {
+        PavingKind::Asphalt => {
+            // As dark as a road: only context tells it apart.
+            return Paving {
+                stone: [0.0, 0.0],
+                staggered: false,
+                colour: [asphalt_grey * 1.02, asphalt_grey * 1.0, asphalt_grey * 0.98],
+                variation: 0.0,
+                joint: 1.0,
+                seed,
+            };
+        }
         PavingKind::Slabs => ([0.4, 0.4], false, [0.52, 0.51, 0.49], 0.3, 0.06, 0.5),
         PavingKind::Setts => ([0.12, 0.12], true, [0.42, 0.42, 0.43], 0.3, 0.12, 0.55),
         PavingKind::Clinker => ([0.2, 0.1], true, [0.50, 0.36, 0.31], 0.25, 0.1, 0.6),
         PavingKind::Beige => ([0.6, 0.3], true, [0.60, 0.56, 0.49], 0.2, 0.05, 0.6),
         PavingKind::Charcoal => ([0.3, 0.3], false, [0.33, 0.33, 0.34], 0.3, 0.08, 0.7),
         PavingKind::Granite => ([0.9, 0.45], true, [0.66, 0.65, 0.63], 0.15, 0.07, 0.4),
-        PavingKind::Concrete | PavingKind::Asphalt => {
-            ([1.5, 1.5], false, [0.47, 0.46, 0.44], 0.3, 0.03, 0.75)
-        }
+        PavingKind::Concrete => ([1.5, 1.5], false, [0.47, 0.46, 0.44], 0.3, 0.03, 0.75),
     };
     // A brightness jitter of ±spread/2 on the base colour.
     let k = 1.0 + spread * (rng.f64() as f32 - 0.5);

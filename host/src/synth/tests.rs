@@ -316,7 +316,7 @@ fn light_presets_draw_the_same_numbers_and_dusk_is_darker_and_warmer() {
     );
     assert!(dusk.ambient[1] < sunny.ambient[1]);
     assert!(dusk.sun_colour[0] > dusk.sun_colour[2] * 2.0);
-    assert!(varied.seed == sunny.seed);
+    assert_eq!(varied.seed, sunny.seed);
 }
 
 #[test]
