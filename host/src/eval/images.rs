@@ -93,9 +93,11 @@ pub fn image_iou(
                     progress();
                     Ok(c)
                 })
-                .collect::<Result<Vec<_>, SegmentError>>()?;
-            for c in &parts {
-                confusion.merge(c);
+                .collect::<Vec<Result<_, SegmentError>>>();
+            // In frame order, so a bad frame is reported the same way on every run (a
+            // parallel collect into `Result` returns whichever error a thread hit first).
+            for c in parts {
+                confusion.merge(&c?);
             }
         }
         Predictions::Model(seg) => {
