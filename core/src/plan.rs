@@ -18,9 +18,12 @@
 //! is expanded at most once and the returned cost is optimal.
 //!
 //! Expansion: when no step from the cell can overflow (g below `UNSEEN` minus the largest
-//! step) and every `h` on the map is below 2³¹ (checked once), a neighbour is relaxed
-//! without checked arithmetic, and one signed compare of its g covers both "closed" (top
-//! bit set: negative) and "not better"; otherwise every step is checked. On 64-bit targets
+//! step) and every `h` on the map is below 2³¹ (checked once), the eight neighbours are
+//! tested without checked arithmetic and without branches — one signed compare of a
+//! neighbour's g covers both "closed" (top bit set: negative) and "not better" — into a
+//! bit mask, and only the improved ones are then updated and pushed (whether a neighbour
+//! improves is unpredictable; eight such branches cost more than the tests); otherwise
+//! every step is checked, out of line. On 64-bit targets
 //! the cell index is split into (x, y) by a multiplication (Lemire's exact `fastdiv`), not
 //! a division.
 //!
@@ -38,7 +41,7 @@
 //! 64 KiB + 16 KiB. The path goes into a caller's `&mut [CellCoord]` (start first);
 //! [`PlanError::PathTooLong`] says how long it would have been.
 //!
-//! # Open list: a ring of key blocks over an exact heap
+//! # Open list: a ring of sorted key blocks
 //!
 //! The heuristic is consistent, so the popped `f` never decreases and a pushed `f` is at
 //! most `spread = 1414·(2·base + 255)` (one step plus the heuristic's drop over it) above
@@ -47,25 +50,26 @@
 //! `2^shift ≥ spread / (ring − 2)` so every push lands less than `ring` blocks ahead and the
 //! ring never wraps onto itself:
 //!
-//! - the current block's region is an exact 4-ary min-heap on `(f, cell)`; every entry with
-//!   `f >> shift <= block` goes there;
 //! - an entry of a later block is appended, unordered, to its bucket `(f >> shift) % ring`:
-//!   one store, no sift (most pushes; a block holds ~15 entries on the 512 × 512
-//!   benchmark maps, so the heap stays 2 levels deep instead of 6);
-//! - when the current heap is empty, the next non-empty bucket becomes the current block:
-//!   entries of cells already expanded (their `g` improved after the push, and the newer
-//!   entry, of an earlier block, was expanded) are dropped — this removes almost all stale
-//!   entries before they cost a heap pop, and loads the g lines of the others together
-//!   instead of one cache miss per pop — and the rest is heapified in place.
+//!   one store (almost every push: a step raises `f` by at least `1000 · cost`, and with
+//!   the default `base` a block is 2048 wide);
+//! - when the current block is used up, the next non-empty bucket becomes the current
+//!   block: entries of cells already expanded (their `g` improved after the push, and the
+//!   newer entry, of an earlier block, was expanded) are dropped — this removes almost all
+//!   stale entries before they are popped, and loads the g lines of the others together
+//!   instead of one cache miss per pop — and the rest is sorted on `(f, cell)` (a block
+//!   holds ~15 entries on the 512 × 512 benchmark maps: a small sorting network);
+//! - pops take the current block's entries in order (a cursor); the rare push into the
+//!   current block is an insertion into its sorted rest.
 //!
-//! So entries come out in exactly the order of one heap on `(f, cell)`, as before this
-//! design: the same expansions, path, cost and `expanded` count. If a region fills up (or
-//! the slots are too few to split: < 8 · 64), all live entries are packed into one heap
-//! over all the slots and the search goes on with it (stale entries are compacted away when
-//! it fills); only if that heap is full of live entries does the search fail with
-//! [`PlanError::OpenListFull`] rather than return a wrong answer. One slot per map cell
-//! therefore always suffices, and random 128 × 128 costmaps need at most ~1400 (see
-//! `core/tests/map_plan.rs`).
+//! So entries come out in exactly the order of one heap on `(f, cell)`: the same
+//! expansions, path, cost and `expanded` count as a textbook binary-heap A*. If a region
+//! fills up (or the slots are too few to split: < 8 · 64), all live entries are packed into
+//! one 4-ary heap over all the slots and the search goes on with it (stale entries are
+//! compacted away when it fills); only if that heap is full of live entries does the
+//! search fail with [`PlanError::OpenListFull`] rather than return a wrong answer. One slot
+//! per map cell therefore always suffices, and random 128 × 128 costmaps need at most
+//! ~1400 (see `core/tests/map_plan.rs`).
 //!
 //! Ties in `f` are broken by the lower cell index (deterministic).
 //!
@@ -342,9 +346,10 @@ impl Target {
 
 /// The open list over the caller's slots. While split (see the module docs) the slots
 /// are `ring` equal regions, one per bucket of a ring of key blocks (`2^shift` wide):
-/// the current block's region is an exact 4-ary heap (every entry with
-/// `f >> shift <= block`), the regions of blocks `block + 1 .. block + ring` are
-/// unordered arrays in bucket `(f >> shift) % ring`. Unsplit: one heap over all slots.
+/// the current block's region is sorted on `(f, cell)` (every entry with
+/// `f >> shift <= block`; `head` of them popped), the regions of blocks
+/// `block + 1 .. block + ring` are unordered arrays in bucket `(f >> shift) % ring`.
+/// Unsplit: one 4-ary heap over all slots.
 struct OpenList<'a> {
     slots: &'a mut [OpenEntry],
     /// Near heap + far ring (true), or one heap over all slots (false).
@@ -358,6 +363,9 @@ struct OpenList<'a> {
     region: usize,
     /// Entries in each bucket region (unsplit: `count[0]` is the heap's size).
     count: [u32; MAX_RING],
+    /// Split: entries of the current block already popped, at the front of its sorted
+    /// region (the rest, `head .. count`, is in ascending order).
+    head: u32,
     /// Entries stored (live and stale).
     len: usize,
 }
@@ -386,6 +394,7 @@ impl<'a> OpenList<'a> {
             block: first_f >> shift,
             ring,
             count: [0; MAX_RING],
+            head: 0,
             len: 0,
         }
     }
@@ -415,10 +424,12 @@ impl<'a> OpenList<'a> {
     #[inline(never)]
     fn unsplit(&mut self, g: &[u32], target: &Target) {
         let mut w = 0usize;
+        let cur = self.current();
         for b in 0..self.ring {
             let start = b * self.region;
             let n = self.count.get(b).copied().unwrap_or(0) as usize;
-            for r in start..start + n {
+            let first = if b == cur { self.head as usize } else { 0 };
+            for r in start + first..start + n {
                 let Some(&e) = self.slots.get(r) else { break };
                 if target.is_live(g, &e) {
                     if let Some(d) = self.slots.get_mut(w) {
@@ -434,6 +445,7 @@ impl<'a> OpenList<'a> {
         self.block = 0;
         self.count = [0; MAX_RING];
         self.count[0] = w as u32;
+        self.head = 0;
         self.len = w;
         if let Some((heap, _)) = self.heap_of(0) {
             heapify(heap, w);
@@ -444,6 +456,30 @@ impl<'a> OpenList<'a> {
     /// of live entries over all slots has no room.
     #[inline(always)]
     fn push(&mut self, e: OpenEntry, g: &[u32], target: &Target) -> Result<(), PlanError> {
+        // Inline: the common case, an entry for a later block whose region has room.
+        if self.split {
+            let j = e.f() >> self.shift;
+            let ahead = j.wrapping_sub(self.block) as usize;
+            if j > self.block && ahead < self.ring {
+                let b = j as usize & (self.ring - 1);
+                if let Some(n) = self.count.get_mut(b) {
+                    if (*n as usize) < self.region {
+                        if let Some(d) = self.slots.get_mut(b * self.region + *n as usize) {
+                            *d = e;
+                            *n += 1;
+                            self.len += 1;
+                            return Ok(());
+                        }
+                    }
+                }
+            }
+        }
+        self.push_rest(e, g, target)
+    }
+
+    /// [`Self::push`] out of line: into the current block, or leaving the split.
+    #[inline(never)]
+    fn push_rest(&mut self, e: OpenEntry, g: &[u32], target: &Target) -> Result<(), PlanError> {
         if self.split {
             let j = e.f() >> self.shift;
             if j > self.block {
@@ -462,8 +498,11 @@ impl<'a> OpenList<'a> {
                 }
             } else {
                 let cur = self.current();
-                if let Some((heap, n)) = self.heap_of(cur) {
-                    if heap_push(heap, n, e) {
+                let start = cur * self.region;
+                let region = self.slots.get_mut(start..start + self.region);
+                let n = self.count.get_mut(cur);
+                if let (Some(region), Some(n)) = (region, n) {
+                    if sorted_insert(region, &mut self.head, n, e) {
                         self.len += 1;
                         return Ok(());
                     }
@@ -510,22 +549,32 @@ impl<'a> OpenList<'a> {
     /// skips them).
     #[inline(always)]
     fn pop(&mut self, g: &[u32]) -> Option<OpenEntry> {
-        // Each advance empties one occupied bucket: this ends.
-        while self.count.get(self.current()).copied().unwrap_or(0) == 0 {
+        if !self.split {
+            let (heap, n) = self.heap_of(0)?;
+            let e = heap_pop(heap, n)?;
+            self.len = self.len.saturating_sub(1);
+            return Some(e);
+        }
+        // Each advance moves to an occupied bucket: this ends.
+        loop {
+            let cur = self.current();
+            let n = self.count.get_mut(cur)?;
+            if self.head < *n {
+                let e = *self.slots.get(cur * self.region + self.head as usize)?;
+                self.head += 1;
+                self.len = self.len.saturating_sub(1);
+                return Some(e);
+            }
+            *n = 0;
+            self.head = 0;
             self.advance(g)?;
         }
-        let cur = self.current();
-        let (heap, n) = self.heap_of(cur)?;
-        let e = heap_pop(heap, n)?;
-        self.len = self.len.saturating_sub(1);
-        Some(e)
     }
 
-    /// Moves to the next non-empty block (`None`: there is none) and makes its region a
-    /// heap. Entries of cells expanded meanwhile are dropped first (each was improved
-    /// after its push and expanded from the newer entry of an earlier block): fewer heap
-    /// operations, and the g lines of the others are loaded here together, instead of
-    /// one cache miss per pop.
+    /// Moves to the next non-empty block (`None`: there is none) and sorts its region.
+    /// Entries of cells expanded meanwhile are dropped first (each was improved after its
+    /// push and expanded from the newer entry of an earlier block): less to sort, and the
+    /// g lines of the others are loaded here together, instead of one cache miss per pop.
     #[inline(never)]
     fn advance(&mut self, g: &[u32]) -> Option<()> {
         let ahead = self.blocks_to_next()?;
@@ -535,19 +584,54 @@ impl<'a> OpenList<'a> {
         let mut kept = 0usize;
         for r in 0..*n as usize {
             let Some(&e) = heap.get(r) else { break };
-            if g.get(e.idx()).is_some_and(|&v| v & CLOSED == 0) {
-                if let Some(d) = heap.get_mut(kept) {
-                    *d = e;
-                }
-                kept += 1;
+            // Branch-free: whether an entry is stale is unpredictable. `kept ≤ r`, so
+            // the store only overwrites an entry already read.
+            let live = g.get(e.idx()).is_some_and(|&v| v & CLOSED == 0);
+            if let Some(d) = heap.get_mut(kept) {
+                *d = e;
             }
+            kept += usize::from(live);
         }
         let dropped = (*n as usize).saturating_sub(kept);
         *n = kept as u32;
-        heapify(heap, kept);
+        if let Some(live) = heap.get_mut(..kept) {
+            live.sort_unstable_by_key(|e| e.0);
+        }
         self.len = self.len.saturating_sub(dropped);
         Some(())
     }
+}
+
+/// Inserts `e` into the ascending `region[*head .. *n]`, first moving that run to the
+/// front if the region is full; false if it is full of unpopped entries.
+#[inline(always)]
+fn sorted_insert(region: &mut [OpenEntry], head: &mut u32, n: &mut u32, e: OpenEntry) -> bool {
+    if *n as usize >= region.len() {
+        if *head == 0 {
+            return false;
+        }
+        region.copy_within(*head as usize..*n as usize, 0);
+        *n -= *head;
+        *head = 0;
+    }
+    // Shift the larger entries up by one from the end (a push into the current block is
+    // rare and lands near its end: its f is at least the popped one's).
+    let mut i = *n as usize;
+    while i > *head as usize {
+        let Some(&p) = region.get(i - 1) else { break };
+        if !e.before(&p) {
+            break;
+        }
+        if let Some(d) = region.get_mut(i) {
+            *d = p;
+        }
+        i -= 1;
+    }
+    if let Some(d) = region.get_mut(i) {
+        *d = e;
+    }
+    *n += 1;
+    true
 }
 
 // ---- 4-ary min-heaps on `heap[..*len]` ------------------------------------------------
@@ -732,6 +816,53 @@ struct Search<'g, 'h> {
 }
 
 impl Search<'_, '_> {
+    /// Relaxes the legal moves out of cell `idx` = (x, y) with every step checked for
+    /// overflow (the rare case; out of line to keep the fast loop's registers free).
+    /// `straight` holds the costs east, west, south, north (`u8::MAX` off the map).
+    #[inline(never)]
+    fn expand_checked(
+        &mut self,
+        cells: &[u8],
+        w: usize,
+        idx: usize,
+        (x, y): (usize, usize),
+        gcur: u32,
+        straight: [u8; 4],
+    ) -> Result<(), PlanError> {
+        let [ce, cw, cs, cn] = straight;
+        let (pe, pw, ps, pn) = (passable(ce), passable(cw), passable(cs), passable(cn));
+        let cost_at = |i: usize| cells.get(i).copied().unwrap_or(u8::MAX);
+        if pe {
+            self.relax(gcur, idx + 1, x + 1, y, ce, false)?;
+        }
+        if pw {
+            self.relax(gcur, idx - 1, x - 1, y, cw, false)?;
+        }
+        if ps {
+            self.relax(gcur, idx + w, x, y + 1, cs, false)?;
+        }
+        if pn {
+            self.relax(gcur, idx - w, x, y - 1, cn, false)?;
+        }
+        if pe && ps {
+            let i = idx + w + 1;
+            self.relax(gcur, i, x + 1, y + 1, cost_at(i), true)?;
+        }
+        if pe && pn {
+            let i = idx - w + 1;
+            self.relax(gcur, i, x + 1, y - 1, cost_at(i), true)?;
+        }
+        if pw && ps {
+            let i = idx + w - 1;
+            self.relax(gcur, i, x - 1, y + 1, cost_at(i), true)?;
+        }
+        if pw && pn {
+            let i = idx - w - 1;
+            self.relax(gcur, i, x - 1, y - 1, cost_at(i), true)?;
+        }
+        Ok(())
+    }
+
     /// Relaxes the step from a cell with cost-so-far `gcur` into cell `ni` = (nx, ny).
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
@@ -932,97 +1063,56 @@ pub fn plan(
         let cn = if has_n { cost_at(idx - w) } else { u8::MAX };
         let (pe, pw, ps, pn) = (passable(ce), passable(cw), passable(cs), passable(cn));
         if let Some(fast) = fast.filter(|f| gcur < f.g_limit) {
-            // No step from here can overflow and every f fits: one signed compare per
-            // neighbour covers "closed" (top bit set: negative) and "not better".
-            macro_rules! relax {
-                ($ni:expr, $nx:expr, $ny:expr, $c:expr, $base:expr, $l:expr) => {{
-                    let ni: usize = $ni;
-                    let ng = gcur + $base + $l * u32::from($c);
-                    if let Some(slot) = search.g.get_mut(ni) {
-                        if (*slot as i32) > (ng as i32) {
-                            *slot = ng;
-                            let f = ng + fast.h($nx, $ny);
-                            search.open.push(
-                                OpenEntry::new(f, ni as u32),
-                                search.g,
-                                &search.target,
-                            )?;
-                        }
-                    }
-                }};
-            }
+            // No step from here can overflow and every f fits. All eight neighbours are
+            // tested first, branch-free (one signed compare covers "closed" — top bit
+            // set: negative — and "not better"), into a bit mask; then only the improved
+            // ones are updated and pushed: one loop instead of eight unpredictable
+            // branches.
             let (sb, db) = (fast.straight_base, fast.diagonal_base);
-            if pe {
-                relax!(idx + 1, x + 1, y, ce, sb, STEP_STRAIGHT);
+            let legal_straight = [pe, pw, ps, pn];
+            let mut mask = 0u32;
+            let mut next = [(0usize, 0u32); 8];
+            for (k, (&(dx, dy, diagonal), n)) in MOVES.iter().zip(next.iter_mut()).enumerate() {
+                // Off the map (or wrapped into the next row) only where `legal` is false.
+                let ni = idx.wrapping_add_signed(isize::from(dx) + isize::from(dy) * w as isize);
+                let c = cost_at(ni);
+                let legal = if diagonal {
+                    let e_or_w = if dx > 0 { pe } else { pw };
+                    let s_or_n = if dy > 0 { ps } else { pn };
+                    e_or_w & s_or_n & passable(c)
+                } else {
+                    legal_straight.get(k).copied().unwrap_or(false)
+                };
+                let ng = if diagonal {
+                    gcur + db + STEP_DIAGONAL * u32::from(c)
+                } else {
+                    gcur + sb + STEP_STRAIGHT * u32::from(c)
+                };
+                let old = search.g.get(ni).copied().unwrap_or(0);
+                let better = legal & ((old as i32) > (ng as i32));
+                mask |= u32::from(better) << k;
+                *n = (ni, ng);
             }
-            if pw {
-                relax!(idx - 1, x - 1, y, cw, sb, STEP_STRAIGHT);
-            }
-            if ps {
-                relax!(idx + w, x, y + 1, cs, sb, STEP_STRAIGHT);
-            }
-            if pn {
-                relax!(idx - w, x, y - 1, cn, sb, STEP_STRAIGHT);
-            }
-            if pe && ps {
-                let i = idx + w + 1;
-                let c = cost_at(i);
-                if passable(c) {
-                    relax!(i, x + 1, y + 1, c, db, STEP_DIAGONAL);
+            while mask != 0 {
+                let k = mask.trailing_zeros() as usize;
+                mask &= mask - 1;
+                let (Some(&(ni, ng)), Some(&(dx, dy, _))) = (next.get(k), MOVES.get(k)) else {
+                    break;
+                };
+                if let Some(slot) = search.g.get_mut(ni) {
+                    *slot = ng;
                 }
-            }
-            if pe && pn {
-                let i = idx - w + 1;
-                let c = cost_at(i);
-                if passable(c) {
-                    relax!(i, x + 1, y - 1, c, db, STEP_DIAGONAL);
-                }
-            }
-            if pw && ps {
-                let i = idx + w - 1;
-                let c = cost_at(i);
-                if passable(c) {
-                    relax!(i, x - 1, y + 1, c, db, STEP_DIAGONAL);
-                }
-            }
-            if pw && pn {
-                let i = idx - w - 1;
-                let c = cost_at(i);
-                if passable(c) {
-                    relax!(i, x - 1, y - 1, c, db, STEP_DIAGONAL);
-                }
+                let nx = x.wrapping_add_signed(isize::from(dx));
+                let ny = y.wrapping_add_signed(isize::from(dy));
+                let f = ng + fast.h(nx, ny);
+                search
+                    .open
+                    .push(OpenEntry::new(f, ni as u32), search.g, &search.target)?;
             }
             search.max_open = search.max_open.max(search.open.len() as u32);
             continue;
         }
-        if pe {
-            search.relax(gcur, idx + 1, x + 1, y, ce, false)?;
-        }
-        if pw {
-            search.relax(gcur, idx - 1, x - 1, y, cw, false)?;
-        }
-        if ps {
-            search.relax(gcur, idx + w, x, y + 1, cs, false)?;
-        }
-        if pn {
-            search.relax(gcur, idx - w, x, y - 1, cn, false)?;
-        }
-        if pe && ps {
-            let i = idx + w + 1;
-            search.relax(gcur, i, x + 1, y + 1, cost_at(i), true)?;
-        }
-        if pe && pn {
-            let i = idx - w + 1;
-            search.relax(gcur, i, x + 1, y - 1, cost_at(i), true)?;
-        }
-        if pw && ps {
-            let i = idx + w - 1;
-            search.relax(gcur, i, x - 1, y + 1, cost_at(i), true)?;
-        }
-        if pw && pn {
-            let i = idx - w - 1;
-            search.relax(gcur, i, x - 1, y - 1, cost_at(i), true)?;
-        }
+        search.expand_checked(cells, w, idx, (x, y), gcur, [ce, cw, cs, cn])?;
     }
     let max_open = search.max_open;
     let g = search.g;
