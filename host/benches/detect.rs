@@ -9,6 +9,8 @@
 //! the NumPy post-processing, same model, same batch) so both figures come from one command:
 //! `cargo bench -p trackletmapper --bench detect`.
 
+mod common;
+
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
 
 use trackletmapper::detect::{decode_nms, Letterbox, PostprocessOptions, YoloDetector};
@@ -61,12 +63,7 @@ fn bench(c: &mut Criterion) {
         )
     });
     group.finish();
-    let python = root.join("../.venv/bin/python");
-    let python = if python.is_file() {
-        python
-    } else {
-        std::path::PathBuf::from("python3")
-    };
+    let python = common::python().unwrap_or_else(|| "python3".into());
     match std::process::Command::new(&python)
         .arg(root.join("../scripts/reference/bench_detect_ort.py"))
         .arg(&model)

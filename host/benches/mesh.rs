@@ -6,6 +6,8 @@
 //! `<workspace>/.venv/bin/python`. Run: `cargo bench -p trackletmapper --bench mesh`.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod common;
+
 use std::hint::black_box;
 use std::io::Write;
 use std::time::Instant;
@@ -59,14 +61,6 @@ fn fastest(runs: usize, mut f: impl FnMut()) -> (f64, f64) {
         .collect();
     times.sort_by(f64::total_cmp);
     (times[0], times[runs / 2])
-}
-
-fn python() -> Option<std::path::PathBuf> {
-    if let Ok(p) = std::env::var("TRACKLETMAPPER_PYTHON") {
-        return Some(p.into());
-    }
-    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../.venv/bin/python");
-    p.exists().then_some(p)
 }
 
 fn write_raw(path: &std::path::Path, values: impl Iterator<Item = [u8; 8]>) {
@@ -145,7 +139,7 @@ fn bench_mesh(c: &mut Criterion) {
         (tri_min + serial_min) * 1e3
     );
 
-    let Some(py) = python() else {
+    let Some(py) = common::python() else {
         println!("no python venv found (set TRACKLETMAPPER_PYTHON): no trimesh reference");
         return;
     };

@@ -12,8 +12,10 @@
 //! `calibration.toml`, k1 = −0.05, k2 = 0.01), facing along, across and out of the map.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod common;
+
 use std::hint::black_box;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::Instant;
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
@@ -115,14 +117,6 @@ fn poses() -> Vec<Isometry3<f64>> {
             (world_from_base * base_from_camera).inverse()
         })
         .collect()
-}
-
-fn python() -> Option<PathBuf> {
-    if let Ok(p) = std::env::var("TRACKLETMAPPER_PYTHON") {
-        return Some(p.into());
-    }
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../.venv/bin/python");
-    p.exists().then_some(p)
 }
 
 fn options(max_range_m: f64, label_mode: LabelMode) -> RenderOptions {
@@ -270,7 +264,7 @@ fn bench_render(c: &mut Criterion) {
         );
         ours.push(((ci, range, mode), fastest));
     }
-    let Some(py) = python() else {
+    let Some(py) = common::python() else {
         println!("no python venv found (set TRACKLETMAPPER_PYTHON): no reference timing");
         return;
     };

@@ -11,6 +11,8 @@
 //!
 //! Run: `cargo bench -p trackletmapper --bench resize`.
 
+mod common;
+
 use std::hint::black_box;
 use std::time::Instant;
 
@@ -42,14 +44,6 @@ fn timed(mut f: impl FnMut()) -> (f64, f64) {
     (t[0], t[RUNS / 2])
 }
 
-fn python() -> Option<std::path::PathBuf> {
-    if let Ok(p) = std::env::var("TRACKLETMAPPER_PYTHON") {
-        return Some(p.into());
-    }
-    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../.venv/bin/python");
-    p.exists().then_some(p)
-}
-
 /// Ours against OpenCV on the same cases, same statistic.
 fn compare_with_opencv() {
     let norm = Normalisation::default();
@@ -69,7 +63,7 @@ fn compare_with_opencv() {
         ours.push((format!("rgb_to_chw {sw}x{sh} {dw}x{dh}"), rgb_t));
         ours.push((format!("labels {sw}x{sh} {dw}x{dh}"), label_t));
     }
-    let Some(py) = python() else {
+    let Some(py) = common::python() else {
         println!("no python venv found (set TRACKLETMAPPER_PYTHON): no OpenCV reference");
         return;
     };
