@@ -6,12 +6,12 @@ use std::path::PathBuf;
 use anyhow::Context;
 use clap::Args;
 
-use super::common::CommonArgs;
+use super::common::{out_per_recording, CommonArgs};
 
 use trackletmapper::detect::{
     detect_recording, ClassMap, DetectOptions, PostprocessOptions, YoloDetector, COCO_DEFAULT,
 };
-use trackletmapper::recording::Recording;
+use trackletmapper::recording::{layout, Recording};
 
 #[derive(Debug, Args)]
 pub struct DetectArgs {
@@ -79,10 +79,7 @@ pub fn run(args: DetectArgs) -> anyhow::Result<()> {
         "--iou: expected a value in (0, 1], found {}",
         args.iou
     );
-    anyhow::ensure!(
-        args.out.is_none() || args.recordings.len() == 1,
-        "--out takes one recording; without it each recording gets REC/detections/det.txt"
-    );
+    let outs = out_per_recording(args.out.as_deref(), &args.recordings, layout::DETECTIONS)?;
     // Every recording opens before the model loads: a mistyped path fails at once.
     let recs = args
         .recordings
@@ -91,7 +88,7 @@ pub fn run(args: DetectArgs) -> anyhow::Result<()> {
         .collect::<Result<Vec<_>, _>>()?;
     let mut detector =
         YoloDetector::load(&args.model, parse_size(&args.imgsz)?, args.common.threads)?;
-    let opts = DetectOptions {
+    let mut opts = DetectOptions {
         post: PostprocessOptions {
             score_threshold: args.score,
             iou_threshold: args.iou,
@@ -99,9 +96,10 @@ pub fn run(args: DetectArgs) -> anyhow::Result<()> {
             class_map: ClassMap::parse(&args.classes)?,
         },
         batch: args.batch,
-        out: args.out.clone(),
+        out: None,
     };
-    for (path, rec) in args.recordings.iter().zip(&recs) {
+    for ((path, rec), out) in args.recordings.iter().zip(&recs).zip(outs) {
+        opts.out = Some(out);
         let bar = args.common.bar(0, "detect");
         let summary = detect_recording(rec, &mut detector, &opts, &bar)?;
         bar.finish_and_clear();
