@@ -14,8 +14,9 @@ use common::{copy_dir, synthesize_small_world, tree};
 
 use trackletmapper::annotate::labels::Variant;
 use trackletmapper::annotate::stage::{annotate, AnnotateConfig, NoProgress};
+use trackletmapper::eval::truth::TruthLabels;
 use trackletmapper::recording::Recording;
-use trackletmapper::segment::dataset::{load_recording, LabelSource, LoadOptions};
+use trackletmapper::segment::dataset::{load_recording, LabelDir, LoadOptions};
 
 /// `stats.json` minus the timings and the recording's path.
 fn stats_without_run_details(bytes: &[u8]) -> serde_json::Value {
@@ -108,12 +109,13 @@ fn annotation_reads_no_ground_truth_and_is_deterministic() {
     }
     // Training reads the dataset as written (at the camera's resolution: no resampling).
     let opts = LoadOptions {
-        source: LabelSource::Dir(dir.path().join("a/d0")),
         size: [cam.height as usize, cam.width as usize],
         stride: 1,
     };
+    let d0 = LabelDir::open(&rec, &dir.path().join("a/d0")).expect("d0 dir");
     let (samples, label_stats) =
-        load_recording(&rec, &opts, &indicatif::ProgressBar::hidden()).expect("train loads d0");
+        load_recording(&rec, &d0, None, &opts, &indicatif::ProgressBar::hidden())
+            .expect("train loads d0");
     assert_eq!(samples.len(), frames);
     for (i, s) in samples.iter().enumerate() {
         let png = image::open(dir.path().join(format!("a/d0/labels/{i:06}.png")))
@@ -122,6 +124,31 @@ fn annotation_reads_no_ground_truth_and_is_deterministic() {
         assert_eq!(s.labels, png.into_raw(), "frame {i}");
     }
     assert_eq!(label_stats.labelled, stats[1].labelled_pixels);
+    assert_eq!(label_stats.wrong, 0, "no truth given, none counted");
+    // With the truth (evaluation's door to gt/), the same samples carry it and the
+    // disagreement is counted; a recording without gt/ has none to give.
+    let truth = TruthLabels::find(&rec).expect("synthetic recordings have gt/labels");
+    let (graded, graded_stats) = load_recording(
+        &rec,
+        &d0,
+        Some(&truth),
+        &opts,
+        &indicatif::ProgressBar::hidden(),
+    )
+    .expect("with truth");
+    assert!(graded.iter().all(|s| s.gt.is_some()) && samples.iter().all(|s| s.gt.is_none()));
+    assert_eq!(graded_stats.labelled, label_stats.labelled);
+    assert!(graded_stats.wrong > 0 && graded_stats.wrong < graded_stats.labelled);
+    let bare = Recording::open(&without_gt).expect("recording without gt/");
+    assert!(TruthLabels::find(&bare).is_none());
+    let err = TruthLabels::require(&bare, "WHY")
+        .err()
+        .expect("no gt/")
+        .to_string();
+    assert!(
+        err.contains("gt/labels/000000.png missing") && err.contains("WHY"),
+        "{err}"
+    );
 
     let (d0, ego) = (&stats[1], &stats[0]);
     assert_eq!((ego.variant, d0.variant), (Variant::Ego, Variant::D0));

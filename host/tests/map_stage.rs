@@ -27,7 +27,7 @@ use trackletmapper::map::stage::{
 };
 use trackletmapper::recording::{BevMap, Recording};
 use trackletmapper::reproject::stage::{reproject, ReprojectConfig, MAP_BIT};
-use trackletmapper::segment::dataset::{load_recording, LabelSource, LoadOptions};
+use trackletmapper::segment::dataset::{load_recording, LabelDir, LoadOptions};
 
 /// The small world, synthesised and annotated once for every test in this file.
 fn world() -> &'static Path {
@@ -126,8 +126,9 @@ fn map_and_reproject_read_no_ground_truth() {
     let cam = &rec_a.calibration.camera;
     let (samples, _) = load_recording(
         &rec_a,
+        &LabelDir::open(&rec_a, &da).expect("D1 dir"),
+        None,
         &LoadOptions {
-            source: LabelSource::Dir(da.clone()),
             size: [cam.height as usize, cam.width as usize],
             stride: 1,
         },

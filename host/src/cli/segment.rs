@@ -7,7 +7,9 @@ use clap::Args;
 
 use super::common::{out_per_recording, CommonArgs};
 
+use trackletmapper::eval::truth::TruthLabels;
 use trackletmapper::recording::Recording;
+use trackletmapper::segment::dataset::FrameLabels;
 use trackletmapper::segment::infer::{
     parse_class_map, segment_recording, SegmentOptions, Segmenter,
 };
@@ -67,7 +69,10 @@ pub fn run(args: SegmentArgs) -> anyhow::Result<()> {
             stride: args.stride,
         };
         let bar = args.common.bar(0, "segment");
-        let summary = segment_recording(rec, &mut seg, &opts, &bar)?;
+        // Graded against the recording's ground truth where it has some (synthetic ones).
+        let truth = TruthLabels::find(rec);
+        let truth = truth.as_ref().map(|t| t as &dyn FrameLabels);
+        let summary = segment_recording(rec, &mut seg, &opts, truth, &bar)?;
         bar.finish_and_clear();
         println!(
             "{}: segmented {} frames at {}×{} (model input) in {:.1} s ({:.1} frames/s) -> {}",

@@ -133,11 +133,13 @@ mod imp {
     use anyhow::{bail, Context};
     use serde_json::json;
 
+    use trackletmapper::eval::oracle::{OracleLabeler, OracleVariant};
+    use trackletmapper::eval::truth::TruthLabels;
     use trackletmapper::recording::Recording;
     use trackletmapper::segment::baseline::ColourBaseline;
     use trackletmapper::segment::config::{ModelConfig, TrainConfig};
     use trackletmapper::segment::dataset::{
-        load_recording, LabelSource, LabelStats, LoadOptions, Sample,
+        load_recording, FrameLabels, LabelDir, LabelSource, LabelStats, LoadOptions, Sample,
     };
     use trackletmapper::segment::export::{export_onnx, sidecar_for, write_model};
     use trackletmapper::segment::train::{train_with, Execution, TrainRun};
@@ -201,7 +203,6 @@ mod imp {
             ..TrainConfig::default()
         };
         let opts = LoadOptions {
-            source: source.clone(),
             size,
             stride: args.stride,
         };
@@ -215,7 +216,27 @@ mod imp {
                 "labels",
             );
             b.set_message(path.display().to_string());
-            let (mut samples, st) = load_recording(&rec, &opts, &b)?;
+            let labels: Box<dyn FrameLabels + '_> = match &source {
+                LabelSource::Dir(d) => Box::new(LabelDir::open(&rec, d)?),
+                LabelSource::Gt => Box::new(TruthLabels::require(
+                    &rec,
+                    "--labels gt trains on it; pass a label directory such as annotation/d0",
+                )?),
+                LabelSource::OracleD0 => Box::new(OracleLabeler::require(&rec, OracleVariant::D0)?),
+                LabelSource::OracleEgo => {
+                    Box::new(OracleLabeler::require(&rec, OracleVariant::Ego)?)
+                }
+            };
+            // Ground truth, where the recording has it, only grades: the labels' agreement
+            // with it, the held-out split without --val, the colour baseline.
+            let truth = TruthLabels::find(&rec);
+            let (mut samples, st) = load_recording(
+                &rec,
+                labels.as_ref(),
+                truth.as_ref().map(|t| t as &dyn FrameLabels),
+                &opts,
+                &b,
+            )?;
             b.finish_and_clear();
             stats.add(&st);
             if args.val.is_empty() {
@@ -224,10 +245,6 @@ mod imp {
             }
             train_set.extend(samples);
         }
-        let val_opts = LoadOptions {
-            source: LabelSource::Gt,
-            ..opts.clone()
-        };
         for path in &args.val {
             let rec = Recording::open(path)?;
             let b = args.common.bar(
@@ -235,7 +252,11 @@ mod imp {
                 "val",
             );
             b.set_message(path.display().to_string());
-            let (samples, _) = load_recording(&rec, &val_opts, &b)?;
+            let truth = TruthLabels::require(
+                &rec,
+                "--val grades against dense ground-truth labels; leave it out to hold out the last tenth of the training frames",
+            )?;
+            let (samples, _) = load_recording(&rec, &truth, Some(&truth), &opts, &b)?;
             b.finish_and_clear();
             val_set.extend(samples);
         }

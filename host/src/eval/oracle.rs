@@ -24,7 +24,7 @@ use trackletmapper_core::footprint::{
 
 use crate::annotate::lidar::nearest;
 use crate::recording::{layout, MotClass, Recording};
-use crate::segment::dataset::{label_stats, LabelStats};
+use crate::segment::dataset::{label_stats, FrameLabels, LabelStats};
 use crate::segment::SegmentError;
 
 /// Which oracle.
@@ -174,6 +174,16 @@ impl<'r> OracleLabeler<'r> {
         Ok(())
     }
 
+    /// The oracle needs the recording's ground truth: an error naming what is missing.
+    pub fn require(rec: &'r Recording, variant: OracleVariant) -> Result<Self, SegmentError> {
+        let why = match variant {
+            OracleVariant::D0 => "--labels oracle-d0 paints ground-truth classes",
+            OracleVariant::Ego => "--labels oracle-ego paints ground-truth classes",
+        };
+        super::truth::TruthLabels::require(rec, why)?;
+        Self::new(rec, variant)
+    }
+
     /// Labels of camera frame `i` at full resolution, given its ground truth.
     pub fn labels(&self, i: usize, gt: &[u8]) -> Result<(Vec<u8>, LabelStats), SegmentError> {
         let rec = self.rec;
@@ -311,6 +321,13 @@ fn agent_tracks(rec: &Recording) -> Result<Vec<Track>, SegmentError> {
         });
     }
     Ok(tracks)
+}
+
+impl FrameLabels for OracleLabeler<'_> {
+    fn frame_labels(&self, i: usize) -> Result<Vec<u8>, SegmentError> {
+        let gt = super::truth::labels(self.rec, i)?.into_raw();
+        Ok(self.labels(i, &gt)?.0)
+    }
 }
 
 #[cfg(test)]

@@ -4,11 +4,12 @@
 //! `gt/tracks.txt`, `gt/agents.txt`, `gt/bev.*`) is read by evaluation and by tests, and by
 //! nothing else. The methods that parse those files live on
 //! [`Recording`](crate::recording::Recording) next to the rest of the format (and
-//! [`crate::synth`] writes them), but library code outside `eval/` calls the functions here
-//! instead: the validation IoU during training, the `gt` / `oracle-*` label sources of the
-//! ablations, and the ground-truth panels of the demo report's pictures. That keeps every
+//! [`crate::synth`] writes them), but code outside `eval/` calls the functions here
+//! instead: the `train` and `segment` commands hand [`TruthLabels`] to the segmentation
+//! code (validation frames, the `gt` / `oracle-*` label sources of the ablations, the
+//! stage's IoU), and the demo report's pictures show ground-truth panels. That keeps every
 //! use of ground truth findable in one place (`grep -rn "truth::" host/src`) and makes it
-//! plain that no method (annotation, mapping, planning) sees it.
+//! plain that no method (annotation, segmentation, mapping, planning) reads it itself.
 //!
 //! These are thin wrappers on purpose: they read exactly what the `Recording` readers read,
 //! so moving a caller here changes no figure.
@@ -16,6 +17,8 @@
 use image::GrayImage;
 
 use crate::recording::{layout, AgentState, BevMap, Detection, PoseTrack, Recording, Result};
+use crate::segment::dataset::FrameLabels;
+use crate::segment::SegmentError;
 
 /// Whether the recording has dense ground-truth label images (`gt/labels/000000.png`).
 /// Synthetic recordings do; imported ones (KITTI, bags) do not.
@@ -56,4 +59,35 @@ pub fn agents(rec: &Recording) -> Result<Vec<AgentState>> {
 /// The ground-truth BEV surface map (world frame, train ids).
 pub fn bev(rec: &Recording) -> Result<BevMap> {
     rec.gt_bev()
+}
+
+/// The dense ground-truth label images of a recording as a
+/// [`FrameLabels`](crate::segment::dataset::FrameLabels): the `gt` label source of the
+/// ablations, and the truth that validation frames carry.
+#[derive(Clone, Copy)]
+pub struct TruthLabels<'r>(&'r Recording);
+
+impl<'r> TruthLabels<'r> {
+    /// The recording's ground-truth labels, if it has them.
+    pub fn find(rec: &'r Recording) -> Option<Self> {
+        has_labels(rec).then_some(TruthLabels(rec))
+    }
+
+    /// The recording's ground-truth labels; otherwise an error naming the missing file and
+    /// saying `why` they were needed.
+    pub fn require(rec: &'r Recording, why: &str) -> std::result::Result<Self, SegmentError> {
+        Self::find(rec).ok_or_else(|| {
+            SegmentError::Dataset(format!(
+                "{}: has no ground truth ({} missing): {why}",
+                rec.root.display(),
+                layout::gt_label(0),
+            ))
+        })
+    }
+}
+
+impl FrameLabels for TruthLabels<'_> {
+    fn frame_labels(&self, i: usize) -> std::result::Result<Vec<u8>, SegmentError> {
+        Ok(labels(self.0, i)?.into_raw())
+    }
 }

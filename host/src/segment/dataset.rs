@@ -13,8 +13,10 @@
 //! * `oracle-d0`, `oracle-ego` — ablations: the shape of D0 (or of the ego labels) painted
 //!   with ground-truth classes, poses and depth ([`crate::eval::oracle`]). Never a default.
 //!
-//! Validation frames always carry the recording's dense ground truth (`gt/labels`) when it
-//! exists: that is evaluation, not training.
+//! This module reads only label directories ([`LabelDir`]). Whatever comes from ground
+//! truth — the `gt` and `oracle-*` label sources, and the dense truth that validation frames
+//! carry — is a [`FrameLabels`] that `crate::eval` provides and the caller passes in, so
+//! nothing here can read `gt/`.
 
 use std::path::{Path, PathBuf};
 
@@ -25,9 +27,7 @@ use trackletmapper_core::classes::NUM_CLASSES;
 
 use super::augment::SampleCamera;
 use super::{resize_labels, resize_rgb, SegmentError};
-use crate::eval::oracle::{OracleLabeler, OracleVariant};
-use crate::eval::truth;
-use crate::recording::{layout, Recording};
+use crate::recording::Recording;
 
 /// Which labels a model is trained on.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -161,55 +161,75 @@ pub fn read_label_png(path: &Path, width: u32, height: u32) -> Result<Vec<u8>, S
     Ok(img.into_raw())
 }
 
-/// Where and how to load training frames.
+/// The labels of a recording's camera frames: train ids at the camera's resolution,
+/// 255 = unknown.
+pub trait FrameLabels: Sync {
+    fn frame_labels(&self, i: usize) -> Result<Vec<u8>, SegmentError>;
+}
+
+/// A label dataset directory (`docs/FORMAT.md`) for one recording.
+#[derive(Clone, Debug)]
+pub struct LabelDir {
+    dir: PathBuf,
+    width: u32,
+    height: u32,
+}
+
+impl LabelDir {
+    /// `dir`, relative to the recording unless absolute; an error if it does not exist.
+    pub fn open(rec: &Recording, dir: &Path) -> Result<Self, SegmentError> {
+        let dir = if dir.is_absolute() {
+            dir.to_path_buf()
+        } else {
+            rec.root.join(dir)
+        };
+        if !dir.is_dir() {
+            return Err(SegmentError::Dataset(format!(
+                "{}: no such label directory (--labels takes a label dataset such as annotation/d0, written by `trackletmapper annotate`, relative to each recording; or gt, oracle-d0, oracle-ego)",
+                dir.display()
+            )));
+        }
+        let cam = &rec.calibration.camera;
+        Ok(LabelDir {
+            dir,
+            width: cam.width,
+            height: cam.height,
+        })
+    }
+}
+
+impl FrameLabels for LabelDir {
+    fn frame_labels(&self, i: usize) -> Result<Vec<u8>, SegmentError> {
+        read_label_png(
+            &LabelSource::frame_path(&self.dir, i),
+            self.width,
+            self.height,
+        )
+    }
+}
+
+/// Which frames to load, at what size.
 #[derive(Clone, Debug)]
 pub struct LoadOptions {
-    pub source: LabelSource,
     /// `[height, width]` of the returned samples.
     pub size: [usize; 2],
     /// Use every n-th frame (1 = all).
     pub stride: usize,
 }
 
-/// Loads every (`stride`-th) camera frame of `rec` with its labels, in parallel. Returns the
-/// samples and the label statistics at full resolution.
+/// Loads every (`stride`-th) camera frame of `rec` with its `labels`, in parallel; with
+/// `truth` (evaluation's dense ground truth), each sample also carries it and the
+/// statistics count the labels that disagree with it. Returns the samples and the label
+/// statistics at full resolution.
 pub fn load_recording(
     rec: &Recording,
+    labels: &dyn FrameLabels,
+    truth: Option<&dyn FrameLabels>,
     opts: &LoadOptions,
     progress: &indicatif::ProgressBar,
 ) -> Result<(Vec<Sample>, LabelStats), SegmentError> {
     let cam = &rec.calibration.camera;
     let (w, h) = (cam.width as usize, cam.height as usize);
-    let has_gt = truth::has_labels(rec);
-    let label_dir = match &opts.source {
-        LabelSource::Dir(d) => {
-            let dir = if d.is_absolute() {
-                d.clone()
-            } else {
-                rec.root.join(d)
-            };
-            if !dir.is_dir() {
-                return Err(SegmentError::Dataset(format!(
-                    "{}: no such label directory (--labels takes a label dataset such as annotation/d0, written by `trackletmapper annotate`, relative to each recording; or gt, oracle-d0, oracle-ego)",
-                    dir.display()
-                )));
-            }
-            Some(dir)
-        }
-        other if !has_gt => {
-            return Err(SegmentError::Dataset(format!(
-                "{}: has no ground truth ({} missing), so --labels {other} cannot be used; pass a label directory such as annotation/d0",
-                rec.root.display(),
-                layout::gt_label(0),
-            )))
-        }
-        _ => None,
-    };
-    let labeler = match opts.source {
-        LabelSource::OracleD0 => Some(OracleLabeler::new(rec, OracleVariant::D0)?),
-        LabelSource::OracleEgo => Some(OracleLabeler::new(rec, OracleVariant::Ego)?),
-        _ => None,
-    };
     let frames: Vec<usize> = (0..rec.camera_times.len())
         .step_by(opts.stride.max(1))
         .collect();
@@ -219,34 +239,16 @@ pub fn load_recording(
         .par_iter()
         .map(|&i| {
             let rgb = rec.image(i)?.into_raw();
-            let gt = if has_gt {
-                Some(truth::labels(rec, i)?.into_raw())
-            } else {
-                None
-            };
-            let (labels, stats) = match (&label_dir, &labeler, &gt) {
-                (Some(dir), _, _) => {
-                    let l =
-                        read_label_png(&LabelSource::frame_path(dir, i), cam.width, cam.height)?;
-                    let s = label_stats(&l, gt.as_deref());
-                    (l, s)
-                }
-                (None, Some(lab), Some(g)) => lab.labels(i, g)?,
-                (None, _, Some(g)) => (g.clone(), label_stats(g, None)),
-                (None, _, None) => {
-                    return Err(SegmentError::Dataset(format!(
-                        "{}: frame {i} has no labels",
-                        rec.root.display()
-                    )))
-                }
-            };
+            let gt = truth.map(|t| t.frame_labels(i)).transpose()?;
+            let l = labels.frame_labels(i)?;
+            let stats = label_stats(&l, gt.as_deref());
             progress.inc(1);
             Ok((
                 Sample {
                     width: tw,
                     height: th,
                     rgb: resize_rgb(&rgb, w, h, tw, th),
-                    labels: resize_labels(&labels, w, h, tw, th),
+                    labels: resize_labels(&l, w, h, tw, th),
                     gt: gt.map(|g| resize_labels(&g, w, h, tw, th)),
                     camera,
                     origin: format!("{}:{i}", rec.root.display()),

@@ -11,8 +11,9 @@
 //! * `labels/{frame:06}.png` — 8-bit argmax train ids.
 //! * `overlays/{frame:06}.png` — the camera image blended 50 % with the class colours
 //!   (every `overlay_every`-th frame).
-//! * `segment.json` — model, class map, frame count, timing and, when the recording has
-//!   ground truth, the confusion matrix and per-class IoU.
+//! * `segment.json` — model, class map, frame count, timing and, when the caller passes the
+//!   recording's ground truth (evaluation's [`crate::eval::truth::TruthLabels`]), the
+//!   confusion matrix and per-class IoU.
 //!
 //! Any model with one NCHW float input (3 channels) and one N×K×h×w float output works;
 //! when K ≠ 4 a class map (`class_map[k]` = our train id or 255 to drop channel k) must come
@@ -26,10 +27,10 @@ use serde::Serialize;
 
 use trackletmapper_core::classes::{train_id_colour, NUM_CLASSES, UNKNOWN_ID};
 
+use super::dataset::FrameLabels;
 use super::metrics::{Confusion, MetricsReport};
 use super::runtime::OnnxSegmenter;
 use super::{resize_rgb, ModelSidecar, Normalisation, SegmentError};
-use crate::eval::truth;
 use crate::recording::Recording;
 
 /// A model ready for inference: the session plus how to feed it and read it.
@@ -315,6 +316,7 @@ pub fn segment_recording(
     rec: &Recording,
     seg: &mut Segmenter,
     opts: &SegmentOptions,
+    truth: Option<&dyn FrameLabels>,
     progress: &indicatif::ProgressBar,
 ) -> Result<SegmentSummary, SegmentError> {
     // A killed earlier run's temp files; every output is rewritten (inference is
@@ -326,8 +328,7 @@ pub fn segment_recording(
         .step_by(opts.stride.max(1))
         .collect();
     let batch = seg.batch_size(opts.batch);
-    let has_gt = truth::has_labels(rec);
-    let mut confusion = has_gt.then(Confusion::new);
+    let mut confusion = truth.map(|_| Confusion::new());
     progress.set_length(frames.len() as u64);
     let start = Instant::now();
     for chunk in frames.chunks(batch) {
@@ -367,14 +368,13 @@ pub fn segment_recording(
                         &overlay,
                     )?;
                 }
-                if has_gt {
-                    let gt = truth::labels(rec, i)?.into_raw();
-                    let mut c = Confusion::new();
-                    c.add_frame(&gt, &labels);
-                    Ok(Some(c))
-                } else {
-                    Ok(None)
-                }
+                truth
+                    .map(|t| {
+                        let mut c = Confusion::new();
+                        c.add_frame(&t.frame_labels(i)?, &labels);
+                        Ok(c)
+                    })
+                    .transpose()
             })
             .collect();
         for r in results {

@@ -28,8 +28,9 @@
 //! train-id order (0 Obstacle, 1 Road, 2 Pedestrian, 3 Crossing).
 //!
 //! Owns: the model — datasets, training, export, ONNX inference. Must not: make labels (it
-//! reads label directories other stages wrote) or read `gt/` except through `crate::eval`
-//! for the validation figure and the named `oracle-d0` ablation.
+//! reads label directories other stages wrote) or read `gt/`: ground truth (validation
+//! frames, the `gt` / `oracle-*` ablations, the `segment` stage's IoU) comes in as a
+//! [`dataset::FrameLabels`] that the caller takes from `crate::eval`.
 
 use std::path::PathBuf;
 
