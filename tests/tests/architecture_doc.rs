@@ -164,3 +164,45 @@ fn ground_truth_is_read_only_through_eval() {
         "gt/ read outside eval::truth (use crate::eval::truth): {offenders:?}"
     );
 }
+
+/// The pipeline stages do not depend on evaluation: ground truth reaches the segmentation
+/// code only as a `FrameLabels` that a command (`cli/`) takes from `eval` and passes in.
+#[test]
+fn pipeline_stages_do_not_use_eval() {
+    let src = repo_root().join("host/src");
+    let stages = [
+        "annotate",
+        "track",
+        "detect",
+        "segment",
+        "map",
+        "mesh",
+        "reproject",
+        "plan",
+        "coproc",
+        "import",
+        "kitti",
+    ];
+    let mut offenders = Vec::new();
+    let mut stack: Vec<PathBuf> = stages.iter().map(|d| src.join(d)).collect();
+    while let Some(dir) = stack.pop() {
+        for entry in fs::read_dir(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display())) {
+            let path = entry.expect("dir entry").path();
+            if path.is_dir() {
+                stack.push(path);
+            } else if path.extension().is_some_and(|e| e == "rs") {
+                let text = fs::read_to_string(&path).expect("source");
+                for (n, line) in text.lines().enumerate() {
+                    let code = line.split("//").next().unwrap_or("");
+                    if code.contains("crate::eval") || code.contains("trackletmapper::eval") {
+                        offenders.push(format!("{}:{}", path.display(), n + 1));
+                    }
+                }
+            }
+        }
+    }
+    assert!(
+        offenders.is_empty(),
+        "a pipeline stage uses crate::eval (pass ground truth in as a FrameLabels): {offenders:?}"
+    );
+}
