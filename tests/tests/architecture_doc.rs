@@ -121,19 +121,15 @@ fn readme_leads_to_the_code_map() {
     );
 }
 
-/// The sensor-only rule, checked on the source: outside `eval/` (whose `truth` module is the
-/// one door to `gt/`), `recording/` (the format, which defines the readers) and `synth/`
-/// (which writes ground truth), no host library file calls a `Recording::gt_*` reader.
-#[test]
-fn ground_truth_is_read_only_through_eval() {
-    let src = repo_root().join("host/src");
-    let allowed = ["eval", "recording", "synth"].map(|d| src.join(d));
-    let mut offenders = Vec::new();
-    let mut stack = vec![src.clone()];
+/// `file:line` of every line of code (what precedes a `//`) in the `.rs` files under
+/// `roots`, skipping the trees in `skip`, that contains one of `needles`.
+fn code_lines_containing(roots: &[PathBuf], skip: &[PathBuf], needles: &[&str]) -> Vec<String> {
+    let mut found = Vec::new();
+    let mut stack = roots.to_vec();
     while let Some(dir) = stack.pop() {
         for entry in fs::read_dir(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display())) {
             let path = entry.expect("dir entry").path();
-            if allowed.iter().any(|a| path.starts_with(a)) {
+            if skip.iter().any(|a| path.starts_with(a)) {
                 continue;
             }
             if path.is_dir() {
@@ -142,23 +138,34 @@ fn ground_truth_is_read_only_through_eval() {
                 let text = fs::read_to_string(&path).expect("source");
                 for (n, line) in text.lines().enumerate() {
                     let code = line.split("//").next().unwrap_or("");
-                    if [
-                        ".gt_labels(",
-                        ".gt_depth(",
-                        ".gt_poses(",
-                        ".gt_tracks(",
-                        ".gt_agents(",
-                        ".gt_bev(",
-                    ]
-                    .iter()
-                    .any(|reader| code.contains(reader))
-                    {
-                        offenders.push(format!("{}:{}", path.display(), n + 1));
+                    if needles.iter().any(|needle| code.contains(needle)) {
+                        found.push(format!("{}:{}", path.display(), n + 1));
                     }
                 }
             }
         }
     }
+    found
+}
+
+/// The sensor-only rule, checked on the source: outside `eval/` (whose `truth` module is the
+/// one door to `gt/`), `recording/` (the format, which defines the readers) and `synth/`
+/// (which writes ground truth), no host library file calls a `Recording::gt_*` reader.
+#[test]
+fn ground_truth_is_read_only_through_eval() {
+    let src = repo_root().join("host/src");
+    let offenders = code_lines_containing(
+        std::slice::from_ref(&src),
+        &["eval", "recording", "synth"].map(|d| src.join(d)),
+        &[
+            ".gt_labels(",
+            ".gt_depth(",
+            ".gt_poses(",
+            ".gt_tracks(",
+            ".gt_agents(",
+            ".gt_bev(",
+        ],
+    );
     assert!(
         offenders.is_empty(),
         "gt/ read outside eval::truth (use crate::eval::truth): {offenders:?}"
@@ -183,24 +190,11 @@ fn pipeline_stages_do_not_use_eval() {
         "import",
         "kitti",
     ];
-    let mut offenders = Vec::new();
-    let mut stack: Vec<PathBuf> = stages.iter().map(|d| src.join(d)).collect();
-    while let Some(dir) = stack.pop() {
-        for entry in fs::read_dir(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display())) {
-            let path = entry.expect("dir entry").path();
-            if path.is_dir() {
-                stack.push(path);
-            } else if path.extension().is_some_and(|e| e == "rs") {
-                let text = fs::read_to_string(&path).expect("source");
-                for (n, line) in text.lines().enumerate() {
-                    let code = line.split("//").next().unwrap_or("");
-                    if code.contains("crate::eval") || code.contains("trackletmapper::eval") {
-                        offenders.push(format!("{}:{}", path.display(), n + 1));
-                    }
-                }
-            }
-        }
-    }
+    let offenders = code_lines_containing(
+        &stages.map(|d| src.join(d)),
+        &[],
+        &["crate::eval", "trackletmapper::eval"],
+    );
     assert!(
         offenders.is_empty(),
         "a pipeline stage uses crate::eval (pass ground truth in as a FrameLabels): {offenders:?}"
