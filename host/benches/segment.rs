@@ -61,7 +61,7 @@ fn bench(c: &mut Criterion) {
                 height: th,
                 rgb,
                 labels: (0..tw * th).map(|p| ((p / tw) * 4 / th) as u8).collect(),
-                gt: None,
+                truth: None,
                 camera: None,
                 origin: format!("bench:{i}"),
             })

@@ -136,7 +136,7 @@ fn annotation_reads_no_ground_truth_and_is_deterministic() {
         &indicatif::ProgressBar::hidden(),
     )
     .expect("with truth");
-    assert!(graded.iter().all(|s| s.gt.is_some()) && samples.iter().all(|s| s.gt.is_none()));
+    assert!(graded.iter().all(|s| s.truth.is_some()) && samples.iter().all(|s| s.truth.is_none()));
     assert_eq!(graded_stats.labelled, label_stats.labelled);
     assert!(graded_stats.wrong > 0 && graded_stats.wrong < graded_stats.labelled);
     let bare = Recording::open(&without_gt).expect("recording without gt/");

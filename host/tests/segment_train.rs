@@ -62,7 +62,7 @@ fn toy_samples(n: usize, seed: u64) -> Vec<Sample> {
                 height: H,
                 rgb,
                 labels,
-                gt: Some(gt),
+                truth: Some(gt),
                 camera: None,
                 origin: format!("toy:{i}"),
             }

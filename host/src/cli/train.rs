@@ -131,6 +131,8 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
 mod imp {
     use super::{AugmentConfig, TrainArgs};
     use anyhow::{bail, Context};
+    use std::path::PathBuf;
+
     use serde_json::json;
 
     use trackletmapper::eval::oracle::{OracleLabeler, OracleVariant};
@@ -139,10 +141,48 @@ mod imp {
     use trackletmapper::segment::baseline::ColourBaseline;
     use trackletmapper::segment::config::{ModelConfig, TrainConfig};
     use trackletmapper::segment::dataset::{
-        load_recording, FrameLabels, LabelDir, LabelSource, LabelStats, LoadOptions, Sample,
+        load_recording, FrameLabels, LabelDir, LabelStats, LoadOptions, Sample,
     };
     use trackletmapper::segment::export::{export_onnx, sidecar_for, write_model};
     use trackletmapper::segment::train::{train_with, Execution, TrainRun};
+
+    /// What `--labels` names: a label directory (segment's [`LabelDir`]), or one of the
+    /// ground-truth ablations that `eval` provides.
+    #[derive(Clone, Debug, PartialEq, Eq)]
+    pub enum LabelSource {
+        /// A label dataset directory (relative paths: relative to each recording).
+        Dir(PathBuf),
+        /// Dense ground truth.
+        Gt,
+        /// Ablation: D0-shaped labels with ground-truth classes.
+        OracleD0,
+        /// Ablation: ego-shaped labels with ground-truth classes.
+        OracleEgo,
+    }
+
+    impl std::str::FromStr for LabelSource {
+        type Err = String;
+        fn from_str(s: &str) -> Result<Self, String> {
+            Ok(match s {
+                "gt" => LabelSource::Gt,
+                "oracle-d0" => LabelSource::OracleD0,
+                "oracle-ego" => LabelSource::OracleEgo,
+                "" => return Err("expected a label directory, gt, oracle-d0 or oracle-ego".into()),
+                dir => LabelSource::Dir(PathBuf::from(dir)),
+            })
+        }
+    }
+
+    impl std::fmt::Display for LabelSource {
+        fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+            match self {
+                LabelSource::Dir(d) => write!(f, "{}", d.display()),
+                LabelSource::Gt => f.write_str("gt"),
+                LabelSource::OracleD0 => f.write_str("oracle-d0"),
+                LabelSource::OracleEgo => f.write_str("oracle-ego"),
+            }
+        }
+    }
 
     fn parse_size(s: &str) -> anyhow::Result<[usize; 2]> {
         let (w, h) = s
@@ -286,7 +326,7 @@ mod imp {
 
         let onnx = export_onnx(&trained.model, size, &args.out)?;
         let final_val = trained.history.last().and_then(|h| h.validation.clone());
-        let baseline = if val_set.iter().any(|s| s.gt.is_some()) {
+        let baseline = if val_set.iter().any(|s| s.truth.is_some()) {
             let sparse = ColourBaseline::fit(&train_set, false)
                 .evaluate(&val_set)
                 .report();
@@ -329,5 +369,24 @@ mod imp {
             println!("held-out: {}", v.one_line());
         }
         Ok(())
+    }
+
+    #[cfg(test)]
+    mod tests {
+        use super::*;
+
+        #[test]
+        fn label_sources_parse() {
+            assert_eq!("gt".parse::<LabelSource>(), Ok(LabelSource::Gt));
+            assert_eq!(
+                "oracle-d0".parse::<LabelSource>(),
+                Ok(LabelSource::OracleD0)
+            );
+            assert_eq!(
+                "annotation/d0".parse::<LabelSource>(),
+                Ok(LabelSource::Dir(PathBuf::from("annotation/d0")))
+            );
+            assert!("".parse::<LabelSource>().is_err());
+        }
     }
 }

@@ -22,7 +22,7 @@ use serde::Serialize;
 use trackletmapper_core::classes::{SurfaceClass, NUM_CLASSES};
 
 use crate::recording::Recording;
-use crate::segment::dataset::{read_label_png, LabelSource};
+use crate::segment::dataset::{label_frame_path, read_label_png};
 use crate::segment::infer::Segmenter;
 use crate::segment::metrics::{Confusion, MetricsReport};
 use crate::segment::SegmentError;
@@ -56,9 +56,7 @@ fn ground_truth(rec: &Recording, gt: &GroundTruth, i: usize) -> Result<Vec<u8>, 
     let cam = &rec.calibration.camera;
     match gt {
         GroundTruth::Recording => Ok(super::truth::labels(rec, i)?.into_raw()),
-        GroundTruth::Dir(d) => {
-            read_label_png(&LabelSource::frame_path(d, i), cam.width, cam.height)
-        }
+        GroundTruth::Dir(d) => read_label_png(&label_frame_path(d, i), cam.width, cam.height),
     }
 }
 
@@ -85,8 +83,7 @@ pub fn image_iou(
             let parts = frames
                 .par_iter()
                 .map(|&i| {
-                    let pred =
-                        read_label_png(&LabelSource::frame_path(&dir, i), cam.width, cam.height)?;
+                    let pred = read_label_png(&label_frame_path(&dir, i), cam.width, cam.height)?;
                     let g = ground_truth(rec, gt, i)?;
                     let mut c = Confusion::new();
                     c.add_frame(&g, &pred);

@@ -22,7 +22,7 @@ use trackletmapper_core::footprint::SourceFlags;
 use crate::annotate::labels::BOX_OBSTACLE_BIT;
 use crate::recording::Recording;
 use crate::reproject::stage::MAP_BIT;
-use crate::segment::dataset::{read_label_png, LabelSource};
+use crate::segment::dataset::{label_frame_path, read_label_png};
 use crate::segment::metrics::Confusion;
 use crate::segment::SegmentError;
 
@@ -135,7 +135,7 @@ pub fn label_quality(rec: &Recording, dir: &Path) -> Result<LabelQuality, Segmen
     let per_frame: Vec<Result<Frame, SegmentError>> = (0..n)
         .into_par_iter()
         .map(|i| {
-            let labels = read_label_png(&LabelSource::frame_path(dir, i), cam.width, cam.height)?;
+            let labels = read_label_png(&label_frame_path(dir, i), cam.width, cam.height)?;
             let gt = super::truth::labels(rec, i)?.into_raw();
             let sources = if with_sources {
                 Some(read_label_png(

@@ -38,7 +38,7 @@ use crate::mesh::smooth::TaubinParams;
 use crate::mesh::triangulate::{triangulate, GridFrame, MeshCell};
 use crate::mesh::SemanticMesh;
 use crate::recording::{layout, Recording};
-use crate::segment::dataset::{read_label_png, LabelSource};
+use crate::segment::dataset::{label_frame_path, read_label_png};
 use crate::segment::infer::Segmenter;
 
 /// File names inside a map directory (the rasters are in [`export::files`]).
@@ -594,7 +594,7 @@ fn map_recording(
         let labels = match &label_dir {
             Some(dir) => Some(
                 ids.par_iter()
-                    .map(|&i| read_label_png(&LabelSource::frame_path(dir, i), w as u32, h as u32))
+                    .map(|&i| read_label_png(&label_frame_path(dir, i), w as u32, h as u32))
                     .collect::<Result<Vec<_>, _>>()?,
             ),
             None => None,

@@ -306,7 +306,7 @@ mod tests {
             height: h,
             rgb: (0..w * h * 3).map(|i| (i % 251) as u8).collect(),
             labels: (0..w * h).map(|i| (i % w < w / 2) as u8).collect(),
-            gt: None,
+            truth: None,
             camera: None,
             origin: "test".into(),
         }

@@ -39,7 +39,7 @@ impl ColourBaseline {
             .collect();
         for s in samples {
             let labels = if use_gt {
-                s.gt.as_deref()
+                s.truth.as_deref()
             } else {
                 Some(s.labels.as_slice())
             };
@@ -77,7 +77,7 @@ impl ColourBaseline {
     pub fn evaluate(&self, samples: &[Sample]) -> Confusion {
         let mut c = Confusion::new();
         for s in samples {
-            if let Some(gt) = &s.gt {
+            if let Some(gt) = &s.truth {
                 for (px, &g) in s.rgb.chunks_exact(3).zip(gt) {
                     c.add(g, self.classify(px));
                 }
@@ -99,7 +99,7 @@ mod tests {
             height: 1,
             rgb: rgb.clone(),
             labels: vec![0, 1, 2, 3],
-            gt: Some(vec![0, 1, 2, 3]),
+            truth: Some(vec![0, 1, 2, 3]),
             camera: None,
             origin: "t".into(),
         };

@@ -1,22 +1,19 @@
 //! Training and evaluation frames: images and labels from recordings, at the training
 //! resolution, with the camera each was taken with (for [`super::augment`]).
 //!
-//! # Label sources (`train --labels`)
+//! # Labels
 //!
-//! * a **directory** — any label dataset in the layout of `docs/FORMAT.md`: the
-//!   annotation stage's `annotation/d0` or `annotation/ego`, the reprojection stage's D1,
-//!   or a user's Cityscapes-style `labelTrainIds` images. A relative path is taken
-//!   relative to each recording (so one argument serves several recordings). Inside it,
-//!   frame `i` is `labels/{i:06}.png` or, for a flat directory, `{i:06}.png`: 8-bit train
-//!   ids, 255 = unknown.
-//! * `gt` — the dense ground-truth train ids (an upper bound; synthetic recordings only).
-//! * `oracle-d0`, `oracle-ego` — ablations: the shape of D0 (or of the ego labels) painted
-//!   with ground-truth classes, poses and depth ([`crate::eval::oracle`]). Never a default.
+//! A training label set is a **directory** in the layout of `docs/FORMAT.md` ([`LabelDir`]):
+//! the annotation stage's `annotation/d0` or `annotation/ego`, the reprojection stage's D1,
+//! or a user's Cityscapes-style `labelTrainIds` images. A relative path is taken relative to
+//! each recording (so one argument serves several recordings). Inside it, frame `i` is
+//! `labels/{i:06}.png` or, for a flat directory, `{i:06}.png`: 8-bit train ids, 255 =
+//! unknown.
 //!
-//! This module reads only label directories ([`LabelDir`]). Whatever comes from ground
-//! truth — the `gt` and `oracle-*` label sources, and the dense truth that validation frames
-//! carry — is a [`FrameLabels`] that `crate::eval` provides and the caller passes in, so
-//! nothing here can read `gt/`.
+//! This module reads only label directories. Any other labels — the `train` command's
+//! ground-truth ablations — and the dense truth that validation frames carry come in as a
+//! [`FrameLabels`] that `crate::eval` provides and the caller passes in, so nothing here
+//! reads `gt/`.
 
 use std::path::{Path, PathBuf};
 
@@ -29,54 +26,14 @@ use super::augment::SampleCamera;
 use super::{resize_labels, resize_rgb, SegmentError};
 use crate::recording::Recording;
 
-/// Which labels a model is trained on.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum LabelSource {
-    /// A label dataset directory (relative paths: relative to each recording).
-    Dir(PathBuf),
-    /// Dense ground truth.
-    Gt,
-    /// Ablation: D0-shaped labels with ground-truth classes.
-    OracleD0,
-    /// Ablation: ego-shaped labels with ground-truth classes.
-    OracleEgo,
-}
-
-impl std::str::FromStr for LabelSource {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        Ok(match s {
-            "gt" => LabelSource::Gt,
-            "oracle-d0" => LabelSource::OracleD0,
-            "oracle-ego" => LabelSource::OracleEgo,
-            "" => return Err("expected a label directory, gt, oracle-d0 or oracle-ego".into()),
-            dir => LabelSource::Dir(PathBuf::from(dir)),
-        })
-    }
-}
-
-impl std::fmt::Display for LabelSource {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            LabelSource::Dir(d) => write!(f, "{}", d.display()),
-            LabelSource::Gt => f.write_str("gt"),
-            LabelSource::OracleD0 => f.write_str("oracle-d0"),
-            LabelSource::OracleEgo => f.write_str("oracle-ego"),
-        }
-    }
-}
-
-impl LabelSource {
-    /// The label PNG of frame `i` in a label directory `dir` (already resolved against the
-    /// recording): `dir/labels/{i:06}.png`, or `dir/{i:06}.png` in a flat directory.
-    pub fn frame_path(dir: &Path, i: usize) -> PathBuf {
-        let nested = dir.join("labels");
-        if nested.is_dir() {
-            nested.join(format!("{i:06}.png"))
-        } else {
-            dir.join(format!("{i:06}.png"))
-        }
+/// The label PNG of frame `i` in a label directory `dir` (already resolved against the
+/// recording): `dir/labels/{i:06}.png`, or `dir/{i:06}.png` in a flat directory.
+pub fn label_frame_path(dir: &Path, i: usize) -> PathBuf {
+    let nested = dir.join("labels");
+    if nested.is_dir() {
+        nested.join(format!("{i:06}.png"))
+    } else {
+        dir.join(format!("{i:06}.png"))
     }
 }
 
@@ -89,8 +46,8 @@ pub struct Sample {
     pub rgb: Vec<u8>,
     /// Training labels (train ids, 255 = unknown).
     pub labels: Vec<u8>,
-    /// Dense ground truth for evaluation, when the recording has it.
-    pub gt: Option<Vec<u8>>,
+    /// Dense truth to grade against, when the caller passed one in.
+    pub truth: Option<Vec<u8>>,
     /// The camera at this resolution, for the virtual-camera augmentation.
     pub camera: Option<SampleCamera>,
     /// `recording-dir:frame` for messages.
@@ -103,7 +60,7 @@ pub struct LabelStats {
     pub pixels: u64,
     pub labelled: u64,
     pub per_class: [u64; NUM_CLASSES],
-    /// Labelled pixels whose label differs from the ground truth (0 for GT-derived labels).
+    /// Labelled pixels whose label differs from the truth they were loaded with.
     pub wrong: u64,
 }
 
@@ -125,8 +82,8 @@ impl LabelStats {
     }
 }
 
-/// Counts labelled pixels; with ground truth also those that disagree with it.
-pub fn label_stats(labels: &[u8], gt: Option<&[u8]>) -> LabelStats {
+/// Counts labelled pixels; with a truth also those that disagree with it.
+pub fn label_stats(labels: &[u8], truth: Option<&[u8]>) -> LabelStats {
     let mut s = LabelStats {
         pixels: labels.len() as u64,
         ..Default::default()
@@ -135,7 +92,7 @@ pub fn label_stats(labels: &[u8], gt: Option<&[u8]>) -> LabelStats {
         if let Some(c) = s.per_class.get_mut(l as usize) {
             *c += 1;
             s.labelled += 1;
-            if gt.is_some_and(|g| g.get(p).is_some_and(|&g| g != l)) {
+            if truth.is_some_and(|t| t.get(p).is_some_and(|&t| t != l)) {
                 s.wrong += 1;
             }
         }
@@ -200,11 +157,7 @@ impl LabelDir {
 
 impl FrameLabels for LabelDir {
     fn frame_labels(&self, i: usize) -> Result<Vec<u8>, SegmentError> {
-        read_label_png(
-            &LabelSource::frame_path(&self.dir, i),
-            self.width,
-            self.height,
-        )
+        read_label_png(&label_frame_path(&self.dir, i), self.width, self.height)
     }
 }
 
@@ -239,9 +192,9 @@ pub fn load_recording(
         .par_iter()
         .map(|&i| {
             let rgb = rec.image(i)?.into_raw();
-            let gt = truth.map(|t| t.frame_labels(i)).transpose()?;
+            let frame_truth = truth.map(|t| t.frame_labels(i)).transpose()?;
             let l = labels.frame_labels(i)?;
-            let stats = label_stats(&l, gt.as_deref());
+            let stats = label_stats(&l, frame_truth.as_deref());
             progress.inc(1);
             Ok((
                 Sample {
@@ -249,7 +202,7 @@ pub fn load_recording(
                     height: th,
                     rgb: resize_rgb(&rgb, w, h, tw, th),
                     labels: resize_labels(&l, w, h, tw, th),
-                    gt: gt.map(|g| resize_labels(&g, w, h, tw, th)),
+                    truth: frame_truth.map(|t| resize_labels(&t, w, h, tw, th)),
                     camera,
                     origin: format!("{}:{i}", rec.root.display()),
                 },
@@ -272,27 +225,17 @@ mod tests {
     use super::*;
 
     #[test]
-    fn label_sources_parse_and_resolve_frames() {
-        assert_eq!("gt".parse::<LabelSource>(), Ok(LabelSource::Gt));
-        assert_eq!(
-            "oracle-d0".parse::<LabelSource>(),
-            Ok(LabelSource::OracleD0)
-        );
-        assert_eq!(
-            "annotation/d0".parse::<LabelSource>(),
-            Ok(LabelSource::Dir(PathBuf::from("annotation/d0")))
-        );
-        assert!("".parse::<LabelSource>().is_err());
+    fn label_frames_resolve_in_flat_and_nested_directories() {
         let dir = tempfile::tempdir().expect("tmp");
         // A flat directory of PNGs (a user's labelTrainIds) ...
         assert_eq!(
-            LabelSource::frame_path(dir.path(), 7),
+            label_frame_path(dir.path(), 7),
             dir.path().join("000007.png")
         );
         // ... or our layout with labels/.
         std::fs::create_dir(dir.path().join("labels")).expect("mkdir");
         assert_eq!(
-            LabelSource::frame_path(dir.path(), 7),
+            label_frame_path(dir.path(), 7),
             dir.path().join("labels/000007.png")
         );
     }

@@ -172,11 +172,15 @@ pub fn evaluate(
     batch: usize,
     norm: &Normalisation,
 ) -> Confusion {
-    let with_gt: Vec<Sample> = samples.iter().filter(|s| s.gt.is_some()).cloned().collect();
+    let with_gt: Vec<Sample> = samples
+        .iter()
+        .filter(|s| s.truth.is_some())
+        .cloned()
+        .collect();
     let preds = predict_samples(model, &with_gt, batch, norm);
     let mut c = Confusion::new();
     for (s, p) in with_gt.iter().zip(preds) {
-        if let Some(gt) = &s.gt {
+        if let Some(gt) = &s.truth {
             c.add_frame(gt, &p);
         }
     }
@@ -443,7 +447,7 @@ fn train_inner(run: &TrainRun, execution: &Execution) -> Result<Trained, Segment
         let seconds = start.elapsed().as_secs_f64();
         train_seconds += seconds;
         let t0 = Instant::now();
-        let validation = if val.iter().any(|s| s.gt.is_some()) {
+        let validation = if val.iter().any(|s| s.truth.is_some()) {
             let report = evaluate(&model, val, cfg.batch_size, &norm).report();
             progress.println(format!(
                 "epoch {:>2}: loss {:.4}, val {}",
