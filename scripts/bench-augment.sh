@@ -6,7 +6,8 @@
 # (a city no model is trained on). A row whose model exists is not trained again.
 #   scripts/bench-augment.sh OUT [ROW...]      rows: none old photometric camera all mild
 #                                              old+suburb all+suburb (default: all eight),
-#                                              all+suburb-long (20 epochs: 2500 steps);
+#                                              all+suburb-long (20 epochs: 2500 steps),
+#                                              cosine / exponential (all, that schedule);
 #                                              ROW:SEED trains with another seed (e.g. all:8)
 # Needs out/default, out/suburb and out/oldtown (`trackletmapper synth --world
 # worlds/NAME.toml --out out/NAME`) and a release binary built with --features train.
@@ -29,6 +30,8 @@ for spec in "${rows[@]}"; do
     photometric) flags="--virtual-camera 0" ;;
     camera) flags="--blur 0 --exposure 0 --white-balance 0 --noise 0" ;;
     all | all+suburb | all+suburb-long) flags="" ;;
+    cosine) flags="--lr-schedule cosine" ;;
+    exponential) flags="--lr-schedule exponential" ;;
     mild) flags="--blur 0.15 --noise 0.02 --exposure 0.25 --white-balance 0.1" ;;
     *) echo "unknown row $row" >&2; exit 2 ;;
   esac

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use clap::Args;
 
-use trackletmapper::segment::config::AugmentConfig;
+use trackletmapper::segment::config::{AugmentConfig, LrSchedule, TrainConfig};
 
 use super::common::CommonArgs;
 
@@ -41,6 +41,9 @@ pub struct TrainArgs {
     pub size: String,
     #[arg(long, default_value_t = 7)]
     pub seed: u64,
+    /// Learning-rate schedule: exponential (the paper's, 0.9 per epoch) or cosine.
+    #[arg(long, default_value_t = TrainConfig::default().lr_schedule)]
+    pub lr_schedule: LrSchedule,
     /// Model base width (channels at stride 2).
     #[arg(long, default_value_t = 16)]
     pub width: usize,
@@ -234,6 +237,7 @@ mod imp {
             max_steps: args.max_steps,
             input_size: size,
             seed: args.seed,
+            lr_schedule: args.lr_schedule,
             augment,
             model: ModelConfig {
                 width: args.width,

@@ -122,8 +122,12 @@ pub struct TrainConfig {
     pub learning_rate: f64,
     pub beta1: f32,
     pub beta2: f32,
-    /// Exponential decay per epoch: `lr_e = lr · decay^e`.
+    /// Exponential decay per epoch: `lr_e = lr · decay^e` (with [`LrSchedule::Exponential`]).
     pub lr_decay: f64,
+    /// How the learning rate falls over the run. Files written before this field existed
+    /// were trained with the paper's exponential decay.
+    #[serde(default = "LrSchedule::paper")]
+    pub lr_schedule: LrSchedule,
     /// Training resolution `[height, width]` (the exported model's input size).
     pub input_size: [usize; 2],
     pub seed: u64,
@@ -143,11 +147,64 @@ impl Default for TrainConfig {
             beta1: 0.9,
             beta2: 0.999,
             lr_decay: 0.9,
+            lr_schedule: LrSchedule::paper(),
             input_size: [120, 160],
             seed: 7,
             class_weights: [0.2, 1.0, 1.0, 5.0],
             augment: AugmentConfig::default(),
             model: ModelConfig::default(),
+        }
+    }
+}
+
+/// The learning-rate schedule.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum LrSchedule {
+    /// The paper's: `lr · decay^epoch`, constant within an epoch.
+    #[default]
+    Exponential,
+    /// Cosine annealing per step (Loshchilov & Hutter 2017, no restarts):
+    /// `lr · ½ (1 + cos(π t / T))` at step `t` of `T`, reaching 0 at the last step.
+    Cosine,
+}
+
+impl LrSchedule {
+    /// The paper's schedule (supplement: exponential decay, rate 0.9).
+    pub fn paper() -> Self {
+        LrSchedule::Exponential
+    }
+}
+
+impl std::str::FromStr for LrSchedule {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "exponential" | "exp" => Ok(LrSchedule::Exponential),
+            "cosine" => Ok(LrSchedule::Cosine),
+            other => Err(format!("expected exponential or cosine, found {other:?}")),
+        }
+    }
+}
+
+impl std::fmt::Display for LrSchedule {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            LrSchedule::Exponential => "exponential",
+            LrSchedule::Cosine => "cosine",
+        })
+    }
+}
+
+impl TrainConfig {
+    /// The learning rate of optimisation step `step` (0-based) of `total_steps`, in `epoch`.
+    pub fn learning_rate_at(&self, epoch: usize, step: usize, total_steps: usize) -> f64 {
+        match self.lr_schedule {
+            LrSchedule::Exponential => self.learning_rate * self.lr_decay.powi(epoch as i32),
+            LrSchedule::Cosine => {
+                let progress = step as f64 / total_steps.max(1) as f64;
+                self.learning_rate * 0.5 * (1.0 + (std::f64::consts::PI * progress.min(1.0)).cos())
+            }
         }
     }
 }
@@ -202,5 +259,52 @@ impl SplitMix64 {
             let j = self.below(i + 1);
             items.swap(i, j);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn exponential_schedule_is_the_papers_per_epoch_decay() {
+        let cfg = TrainConfig::default();
+        assert_eq!(cfg.lr_schedule, LrSchedule::Exponential);
+        for (epoch, step) in [(0, 0), (0, 74), (3, 300), (19, 1499)] {
+            let want = 1e-3 * 0.9f64.powi(epoch as i32);
+            assert_eq!(cfg.learning_rate_at(epoch, step, 1500), want);
+        }
+    }
+
+    #[test]
+    fn cosine_schedule_falls_from_the_base_rate_to_zero() {
+        let cfg = TrainConfig {
+            lr_schedule: LrSchedule::Cosine,
+            ..TrainConfig::default()
+        };
+        assert_eq!(cfg.learning_rate_at(0, 0, 1000), 1e-3);
+        assert!((cfg.learning_rate_at(5, 500, 1000) - 0.5e-3).abs() < 1e-15);
+        assert!(cfg.learning_rate_at(9, 1000, 1000).abs() < 1e-15);
+        let rates: Vec<f64> = (0..=1000)
+            .map(|t| cfg.learning_rate_at(0, t, 1000))
+            .collect();
+        assert!(rates.windows(2).all(|w| w[1] <= w[0]), "not monotone");
+        // Past the end (a resumed run with more epochs) it stays at zero, never rises.
+        assert!(cfg.learning_rate_at(9, 1200, 1000).abs() < 1e-15);
+    }
+
+    #[test]
+    fn configs_written_before_the_schedule_field_read_as_exponential() {
+        let mut json = serde_json::to_value(TrainConfig {
+            lr_schedule: LrSchedule::Cosine,
+            ..TrainConfig::default()
+        })
+        .expect("serialise");
+        assert_eq!(json["lr_schedule"], "cosine");
+        json.as_object_mut().expect("object").remove("lr_schedule");
+        let old: TrainConfig = serde_json::from_value(json).expect("old config");
+        assert_eq!(old.lr_schedule, LrSchedule::Exponential);
+        assert_eq!("cosine".parse::<LrSchedule>(), Ok(LrSchedule::Cosine));
+        assert!("linear".parse::<LrSchedule>().is_err());
     }
 }

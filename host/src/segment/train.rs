@@ -7,7 +7,7 @@
 //! `log_softmax · W` summed.
 //!
 //! Optimiser: Adam (lr 1e-3, β = (0.9, 0.999), ε = 1e-8 as in PyTorch), learning rate
-//! `lr · 0.9^epoch`. Deterministic: the device is seeded, the per-epoch shuffle and every
+//! [`TrainConfig::learning_rate_at`] (the paper's `lr · 0.9^epoch`, or cosine annealing). Deterministic: the device is seeded, the per-epoch shuffle and every
 //! augmentation draw from [`SplitMix64`] streams derived from (seed, epoch, sample).
 //!
 //! Checkpoints are written after every completed epoch `e`: `CKPT/model-e.bpk`,
@@ -46,6 +46,7 @@ use super::{Normalisation, SegmentError};
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct EpochRecord {
     pub epoch: usize,
+    /// The learning rate of the epoch's first step.
     pub learning_rate: f64,
     pub mean_loss: f64,
     pub steps: usize,
@@ -361,7 +362,7 @@ fn train_inner(run: &TrainRun, execution: &Execution) -> Result<Trained, Segment
         if cfg.max_steps > 0 && state.steps_done >= cfg.max_steps {
             break;
         }
-        let lr = cfg.learning_rate * cfg.lr_decay.powi(epoch as i32);
+        let epoch_lr = cfg.learning_rate_at(epoch, state.steps_done, total_steps);
         let mut order: Vec<usize> = (0..train.len()).collect();
         SplitMix64::derived(cfg.seed, epoch as u64 + 1, u64::MAX).shuffle(&mut order);
         let start = Instant::now();
@@ -433,6 +434,7 @@ fn train_inner(run: &TrainRun, execution: &Execution) -> Result<Trained, Segment
             progress.inc(1);
             if let Some((loss_value, grads)) = outcome? {
                 let t0 = Instant::now();
+                let lr = cfg.learning_rate_at(epoch, state.steps_done - 1, total_steps);
                 model = optim.step(lr, model, grads);
                 prof.optim += t0.elapsed().as_secs_f64();
                 loss_sum += loss_value as f64;
@@ -468,7 +470,7 @@ fn train_inner(run: &TrainRun, execution: &Execution) -> Result<Trained, Segment
         }
         state.history.push(EpochRecord {
             epoch,
-            learning_rate: lr,
+            learning_rate: epoch_lr,
             mean_loss: loss_sum / steps.max(1) as f64,
             steps,
             seconds,
