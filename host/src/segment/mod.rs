@@ -14,8 +14,8 @@
 //!   fuses the stride-4 skip features before the final ×4 bilinear upsampling.
 //! * [`train`] (feature `train`) — weighted cross-entropy (Obstacle 0.2, Road 1,
 //!   Pedestrian 1, Crossing 5, Unknown ignored), Adam (1e-3, β = (0.9, 0.999)),
-//!   exponential decay 0.9 per epoch, checkpoints + resume, per-epoch validation mIoU, and
-//!   ONNX export with a JSON sidecar ([`ModelSidecar`]).
+//!   exponential decay 0.9 per epoch (or cosine annealing), checkpoints + resume, per-epoch
+//!   validation mIoU, and ONNX export with a JSON sidecar ([`ModelSidecar`]).
 //! * [`runtime`] — ONNX Runtime library discovery and a checked session wrapper.
 //! * [`infer`] — the `segment` stage: batched inference over a recording, rayon pre- and
 //!   post-processing, probabilities as RGBA PNGs (one u8 channel per class) and colour

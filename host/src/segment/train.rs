@@ -7,8 +7,9 @@
 //! `log_softmax · W` summed.
 //!
 //! Optimiser: Adam (lr 1e-3, β = (0.9, 0.999), ε = 1e-8 as in PyTorch), learning rate
-//! [`TrainConfig::learning_rate_at`] (the paper's `lr · 0.9^epoch`, or cosine annealing). Deterministic: the device is seeded, the per-epoch shuffle and every
-//! augmentation draw from [`SplitMix64`] streams derived from (seed, epoch, sample).
+//! [`TrainConfig::learning_rate_at`] (the paper's `lr · 0.9^epoch`, or cosine annealing).
+//! Deterministic: the device is seeded, the per-epoch shuffle and every augmentation draw
+//! from [`SplitMix64`] streams derived from (seed, epoch, sample).
 //!
 //! Checkpoints are written after every completed epoch `e`: `CKPT/model-e.bpk`,
 //! `CKPT/optim-e.bpk` (burnpack), then `CKPT/state.json` naming `e` — each file atomic, and
