@@ -126,7 +126,7 @@ pub struct TrainConfig {
     pub lr_decay: f64,
     /// How the learning rate falls over the run. Files written before this field existed
     /// were trained with the paper's exponential decay.
-    #[serde(default = "LrSchedule::paper")]
+    #[serde(default)]
     pub lr_schedule: LrSchedule,
     /// Training resolution `[height, width]` (the exported model's input size).
     pub input_size: [usize; 2],
@@ -147,7 +147,7 @@ impl Default for TrainConfig {
             beta1: 0.9,
             beta2: 0.999,
             lr_decay: 0.9,
-            lr_schedule: LrSchedule::paper(),
+            lr_schedule: LrSchedule::Exponential,
             input_size: [120, 160],
             seed: 7,
             class_weights: [0.2, 1.0, 1.0, 5.0],
@@ -161,7 +161,8 @@ impl Default for TrainConfig {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum LrSchedule {
-    /// The paper's: `lr · decay^epoch`, constant within an epoch.
+    /// The paper's (supplement: exponential decay, rate 0.9): `lr · decay^epoch`, constant
+    /// within an epoch.
     #[default]
     Exponential,
     /// Cosine annealing per step (Loshchilov & Hutter 2017, no restarts):
@@ -169,18 +170,11 @@ pub enum LrSchedule {
     Cosine,
 }
 
-impl LrSchedule {
-    /// The paper's schedule (supplement: exponential decay, rate 0.9).
-    pub fn paper() -> Self {
-        LrSchedule::Exponential
-    }
-}
-
 impl std::str::FromStr for LrSchedule {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
         match s {
-            "exponential" | "exp" => Ok(LrSchedule::Exponential),
+            "exponential" => Ok(LrSchedule::Exponential),
             "cosine" => Ok(LrSchedule::Cosine),
             other => Err(format!("expected exponential or cosine, found {other:?}")),
         }
