@@ -7,7 +7,9 @@
 #   scripts/bench-augment.sh OUT [ROW...]      rows: none old photometric camera all mild
 #                                              old+suburb all+suburb (default: all eight),
 #                                              all+suburb-long (20 epochs: 2500 steps),
-#                                              cosine / exponential (all, that schedule);
+#                                              cosine / exponential (all, that schedule),
+#                                              unshaded (all without uneven light: the
+#                                              default before session 10);
 #                                              ROW:SEED trains with another seed (e.g. all:8)
 # Needs out/default, out/suburb and out/oldtown (`trackletmapper synth --world
 # worlds/NAME.toml --out out/NAME`) and a release binary built with --features train.
@@ -18,7 +20,7 @@ rows=("$@")
 [ ${#rows[@]} -gt 0 ] || rows=(none old photometric camera all mild old+suburb all+suburb)
 bin=${TM:-target/release/trackletmapper}
 export ORT_DYLIB_PATH="${ORT_DYLIB_PATH:-$(ls .ort/onnxruntime/capi/libonnxruntime.so.* | head -n1)}"
-old="--virtual-camera 0 --blur 0 --exposure 0 --white-balance 0 --noise 0"
+old="--virtual-camera 0 --blur 0 --shading 0 --exposure 0 --white-balance 0 --noise 0"
 mkdir -p "$out"
 for spec in "${rows[@]}"; do
   row=${spec%%:*}
@@ -28,10 +30,11 @@ for spec in "${rows[@]}"; do
     none) flags="--no-augment" ;;
     old | old+suburb) flags=$old ;;
     photometric) flags="--virtual-camera 0" ;;
-    camera) flags="--blur 0 --exposure 0 --white-balance 0 --noise 0" ;;
+    camera) flags="--blur 0 --shading 0 --exposure 0 --white-balance 0 --noise 0" ;;
     all | all+suburb | all+suburb-long) flags="" ;;
     cosine) flags="--lr-schedule cosine" ;;
     exponential) flags="--lr-schedule exponential" ;;
+    unshaded) flags="--shading 0" ;;
     mild) flags="--blur 0.15 --noise 0.02 --exposure 0.25 --white-balance 0.1" ;;
     *) echo "unknown row $row" >&2; exit 2 ;;
   esac

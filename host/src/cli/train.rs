@@ -88,6 +88,9 @@ pub struct TrainArgs {
     /// Exposure range: gamma exp(±e).
     #[arg(long, default_value_t = AugmentConfig::default().exposure)]
     pub exposure: f32,
+    /// Uneven-light range: a smooth gain field with gains exp(±s) on a 3×3 grid.
+    #[arg(long, default_value_t = AugmentConfig::default().shading)]
+    pub shading: f32,
     /// White-balance range: red and blue gains 1 ± w.
     #[arg(long, default_value_t = AugmentConfig::default().white_balance)]
     pub white_balance: f32,
@@ -226,6 +229,7 @@ mod imp {
                 blur: args.blur,
                 exposure: args.exposure,
                 white_balance: args.white_balance,
+                shading: args.shading,
                 brightness: args.brightness,
                 contrast: args.contrast,
                 noise: args.noise,

@@ -9,8 +9,10 @@
 //!   keep the rotation-only mapping. Needs the sample's [`SampleCamera`]; without one
 //!   (a user's label directory without calibration) only the crop and flip apply.
 //! * **Crop** (zoom in) resized back to the training size, and a horizontal **flip**.
-//! * **Photometric**: blur (optics, motion), exposure (a gamma curve), white balance (red
-//!   and blue gains), brightness and contrast, Gaussian sensor noise.
+//! * **Photometric**: blur (optics, motion), uneven light (a smooth random gain field:
+//!   shade, overcast patches, a sunlit far side, so that one surface is not always
+//!   brighter than another), exposure (a gamma curve), white balance (red and blue gains),
+//!   brightness and contrast, Gaussian sensor noise.
 //!
 //! Labels follow the geometry with nearest neighbour; pixels the source frame does not
 //! cover become unknown (255), so the loss ignores them.
@@ -128,13 +130,17 @@ pub fn augment(s: &Sample, cfg: &AugmentConfig, rng: &mut SplitMix64) -> (Vec<u8
             binomial_blur(&mut rgb, w, h);
         }
     }
-    photometric(&mut rgb, cfg, rng);
+    photometric(&mut rgb, w, h, cfg, rng);
     (rgb, labels)
 }
 
-/// Exposure, white balance, brightness, contrast and noise, in that order (the order light
-/// passes through a camera's pipeline; noise last, as the sensor adds it).
-fn photometric(rgb: &mut [u8], cfg: &AugmentConfig, rng: &mut SplitMix64) {
+/// Uneven light, exposure, white balance, brightness, contrast and noise, in that order (the
+/// order light passes through a scene and a camera's pipeline; noise last, as the sensor
+/// adds it).
+fn photometric(rgb: &mut [u8], w: usize, h: usize, cfg: &AugmentConfig, rng: &mut SplitMix64) {
+    if cfg.shading > 0.0 {
+        shade(rgb, w, h, cfg.shading, rng);
+    }
     let gamma = if cfg.exposure > 0.0 {
         rng.uniform(-cfg.exposure, cfg.exposure).exp()
     } else {
@@ -187,6 +193,36 @@ fn photometric(rgb: &mut [u8], cfg: &AugmentConfig, rng: &mut SplitMix64) {
             let (n0, n1) = normal_pair(rng);
             for (v, n) in pair.iter_mut().zip([n0, n1]) {
                 *v = (*v as f32 + n * sigma).round().clamp(0.0, 255.0) as u8;
+            }
+        }
+    }
+}
+
+/// Multiplies the frame by a smooth gain field: `exp(U(−a, a))` drawn at the nodes of a 3×3
+/// grid spanning the frame, bilinear in between.
+fn shade(rgb: &mut [u8], w: usize, h: usize, amplitude: f32, rng: &mut SplitMix64) {
+    const NODES: usize = 3;
+    let mut gains = [[0f32; NODES]; NODES];
+    for row in &mut gains {
+        for g in row.iter_mut() {
+            *g = rng.uniform(-amplitude, amplitude).exp();
+        }
+    }
+    // Position of a pixel in grid cells: the first and last pixels sit on the outer nodes.
+    let cell = |i: usize, n: usize| {
+        let t = i as f32 * (NODES - 1) as f32 / (n.max(2) - 1) as f32;
+        let k = (t as usize).min(NODES - 2);
+        (k, t - k as f32)
+    };
+    for y in 0..h {
+        let (gy, fy) = cell(y, h);
+        for x in 0..w {
+            let (gx, fx) = cell(x, w);
+            let top = gains[gy][gx] * (1.0 - fx) + gains[gy][gx + 1] * fx;
+            let bottom = gains[gy + 1][gx] * (1.0 - fx) + gains[gy + 1][gx + 1] * fx;
+            let gain = top * (1.0 - fy) + bottom * fy;
+            for v in &mut rgb[(y * w + x) * 3..(y * w + x) * 3 + 3] {
+                *v = (*v as f32 * gain).round().clamp(0.0, 255.0) as u8;
             }
         }
     }
@@ -456,6 +492,45 @@ mod tests {
         assert_ne!(a.0, c.0);
         assert_eq!(a.1, s.labels);
         assert_ne!(a.0, s.rgb);
+    }
+
+    #[test]
+    fn shading_is_a_smooth_bounded_gain_field() {
+        let (w, h) = (40, 30);
+        let mut s = sample(w, h);
+        s.rgb.fill(100);
+        let amplitude = 0.3f32;
+        let cfg = AugmentConfig {
+            shading: amplitude,
+            ..AugmentConfig::none()
+        };
+        let (rgb, labels) = augment(&s, &cfg, &mut SplitMix64::new(4));
+        assert_eq!(labels, s.labels);
+        // One gain per pixel, shared by its channels, within exp(±a).
+        let gain: Vec<f32> = rgb
+            .chunks_exact(3)
+            .map(|px| {
+                assert!(px[0] == px[1] && px[1] == px[2]);
+                px[0] as f32 / 100.0
+            })
+            .collect();
+        let (lo, hi) = ((-amplitude).exp() - 0.01, amplitude.exp() + 0.01);
+        assert!(
+            gain.iter().all(|g| (lo..=hi).contains(g)),
+            "gain outside exp(±a)"
+        );
+        // Smooth: neighbours differ by at most the widest node-to-node step spread over a
+        // cell's (w − 1) / 2 pixels, plus one rounding step of the 8-bit value 100.
+        let max_step = (hi - lo) / ((w - 1) as f32 / 2.0) + 0.01;
+        for y in 0..h {
+            for x in 1..w {
+                assert!((gain[y * w + x] - gain[y * w + x - 1]).abs() <= max_step);
+            }
+        }
+        // Not a constant: the field varies across the frame.
+        let spread = gain.iter().cloned().fold(f32::MIN, f32::max)
+            - gain.iter().cloned().fold(f32::MAX, f32::min);
+        assert!(spread > 0.05, "spread {spread}");
     }
 
     #[test]

@@ -55,6 +55,10 @@ pub struct AugmentConfig {
     pub flip: f32,
     /// Probability of a blur (one or two passes of a [1 2 1] kernel).
     pub blur: f32,
+    /// Uneven light: a smooth gain field with log-gains `U(−s, s)` on a 3×3 grid. Files
+    /// written before it existed were trained without it (0), whatever today's default.
+    #[serde(default)]
+    pub shading: f32,
     /// Exposure: gamma `exp(U(−e, e))`.
     pub exposure: f32,
     /// White balance: red and blue gains `1 + U(−w, w)`.
@@ -79,6 +83,7 @@ impl Default for AugmentConfig {
             crop_min_scale: 0.7,
             flip: 0.5,
             blur: 0.3,
+            shading: 0.3,
             exposure: 0.35,
             white_balance: 0.12,
             brightness: 0.15,
@@ -101,6 +106,7 @@ impl AugmentConfig {
             crop_min_scale: 1.0,
             flip: 0.0,
             blur: 0.0,
+            shading: 0.0,
             exposure: 0.0,
             white_balance: 0.0,
             brightness: 0.0,
@@ -300,5 +306,19 @@ mod tests {
         assert_eq!(old.lr_schedule, LrSchedule::Exponential);
         assert_eq!("cosine".parse::<LrSchedule>(), Ok(LrSchedule::Cosine));
         assert!("linear".parse::<LrSchedule>().is_err());
+    }
+
+    #[test]
+    fn configs_written_before_shading_existed_read_without_it() {
+        let cfg = TrainConfig::default();
+        assert!(cfg.augment.shading > 0.0, "on by default");
+        let mut json = serde_json::to_value(&cfg).expect("serialise");
+        json["augment"]
+            .as_object_mut()
+            .expect("object")
+            .remove("shading");
+        let old: TrainConfig = serde_json::from_value(json).expect("old config");
+        assert_eq!(old.augment.shading, 0.0);
+        assert_eq!(old.augment.blur, cfg.augment.blur);
     }
 }

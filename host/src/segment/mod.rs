@@ -7,7 +7,8 @@
 //! * [`dataset`] — frames of recordings with their labels (`d0`, `d1`, `ego`, or ground
 //!   truth), resized to the training resolution.
 //! * [`augment`] — the seeded training augmentation: a virtual camera (roll, pitch, focal
-//!   length, height), crop, flip, blur, exposure, white balance, brightness, contrast, noise.
+//!   length, height), crop, flip, blur, uneven light, exposure, white balance, brightness,
+//!   contrast, noise.
 //! * [`model`] (feature `train`) — a DeepLabv3+-style network in `burn`: a strided encoder
 //!   whose last stage keeps output stride 8 with atrous (dilated) residual blocks, a light
 //!   ASPP (1×1, dilated 3×3 branches, image pooling), and a decoder that upsamples ×2 and
