@@ -206,6 +206,8 @@ fn overlapped_and_pooled_training_equal_sequential() {
                 "overlap {overlap}, pool {in_pool}: weights differ from the sequential run"
             );
         }
+        // Each epoch's validation (run beside the next epoch's steps) reaches its record.
+        assert!(reference.history.iter().all(|e| e.validation.is_some()));
         if cfg.max_steps == 3 {
             assert_eq!(reference.steps, 3);
             assert_eq!(reference.history.len(), 2);
@@ -243,14 +245,21 @@ fn same_seed_same_model_and_resume_equals_uninterrupted() {
         epochs: 1,
         ..cfg.clone()
     };
+    let val = toy_samples(2, 9);
     let first =
-        train(&TrainRun::new(&data, &[], &one_epoch, &quiet()).with_checkpoint(&ckpt, false))
+        train(&TrainRun::new(&data, &val, &one_epoch, &quiet()).with_checkpoint(&ckpt, false))
             .expect("epoch 1");
     assert_eq!(first.history.len(), 1);
     assert!(ckpt.join("state.json").is_file() && ckpt.join("model-001.bpk").is_file());
-    let resumed = train(&TrainRun::new(&data, &[], &cfg, &quiet()).with_checkpoint(&ckpt, true))
+    let resumed = train(&TrainRun::new(&data, &val, &cfg, &quiet()).with_checkpoint(&ckpt, true))
         .expect("resume");
     assert_eq!(resumed.history.len(), 2, "history carries over");
+    assert_eq!(
+        resumed.history[0].validation.as_ref().map(|v| v.miou),
+        first.history[0].validation.as_ref().map(|v| v.miou),
+        "the checkpoint keeps epoch 1's validation"
+    );
+    assert!(resumed.history[1].validation.is_some());
     assert!(ckpt.join("model-002.bpk").is_file() && !ckpt.join("model-001.bpk").exists());
     let yr = burn_forward(&resumed.model, &x, 1);
     let max = ya

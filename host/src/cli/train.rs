@@ -109,8 +109,8 @@ pub struct TrainArgs {
     /// Resume from the checkpoint if one exists.
     #[arg(long)]
     pub resume: bool,
-    /// Prepare each batch only after the previous step (the weights are the same; for
-    /// timing comparisons).
+    /// Prepare each batch only after the previous step, and validate each epoch before the
+    /// next one starts (the weights are the same; for timing comparisons).
     #[arg(long, hide = true)]
     pub no_overlap: bool,
     /// Drive training from the main thread instead of a rayon worker (same weights; for

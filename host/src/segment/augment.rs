@@ -21,7 +21,7 @@ use nalgebra::{Matrix3, Vector3};
 
 use super::config::{AugmentConfig, SplitMix64};
 use super::dataset::Sample;
-use super::{resize_labels, resize_rgb};
+use super::{resize_labels, resize_rgb, round_to_u8};
 use crate::recording::Calibration;
 
 /// The pinhole camera of a sample, at the sample's resolution, and where the ground is.
@@ -182,9 +182,7 @@ fn photometric(rgb: &mut [u8], w: usize, h: usize, cfg: &AugmentConfig, rng: &mu
     if b != 0.0 || k != 1.0 {
         let mean = rgb.iter().map(|&v| v as f64).sum::<f64>() as f32 / rgb.len().max(1) as f32;
         for v in rgb.iter_mut() {
-            *v = ((*v as f32 - mean) * k + mean + b)
-                .round()
-                .clamp(0.0, 255.0) as u8;
+            *v = round_to_u8((*v as f32 - mean) * k + mean + b);
         }
     }
     if cfg.noise > 0.0 {
@@ -192,7 +190,7 @@ fn photometric(rgb: &mut [u8], w: usize, h: usize, cfg: &AugmentConfig, rng: &mu
         for pair in rgb.chunks_mut(2) {
             let (n0, n1) = normal_pair(rng);
             for (v, n) in pair.iter_mut().zip([n0, n1]) {
-                *v = (*v as f32 + n * sigma).round().clamp(0.0, 255.0) as u8;
+                *v = round_to_u8(*v as f32 + n * sigma);
             }
         }
     }
@@ -214,15 +212,18 @@ fn shade(rgb: &mut [u8], w: usize, h: usize, amplitude: f32, rng: &mut SplitMix6
         let k = (t as usize).min(NODES - 2);
         (k, t - k as f32)
     };
-    for y in 0..h {
+    if w == 0 {
+        return;
+    }
+    let columns: Vec<(usize, f32)> = (0..w).map(|x| cell(x, w)).collect();
+    for (y, row) in rgb.chunks_exact_mut(3 * w).take(h).enumerate() {
         let (gy, fy) = cell(y, h);
-        for x in 0..w {
-            let (gx, fx) = cell(x, w);
+        for (px, &(gx, fx)) in row.chunks_exact_mut(3).zip(&columns) {
             let top = gains[gy][gx] * (1.0 - fx) + gains[gy][gx + 1] * fx;
             let bottom = gains[gy + 1][gx] * (1.0 - fx) + gains[gy + 1][gx + 1] * fx;
             let gain = top * (1.0 - fy) + bottom * fy;
-            for v in &mut rgb[(y * w + x) * 3..(y * w + x) * 3 + 3] {
-                *v = (*v as f32 * gain).round().clamp(0.0, 255.0) as u8;
+            for v in px {
+                *v = round_to_u8(*v as f32 * gain);
             }
         }
     }

@@ -226,7 +226,7 @@ pub fn resize_rgb(src: &[u8], sw: usize, sh: usize, dw: usize, dh: usize) -> Vec
 /// fraction `v − trunc(v)` of a float is exact, so comparing it with 0.5 rounds half away
 /// from zero exactly as `round` does.
 #[inline]
-fn round_to_u8(v: f32) -> u8 {
+pub(crate) fn round_to_u8(v: f32) -> u8 {
     let t = v as u32; // truncates; negatives and NaN saturate to 0
     let up = u32::from(v - t as f32 >= 0.5);
     (t.min(255) + up).min(255) as u8

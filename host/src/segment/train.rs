@@ -11,16 +11,19 @@
 //! Deterministic: the device is seeded, the per-epoch shuffle and every augmentation draw
 //! from [`SplitMix64`] streams derived from (seed, epoch, sample).
 //!
-//! Checkpoints are written after every completed epoch `e`: `CKPT/model-e.bpk`,
-//! `CKPT/optim-e.bpk` (burnpack), then `CKPT/state.json` naming `e` — each file atomic, and
-//! the state written last, so an interrupted write never pairs weights and state of
-//! different epochs. `resume` restarts after the last completed epoch and gives the same
-//! weights as an uninterrupted run.
+//! Checkpoints: after every completed epoch `e`, `CKPT/model-e.bpk` and `CKPT/optim-e.bpk`
+//! (burnpack); once `e`'s validation is in (it runs beside the next epoch's steps),
+//! `CKPT/state.json` naming `e`. Each file is atomic and the state is written last, so an
+//! interrupted run never pairs weights and state of different epochs. `resume` restarts
+//! after the last epoch `state.json` names (an interruption costs at most two epochs) and
+//! gives the same weights as an uninterrupted run.
 //!
 //! Schedule ([`Execution`]): the loop runs on a rayon worker, so the backend's parallel ops
 //! start on the calling thread rather than being handed to the pool and waited for; the next
-//! batch is prepared as a rayon task during the current step; validation batches run
-//! concurrently. None of it changes a number (a test compares with the sequential schedule).
+//! batch is prepared as a rayon task during the current step; an epoch's validation runs
+//! beside the next epoch's steps (its batches concurrently), filling the time the backend's
+//! single-threaded parts leave a core idle. None of it changes a number (a test compares with
+//! the sequential schedule).
 //! `TRACKLETMAPPER_TRAIN_PROFILE=1` prints per epoch where the time went.
 
 use std::path::{Path, PathBuf};
@@ -241,7 +244,8 @@ pub fn train(run: &TrainRun) -> Result<Trained, SegmentError> {
 /// How [`train_with`] schedules its work; none of it changes the weights.
 #[derive(Clone, Debug)]
 pub struct Execution {
-    /// Prepare (augment, normalise) the next batch while the current step runs.
+    /// Prepare (augment, normalise) the next batch while the current step runs, and validate
+    /// an epoch while the next one's steps run.
     pub overlap: bool,
     /// Run the training loop on a rayon worker thread.
     pub in_pool: bool,
@@ -358,20 +362,194 @@ fn train_inner(run: &TrainRun, execution: &Execution) -> Result<Trained, Segment
     progress.set_position(state.steps_done.min(total_steps) as u64);
     let mut train_seconds = 0.0;
     let profile = std::env::var_os("TRACKLETMAPPER_TRAIN_PROFILE").is_some();
-    let mut prof = StepProfile::default();
-    'epochs: for epoch in state.epochs_done..cfg.epochs {
-        if cfg.max_steps > 0 && state.steps_done >= cfg.max_steps {
+    let has_truth = val.iter().any(|s| s.truth.is_some());
+    let mut steps_done = state.steps_done;
+    // The last finished epoch, waiting for its validation (which runs beside the next
+    // epoch's steps); it is recorded and its checkpoint completed once that is known.
+    let mut pending: Option<PendingEpoch> = None;
+    let validate = |p: &PendingEpoch| {
+        let t0 = Instant::now();
+        let report = has_truth.then(|| evaluate(&p.model, val, cfg.batch_size, &norm).report());
+        (report, t0.elapsed().as_secs_f64())
+    };
+    for epoch in state.epochs_done..cfg.epochs {
+        if cfg.max_steps > 0 && steps_done >= cfg.max_steps {
             break;
         }
-        let epoch_lr = cfg.learning_rate_at(epoch, state.steps_done, total_steps);
+        let validate_pending = || pending.as_ref().map(validate);
+        let epoch_run = EpochRun {
+            train,
+            cfg,
+            epoch,
+            steps_done,
+            total_steps,
+            norm: &norm,
+            device: &device,
+            overlap: execution.overlap,
+            progress,
+        };
+        let optim_ref = &mut optim;
+        let steps = move || epoch_run.run(model, optim_ref);
+        // The validation only reads the previous epoch's weights, so running it beside the
+        // steps changes no number; the steps stay on this thread (the critical path).
+        let (outcome, validation) = if execution.overlap {
+            rayon::join(steps, validate_pending)
+        } else {
+            let validation = validate_pending();
+            (steps(), validation)
+        };
+        if let (Some(p), Some(validation)) = (pending.take(), validation) {
+            commit(p, validation, &mut state, checkpoint, profile, progress)?;
+        }
+        let (trained, done) = outcome?;
+        model = trained;
+        train_seconds += done.seconds;
+        steps_done += done.attempted;
+        let finished = done.attempted == steps_per_epoch;
+        let record = EpochRecord {
+            epoch,
+            learning_rate: cfg.learning_rate_at(epoch, steps_done - done.attempted, total_steps),
+            mean_loss: done.loss_sum / done.steps.max(1) as f64,
+            steps: done.steps,
+            seconds: done.seconds,
+            validation: None,
+        };
+        if let (Some(dir), true) = (checkpoint, finished) {
+            // The weights now; state.json, which makes the checkpoint count, once the
+            // validation is in.
+            save_weights(dir, epoch + 1, &model, &optim)?;
+        }
+        pending = Some(PendingEpoch {
+            record,
+            model: model.valid(),
+            steps_done,
+            finished,
+            profile: done.profile,
+        });
+        if !finished {
+            // A partial epoch (max_steps) is not checkpointed: resume restarts epochs whole.
+            break;
+        }
+    }
+    if let Some(p) = pending.take() {
+        let validation = validate(&p);
+        commit(p, validation, &mut state, checkpoint, profile, progress)?;
+    }
+    Ok(Trained {
+        model: model.valid(),
+        history: state.history,
+        steps: state.steps_done,
+        train_seconds,
+        parameters,
+    })
+}
+
+/// A finished epoch whose validation has not run yet.
+struct PendingEpoch {
+    /// The epoch's record, without its validation.
+    record: EpochRecord,
+    /// The weights at the end of the epoch (validation mode).
+    model: SurfaceNet,
+    steps_done: usize,
+    /// Whether the epoch ran all its steps (a `max_steps` run stops inside one).
+    finished: bool,
+    profile: StepProfile,
+}
+
+/// Records a finished epoch with its validation; for a whole epoch, completes its
+/// checkpoint (state.json).
+fn commit(
+    mut p: PendingEpoch,
+    (validation, validation_seconds): (Option<MetricsReport>, f64),
+    state: &mut CheckpointState,
+    checkpoint: Option<&Path>,
+    profile: bool,
+    progress: &indicatif::ProgressBar,
+) -> Result<(), SegmentError> {
+    if let Some(report) = &validation {
+        progress.println(format!(
+            "epoch {:>2}: loss {:.4}, val {}",
+            p.record.epoch + 1,
+            p.record.mean_loss,
+            report.one_line()
+        ));
+    }
+    p.record.validation = validation;
+    p.profile.validation = validation_seconds;
+    if profile {
+        // Straight to stderr: a hidden bar (no terminal) drops `println`.
+        let line = p.profile.line(p.record.epoch, p.record.seconds);
+        progress.suspend(|| eprintln!("{line}"));
+    }
+    let epoch = p.record.epoch;
+    state.history.push(p.record);
+    state.steps_done = p.steps_done;
+    if p.finished {
+        state.epochs_done = epoch + 1;
+        if let Some(dir) = checkpoint {
+            save_state(dir, state)?;
+        }
+    }
+    Ok(())
+}
+
+/// What one epoch's steps need.
+struct EpochRun<'a> {
+    train: &'a [Sample],
+    cfg: &'a TrainConfig,
+    epoch: usize,
+    /// Steps done before this epoch.
+    steps_done: usize,
+    total_steps: usize,
+    norm: &'a Normalisation,
+    device: &'a Device,
+    overlap: bool,
+    progress: &'a indicatif::ProgressBar,
+}
+
+/// What one epoch's steps did.
+struct EpochSteps {
+    /// Steps taken, counting batches without labels (skipped, no update).
+    attempted: usize,
+    /// Steps that updated the weights.
+    steps: usize,
+    loss_sum: f64,
+    seconds: f64,
+    profile: StepProfile,
+}
+
+impl EpochRun<'_> {
+    fn run(
+        self,
+        mut model: SurfaceNet,
+        optim: &mut burn::optim::ModuleOptimizer,
+    ) -> Result<(SurfaceNet, EpochSteps), SegmentError> {
+        let EpochRun {
+            train,
+            cfg,
+            epoch,
+            steps_done,
+            total_steps,
+            norm,
+            device,
+            overlap,
+            progress,
+        } = self;
+        let [h, w] = cfg.input_size;
         let mut order: Vec<usize> = (0..train.len()).collect();
         SplitMix64::derived(cfg.seed, epoch as u64 + 1, u64::MAX).shuffle(&mut order);
         let start = Instant::now();
-        let mut loss_sum = 0f64;
-        let mut steps = 0usize;
+        let mut done = EpochSteps {
+            attempted: 0,
+            steps: 0,
+            loss_sum: 0.0,
+            seconds: 0.0,
+            profile: StepProfile::default(),
+        };
+        let mut prof = StepProfile::default();
         let batches: Vec<&[usize]> = order.chunks(cfg.batch_size.max(1)).collect();
         let remaining = if cfg.max_steps > 0 {
-            cfg.max_steps.saturating_sub(state.steps_done)
+            cfg.max_steps.saturating_sub(steps_done)
         } else {
             usize::MAX
         };
@@ -379,7 +557,7 @@ fn train_inner(run: &TrainRun, execution: &Execution) -> Result<Trained, Segment
         let prepare = |idx: &[usize]| {
             let t0 = Instant::now();
             let batch: Vec<&Sample> = idx.iter().map(|&i| &train[i]).collect();
-            let prepared = make_batch(&batch, cfg, epoch, idx, &norm);
+            let prepared = make_batch(&batch, cfg, epoch, idx, norm);
             (prepared, t0.elapsed().as_secs_f64())
         };
         let mut next = batches.first().map(|idx| prepare(idx));
@@ -390,11 +568,12 @@ fn train_inner(run: &TrainRun, execution: &Execution) -> Result<Trained, Segment
             prof.batch += batch_seconds;
             let following = batches.get(k + 1).copied();
             let mut prepared = None;
+            let step = steps_done + done.attempted;
             // The next batch is prepared while this step runs (another rayon worker picks
             // it up); it depends only on (seed, epoch, indices), so the weights are the same
             // as when it is prepared afterwards.
             let outcome = rayon::in_place_scope(|scope| {
-                if let (Some(idx), true) = (following, execution.overlap) {
+                if let (Some(idx), true) = (following, overlap) {
                     let slot = &mut prepared;
                     let prepare = &prepare;
                     scope.spawn(move |_| *slot = Some(prepare(idx)));
@@ -403,9 +582,9 @@ fn train_inner(run: &TrainRun, execution: &Execution) -> Result<Trained, Segment
                     return Ok(None);
                 }
                 let n = x.len() / (3 * h * w);
-                let input = Tensor::<4>::from_data(TensorData::new(x, [n, 3, h, w]), &device);
+                let input = Tensor::<4>::from_data(TensorData::new(x, [n, 3, h, w]), device);
                 let weights =
-                    Tensor::<4>::from_data(TensorData::new(wt, [n, NUM_CLASSES, h, w]), &device);
+                    Tensor::<4>::from_data(TensorData::new(wt, [n, NUM_CLASSES, h, w]), device);
                 let t0 = Instant::now();
                 let logp = log_softmax(model.forward(input), 1);
                 let loss = (logp * weights).sum().neg().div_scalar(wsum as f32);
@@ -419,7 +598,7 @@ fn train_inner(run: &TrainRun, execution: &Execution) -> Result<Trained, Segment
                 if !loss_value.is_finite() {
                     return Err(SegmentError::Train(format!(
                         "loss became {loss_value} at epoch {epoch}, step {}",
-                        state.steps_done + 1
+                        step + 1
                     )));
                 }
                 let t0 = Instant::now();
@@ -427,19 +606,19 @@ fn train_inner(run: &TrainRun, execution: &Execution) -> Result<Trained, Segment
                 prof.backward += t0.elapsed().as_secs_f64();
                 Ok(Some((loss_value, grads)))
             });
-            if !execution.overlap {
+            if !overlap {
                 prepared = following.map(prepare);
             }
             next = prepared;
-            state.steps_done += 1;
+            done.attempted += 1;
             progress.inc(1);
             if let Some((loss_value, grads)) = outcome? {
                 let t0 = Instant::now();
-                let lr = cfg.learning_rate_at(epoch, state.steps_done - 1, total_steps);
+                let lr = cfg.learning_rate_at(epoch, step, total_steps);
                 model = optim.step(lr, model, grads);
                 prof.optim += t0.elapsed().as_secs_f64();
-                loss_sum += loss_value as f64;
-                steps += 1;
+                done.loss_sum += loss_value as f64;
+                done.steps += 1;
                 progress.set_message(format!(
                     "epoch {}/{} loss {loss_value:.4}",
                     epoch + 1,
@@ -447,56 +626,10 @@ fn train_inner(run: &TrainRun, execution: &Execution) -> Result<Trained, Segment
                 ));
             }
         }
-        let seconds = start.elapsed().as_secs_f64();
-        train_seconds += seconds;
-        let t0 = Instant::now();
-        let validation = if val.iter().any(|s| s.truth.is_some()) {
-            let report = evaluate(&model, val, cfg.batch_size, &norm).report();
-            progress.println(format!(
-                "epoch {:>2}: loss {:.4}, val {}",
-                epoch + 1,
-                loss_sum / steps.max(1) as f64,
-                report.one_line()
-            ));
-            Some(report)
-        } else {
-            None
-        };
-        prof.validation += t0.elapsed().as_secs_f64();
-        if profile {
-            // Straight to stderr: a hidden bar (no terminal) drops `println`.
-            let line = prof.line(epoch, seconds);
-            progress.suspend(|| eprintln!("{line}"));
-            prof = StepProfile::default();
-        }
-        state.history.push(EpochRecord {
-            epoch,
-            learning_rate: epoch_lr,
-            mean_loss: loss_sum / steps.max(1) as f64,
-            steps,
-            seconds,
-            validation,
-        });
-        let finished_epoch =
-            !(cfg.max_steps > 0 && state.steps_done >= cfg.max_steps && steps < steps_per_epoch);
-        if finished_epoch {
-            state.epochs_done = epoch + 1;
-        }
-        if !finished_epoch {
-            // A partial epoch (max_steps) is not checkpointed: resume restarts epochs whole.
-            break 'epochs;
-        }
-        if let Some(dir) = checkpoint {
-            save_checkpoint(dir, &model, &optim, &state)?;
-        }
+        done.seconds = start.elapsed().as_secs_f64();
+        done.profile = prof;
+        Ok((model, done))
     }
-    Ok(Trained {
-        model: model.valid(),
-        history: state.history,
-        steps: state.steps_done,
-        train_seconds,
-        parameters,
-    })
 }
 
 /// Seconds per part of the training loop in one epoch (printed with
@@ -527,27 +660,33 @@ impl StepProfile {
     }
 }
 
-fn save_checkpoint(
+/// The first half of a checkpoint: the weights and optimiser state after `epochs_done`
+/// epochs. They count once [`save_state`] names the epoch.
+fn save_weights(
     dir: &Path,
+    epochs_done: usize,
     model: &SurfaceNet,
     optim: &burn::optim::ModuleOptimizer,
-    state: &CheckpointState,
 ) -> Result<(), SegmentError> {
-    let mpath: PathBuf = dir.join(format!("model-{:03}.bpk", state.epochs_done));
+    let mpath: PathBuf = dir.join(format!("model-{epochs_done:03}.bpk"));
     let bytes = model
         .valid()
         .into_record()
         .into_bytes()
         .map_err(|e| ckpt_err(&mpath, e))?;
     crate::fsutil::write_bytes_atomic(&mpath, &bytes)?;
-    let opath = dir.join(format!("optim-{:03}.bpk", state.epochs_done));
+    let opath = dir.join(format!("optim-{epochs_done:03}.bpk"));
     let bytes = optim.into_bytes().map_err(|e| ckpt_err(&opath, e))?;
     crate::fsutil::write_bytes_atomic(&opath, &bytes)?;
+    Ok(())
+}
+
+/// The second half: `state.json`, naming the epoch whose files [`save_weights`] wrote, then
+/// the previous epoch's files go.
+fn save_state(dir: &Path, state: &CheckpointState) -> Result<(), SegmentError> {
     let spath = dir.join("state.json");
     let text = serde_json::to_string_pretty(state).map_err(|e| ckpt_err(&spath, e))?;
-    // state.json last: a checkpoint is only "done" once its state names the epoch.
     crate::fsutil::write_bytes_atomic(&spath, text.as_bytes())?;
-    // The previous epoch's files are no longer referenced.
     if let Some(prev) = state.epochs_done.checked_sub(1) {
         for name in [
             format!("model-{prev:03}.bpk"),
