@@ -9,7 +9,8 @@
 #                                              all+suburb-long (20 epochs: 2500 steps),
 #                                              cosine / exponential (all, that schedule),
 #                                              unshaded (all without uneven light: the
-#                                              default before session 10);
+#                                              default before session 10), lr2 (all with
+#                                              Adam's learning rate doubled: --lr 2e-3);
 #                                              ROW:SEED trains with another seed (e.g. all:8)
 # Needs out/default, out/suburb and out/oldtown (`trackletmapper synth --world
 # worlds/NAME.toml --out out/NAME`) and a release binary built with --features train.
@@ -35,6 +36,7 @@ for spec in "${rows[@]}"; do
     cosine) flags="--lr-schedule cosine" ;;
     exponential) flags="--lr-schedule exponential" ;;
     unshaded) flags="--shading 0" ;;
+    lr2) flags="--lr 2e-3" ;;
     mild) flags="--blur 0.15 --noise 0.02 --exposure 0.25 --white-balance 0.1" ;;
     *) echo "unknown row $row" >&2; exit 2 ;;
   esac

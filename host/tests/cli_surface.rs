@@ -104,6 +104,28 @@ fn a_missing_recording_is_one_error_line_without_backtrace() {
     }
 }
 
+#[test]
+fn a_bad_learning_rate_is_refused_before_any_data_is_read() {
+    for lr in ["0", "-0.001", "NaN"] {
+        let o = run(&[
+            "train",
+            "no-such-recording",
+            "--labels",
+            "oracle-d0",
+            "--out",
+            "never-written.onnx",
+            &format!("--lr={lr}"),
+        ]);
+        assert!(!o.status.success(), "--lr {lr} accepted");
+        let err = stderr(&o);
+        assert_eq!(err.lines().count(), 1, "{err}");
+        assert!(
+            err.starts_with("error: --lr: expected a positive learning rate"),
+            "--lr {lr}: {err}"
+        );
+    }
+}
+
 /// A 10 × 10 free map_server map: a stage that runs in milliseconds.
 fn free_map(dir: &Path) -> String {
     let mut pgm = b"P5\n10 10\n255\n".to_vec();

@@ -41,6 +41,9 @@ pub struct TrainArgs {
     pub size: String,
     #[arg(long, default_value_t = 7)]
     pub seed: u64,
+    /// Adam's learning rate at the first step (the paper's 1e-3).
+    #[arg(long, default_value_t = TrainConfig::default().learning_rate)]
+    pub lr: f64,
     /// Learning-rate schedule: exponential (the paper's, 0.9 per epoch) or cosine.
     #[arg(long, default_value_t = TrainConfig::default().lr_schedule)]
     pub lr_schedule: LrSchedule,
@@ -214,6 +217,9 @@ mod imp {
             .parse()
             .map_err(|e: String| anyhow::anyhow!("--labels: {e}"))?;
         let size = parse_size(&args.size)?;
+        if !(args.lr.is_finite() && args.lr > 0.0) {
+            bail!("--lr: expected a positive learning rate, found {}", args.lr);
+        }
         let augment = if args.no_augment {
             AugmentConfig::none()
         } else {
@@ -241,6 +247,7 @@ mod imp {
             max_steps: args.max_steps,
             input_size: size,
             seed: args.seed,
+            learning_rate: args.lr,
             lr_schedule: args.lr_schedule,
             augment,
             model: ModelConfig {
