@@ -404,11 +404,12 @@ fn train_inner(run: &TrainRun, execution: &Execution) -> Result<Trained, Segment
         let (trained, done) = outcome?;
         model = trained;
         train_seconds += done.seconds;
+        let learning_rate = cfg.learning_rate_at(epoch, steps_done, total_steps);
         steps_done += done.attempted;
         let finished = done.attempted == steps_per_epoch;
         let record = EpochRecord {
             epoch,
-            learning_rate: cfg.learning_rate_at(epoch, steps_done - done.attempted, total_steps),
+            learning_rate,
             mean_loss: done.loss_sum / done.steps.max(1) as f64,
             steps: done.steps,
             seconds: done.seconds,
