@@ -547,7 +547,6 @@ impl EpochRun<'_> {
             seconds: 0.0,
             profile: StepProfile::default(),
         };
-        let mut prof = StepProfile::default();
         let batches: Vec<&[usize]> = order.chunks(cfg.batch_size.max(1)).collect();
         let remaining = if cfg.max_steps > 0 {
             cfg.max_steps.saturating_sub(steps_done)
@@ -562,11 +561,12 @@ impl EpochRun<'_> {
             (prepared, t0.elapsed().as_secs_f64())
         };
         let mut next = batches.first().map(|idx| prepare(idx));
+        done.profile.batch_in_line += next.as_ref().map_or(0.0, |(_, s)| *s);
         for k in 0..batches.len() {
             let Some(((x, wt, wsum), batch_seconds)) = next.take() else {
                 break;
             };
-            prof.batch += batch_seconds;
+            done.profile.batch += batch_seconds;
             let following = batches.get(k + 1).copied();
             let mut prepared = None;
             let step = steps_done + done.attempted;
@@ -589,7 +589,7 @@ impl EpochRun<'_> {
                 let t0 = Instant::now();
                 let logp = log_softmax(model.forward(input), 1);
                 let loss = (logp * weights).sum().neg().div_scalar(wsum as f32);
-                prof.forward += t0.elapsed().as_secs_f64();
+                done.profile.forward += t0.elapsed().as_secs_f64();
                 let loss_value = loss
                     .to_data()
                     .try_to_vec::<f32>()
@@ -604,11 +604,12 @@ impl EpochRun<'_> {
                 }
                 let t0 = Instant::now();
                 let grads = GradientsParams::from_grads(loss.backward(), &model);
-                prof.backward += t0.elapsed().as_secs_f64();
+                done.profile.backward += t0.elapsed().as_secs_f64();
                 Ok(Some((loss_value, grads)))
             });
             if !overlap {
                 prepared = following.map(prepare);
+                done.profile.batch_in_line += prepared.as_ref().map_or(0.0, |(_, s)| *s);
             }
             next = prepared;
             done.attempted += 1;
@@ -617,7 +618,7 @@ impl EpochRun<'_> {
                 let t0 = Instant::now();
                 let lr = cfg.learning_rate_at(epoch, step, total_steps);
                 model = optim.step(lr, model, grads);
-                prof.optim += t0.elapsed().as_secs_f64();
+                done.profile.optim += t0.elapsed().as_secs_f64();
                 done.loss_sum += loss_value as f64;
                 done.steps += 1;
                 progress.set_message(format!(
@@ -628,7 +629,6 @@ impl EpochRun<'_> {
             }
         }
         done.seconds = start.elapsed().as_secs_f64();
-        done.profile = prof;
         Ok((model, done))
     }
 }
@@ -637,7 +637,11 @@ impl EpochRun<'_> {
 /// `TRACKLETMAPPER_TRAIN_PROFILE=1`; flex runs eagerly, so each span is the work itself).
 #[derive(Default)]
 struct StepProfile {
+    /// Batch preparation, wherever it ran.
     batch: f64,
+    /// The part of `batch` the steps waited for: the first batch, and every batch with
+    /// `--no-overlap` (the others are prepared by another worker beside a step).
+    batch_in_line: f64,
     forward: f64,
     backward: f64,
     optim: f64,
@@ -646,11 +650,12 @@ struct StepProfile {
 
 impl StepProfile {
     fn line(&self, epoch: usize, epoch_seconds: f64) -> String {
-        let other = epoch_seconds - self.batch - self.forward - self.backward - self.optim;
+        let other = epoch_seconds - self.batch_in_line - self.forward - self.backward - self.optim;
         format!(
-            "profile epoch {:>2}: batch {:.2} s, forward {:.2} s, backward {:.2} s, optimiser {:.2} s, other {:.2} s (epoch {:.2} s); validation {:.2} s",
+            "profile epoch {:>2}: batch {:.2} s ({:.2} s in line), forward {:.2} s, backward {:.2} s, optimiser {:.2} s, other {:.2} s (epoch {:.2} s); validation {:.2} s",
             epoch + 1,
             self.batch,
+            self.batch_in_line,
             self.forward,
             self.backward,
             self.optim,
