@@ -126,6 +126,25 @@ fn a_bad_learning_rate_is_refused_before_any_data_is_read() {
     }
 }
 
+#[test]
+fn bad_class_weights_are_refused_with_what_was_expected() {
+    for weights in ["balance", "1,1,1", "1,1,1,-1", "0,0,0,0"] {
+        let o = run(&[
+            "train",
+            "no-such-recording",
+            "--out",
+            "never-written.onnx",
+            &format!("--class-weights={weights}"),
+        ]);
+        assert!(!o.status.success(), "--class-weights {weights} accepted");
+        let err = stderr(&o);
+        assert!(
+            err.contains("--class-weights") && err.contains("expected `balanced` or four"),
+            "--class-weights {weights}: {err}"
+        );
+    }
+}
+
 /// A 10 × 10 free map_server map: a stage that runs in milliseconds.
 fn free_map(dir: &Path) -> String {
     let mut pgm = b"P5\n10 10\n255\n".to_vec();

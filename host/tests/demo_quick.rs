@@ -19,6 +19,7 @@ use trackletmapper::demo::html::image_links;
 use trackletmapper::eval::images::{image_iou, GroundTruth, Predictions};
 use trackletmapper::eval::labels::label_quality;
 use trackletmapper::recording::Recording;
+use trackletmapper::segment::config::ClassWeights;
 use trackletmapper::segment::infer::Segmenter;
 
 fn demo(out: &Path) -> String {
@@ -99,6 +100,34 @@ fn quick_demo_end_to_end() {
         "Stage times",
     ] {
         assert!(md.contains(section), "section {section} missing");
+    }
+
+    // The sparse-label models weigh their classes by their own labels' shares (median
+    // frequency), D1 by the fixed default.
+    for (model, rule) in [("ego", "balanced"), ("d0", "balanced"), ("d1", "0.2,1,1,5")] {
+        let sidecar: Value = serde_json::from_str(
+            &std::fs::read_to_string(out.join(format!("models/{model}.json"))).unwrap(),
+        )
+        .unwrap();
+        let training = &sidecar["training"];
+        assert_eq!(training["class_weights"], rule, "{model}");
+        let per_class: Vec<u64> = training["label_stats"]["per_class"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|n| n.as_u64().unwrap())
+            .collect();
+        let expected = rule
+            .parse::<ClassWeights>()
+            .unwrap()
+            .resolve(&per_class.try_into().unwrap());
+        let used: Vec<f32> = training["config"]["class_weights"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|w| w.as_f64().unwrap() as f32)
+            .collect();
+        assert_eq!(used, expected, "{model}");
     }
 
     // Table 1: three rows, each equal to the model graded here on the held-out run.

@@ -153,9 +153,18 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
         .arg(&eval)
         .arg("--variant")
         .arg("d0,ego");
+    // The sparse labels weigh their classes by median-frequency balancing: footprints label a
+    // class by the traffic seen, not by its area (of D0's labelled pixels 1.6 % are Road and
+    // 0.45 % Crossing), and the fixed weights leave the D0 model predicting little of either
+    // (docs/BENCHMARKS.md, "Class weights"). D1 is dense and keeps the fixed weights.
     let trains: Vec<(String, Command)> = [("ego", "annotation/ego"), ("d0", "annotation/d0")]
         .iter()
-        .map(|(m, l)| (format!("train {m}"), train_command(&layout, &cfg, l, m)))
+        .map(|(m, l)| {
+            let train = train_command(&layout, &cfg, l, m)
+                .arg("--class-weights")
+                .arg("balanced");
+            (format!("train {m}"), train)
+        })
         .collect();
     let map_cmd = |m: &str| {
         Command::new(&["map"])

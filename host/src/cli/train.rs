@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use clap::Args;
 
-use trackletmapper::segment::config::{AugmentConfig, LrSchedule, TrainConfig};
+use trackletmapper::segment::config::{AugmentConfig, ClassWeights, LrSchedule, TrainConfig};
 
 use super::common::CommonArgs;
 
@@ -47,6 +47,12 @@ pub struct TrainArgs {
     /// Learning-rate schedule: exponential (the paper's, 0.9 per epoch) or cosine.
     #[arg(long, default_value_t = TrainConfig::default().lr_schedule)]
     pub lr_schedule: LrSchedule,
+    /// Cross-entropy weight per class: O,R,P,C (Obstacle, Road, Pedestrian, Crossing), or
+    /// `balanced` (median-frequency balancing over the training recordings' labels, as
+    /// counted in the sidecar's `label_stats`: each class weighted by the median class share
+    /// over its own share of the labelled pixels).
+    #[arg(long, default_value_t = ClassWeights::Fixed(TrainConfig::default().class_weights))]
+    pub class_weights: ClassWeights,
     /// Model base width (channels at stride 2).
     #[arg(long, default_value_t = 16)]
     pub width: usize,
@@ -148,7 +154,7 @@ mod imp {
     use trackletmapper::eval::truth::TruthLabels;
     use trackletmapper::recording::Recording;
     use trackletmapper::segment::baseline::ColourBaseline;
-    use trackletmapper::segment::config::{ModelConfig, TrainConfig};
+    use trackletmapper::segment::config::{ClassWeights, ModelConfig, TrainConfig};
     use trackletmapper::segment::dataset::{
         load_recording, FrameLabels, LabelDir, LabelStats, LoadOptions, Sample,
     };
@@ -241,7 +247,7 @@ mod imp {
                 noise: args.noise,
             }
         };
-        let cfg = TrainConfig {
+        let mut cfg = TrainConfig {
             epochs: args.epochs,
             batch_size: args.batch_size,
             max_steps: args.max_steps,
@@ -323,6 +329,13 @@ mod imp {
             if stats.labelled > 0 { stats.wrong as f64 * 100.0 / stats.labelled as f64 } else { 0.0 },
             val_set.len()
         );
+        cfg.class_weights = args.class_weights.resolve(&stats.per_class);
+        if args.class_weights == ClassWeights::Balanced {
+            let [o, r, p, c] = cfg.class_weights;
+            println!(
+                "class weights (median-frequency balanced): obstacle {o:.3}, road {r:.3}, pedestrian {p:.3}, crossing {c:.3}"
+            );
+        }
 
         let ckpt = args
             .checkpoint
@@ -360,6 +373,7 @@ mod imp {
             "recordings": args.recordings,
             "validation_recordings": args.val,
             "labels": source.to_string(),
+            "class_weights": args.class_weights.to_string(),
             "label_stats": stats,
             "frames": train_set.len(),
             "validation_frames": val_set.len(),

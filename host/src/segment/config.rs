@@ -209,6 +209,83 @@ impl TrainConfig {
     }
 }
 
+/// How `train` weighs the classes in its cross-entropy (`--class-weights`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum ClassWeights {
+    /// One weight per train id (Obstacle, Road, Pedestrian, Crossing).
+    Fixed([f32; 4]),
+    /// Median-frequency balancing (Eigen & Fergus 2015), from the training labels: see
+    /// [`median_frequency_weights`].
+    Balanced,
+}
+
+impl ClassWeights {
+    /// The weights for a training set with `labelled[c]` pixels labelled as class `c`.
+    pub fn resolve(self, labelled: &[u64; 4]) -> [f32; 4] {
+        match self {
+            ClassWeights::Fixed(w) => w,
+            ClassWeights::Balanced => median_frequency_weights(labelled),
+        }
+    }
+}
+
+impl std::fmt::Display for ClassWeights {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ClassWeights::Fixed([o, r, p, c]) => write!(f, "{o},{r},{p},{c}"),
+            ClassWeights::Balanced => f.write_str("balanced"),
+        }
+    }
+}
+
+impl std::str::FromStr for ClassWeights {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        if s == "balanced" {
+            return Ok(ClassWeights::Balanced);
+        }
+        let expected = "expected `balanced` or four non-negative weights O,R,P,C (Obstacle, Road, Pedestrian, Crossing)";
+        let parts: Vec<&str> = s.split(',').collect();
+        let mut w = [0f32; 4];
+        if parts.len() != w.len() {
+            return Err(format!("{expected}, found {s:?}"));
+        }
+        for (slot, part) in w.iter_mut().zip(&parts) {
+            *slot = match part.trim().parse::<f32>() {
+                Ok(v) if v.is_finite() && v >= 0.0 => v,
+                _ => return Err(format!("{expected}, found {part:?} in {s:?}")),
+            };
+        }
+        if w.iter().all(|&v| v == 0.0) {
+            return Err(format!("{expected}, found only zeros"));
+        }
+        Ok(ClassWeights::Fixed(w))
+    }
+}
+
+/// Median-frequency balancing: `w_c = median(f) / f_c`, where `f_c` is class `c`'s share of
+/// the labelled training pixels and the median runs over the classes that have labels (the
+/// mean of the middle two for an even count, as numpy's). A class without labels gets 0: it
+/// never appears in the loss. Sparse automatic labels need it most: footprints label a
+/// class in proportion to the traffic seen, not to its area (of D0's labelled pixels 1.6 %
+/// are Road, 77 % Obstacle).
+pub fn median_frequency_weights(labelled: &[u64; 4]) -> [f32; 4] {
+    let mut present: Vec<u64> = labelled.iter().copied().filter(|&n| n > 0).collect();
+    present.sort_unstable();
+    let median = match present.len() {
+        0 => return [1.0; 4],
+        n if n % 2 == 1 => present[n / 2] as f64,
+        n => (present[n / 2 - 1] + present[n / 2]) as f64 / 2.0,
+    };
+    labelled.map(|n| {
+        if n == 0 {
+            0.0
+        } else {
+            (median / n as f64) as f32
+        }
+    })
+}
+
 /// A small deterministic RNG (SplitMix64): the same seed gives the same augmentations and
 /// shuffles on every machine.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -265,6 +342,37 @@ impl SplitMix64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn median_frequency_weights_match_numpy() {
+        // numpy: f = n / n.sum(); np.median(f[f > 0]) / f  (the shares' scale cancels)
+        let w = median_frequency_weights(&[600, 10, 300, 90]);
+        let expected = [195.0 / 600.0, 195.0 / 10.0, 195.0 / 300.0, 195.0 / 90.0];
+        for (a, b) in w.iter().zip(expected) {
+            assert!((a - b).abs() < 1e-6, "{w:?}");
+        }
+        assert_eq!(
+            median_frequency_weights(&[5, 0, 20, 0]),
+            [2.5, 0.0, 0.625, 0.0]
+        );
+        assert_eq!(median_frequency_weights(&[0; 4]), [1.0; 4]);
+    }
+
+    #[test]
+    fn class_weights_parse_or_say_what_was_expected() {
+        assert_eq!(
+            "balanced".parse::<ClassWeights>(),
+            Ok(ClassWeights::Balanced)
+        );
+        assert_eq!(
+            "0.2, 1,1,5".parse::<ClassWeights>(),
+            Ok(ClassWeights::Fixed([0.2, 1.0, 1.0, 5.0]))
+        );
+        for bad in ["1,2,3", "1,2,3,x", "1,-2,3,4", "0,0,0,0", "1,2,3,inf"] {
+            let err = bad.parse::<ClassWeights>().unwrap_err();
+            assert!(err.contains("expected `balanced` or four"), "{bad}: {err}");
+        }
+    }
 
     #[test]
     fn exponential_schedule_is_the_papers_per_epoch_decay() {
