@@ -21,7 +21,8 @@ pub struct TrainArgs {
     /// Labels: a label dataset directory, relative to each recording (annotation/d0 and
     /// annotation/ego from `trackletmapper annotate`, D1 from reprojection, or a user's
     /// labelTrainIds PNGs named {frame:06}.png); or gt (dense ground truth) or the
-    /// ablations oracle-d0 / oracle-ego (D0-shaped labels with ground-truth classes).
+    /// ablations oracle-d0 / oracle-ego (D0-shaped labels with ground-truth classes) and
+    /// oracle-d0-paper (the same footprints classed by the paper's rule).
     #[arg(long, default_value = "annotation/d0")]
     pub labels: String,
     /// Output model; MODEL.json (sidecar) is written beside it.
@@ -169,20 +170,25 @@ mod imp {
         Dir(PathBuf),
         /// Dense ground truth.
         Gt,
-        /// Ablation: D0-shaped labels with ground-truth classes.
-        OracleD0,
-        /// Ablation: ego-shaped labels with ground-truth classes.
-        OracleEgo,
+        /// Ablation: D0-shaped labels from ground-truth footprints (oracle-d0, oracle-d0-paper,
+        /// oracle-ego).
+        Oracle(OracleVariant),
     }
 
     impl std::str::FromStr for LabelSource {
         type Err = String;
         fn from_str(s: &str) -> Result<Self, String> {
+            if let Some(v) = OracleVariant::ALL.into_iter().find(|v| v.name() == s) {
+                return Ok(LabelSource::Oracle(v));
+            }
             Ok(match s {
                 "gt" => LabelSource::Gt,
-                "oracle-d0" => LabelSource::OracleD0,
-                "oracle-ego" => LabelSource::OracleEgo,
-                "" => return Err("expected a label directory, gt, oracle-d0 or oracle-ego".into()),
+                "" => {
+                    return Err(
+                        "expected a label directory, gt, oracle-d0, oracle-d0-paper or oracle-ego"
+                            .into(),
+                    )
+                }
                 dir => LabelSource::Dir(PathBuf::from(dir)),
             })
         }
@@ -193,8 +199,7 @@ mod imp {
             match self {
                 LabelSource::Dir(d) => write!(f, "{}", d.display()),
                 LabelSource::Gt => f.write_str("gt"),
-                LabelSource::OracleD0 => f.write_str("oracle-d0"),
-                LabelSource::OracleEgo => f.write_str("oracle-ego"),
+                LabelSource::Oracle(v) => f.write_str(v.name()),
             }
         }
     }
@@ -283,10 +288,7 @@ mod imp {
                     &rec,
                     "--labels gt trains on it; pass a label directory such as annotation/d0",
                 )?),
-                LabelSource::OracleD0 => Box::new(OracleLabeler::require(&rec, OracleVariant::D0)?),
-                LabelSource::OracleEgo => {
-                    Box::new(OracleLabeler::require(&rec, OracleVariant::Ego)?)
-                }
+                LabelSource::Oracle(v) => Box::new(OracleLabeler::require(&rec, *v)?),
             };
             // Ground truth, where the recording has it, only grades: the labels' agreement
             // with it, the held-out split without --val, the colour baseline.
@@ -407,10 +409,10 @@ mod imp {
         #[test]
         fn label_sources_parse() {
             assert_eq!("gt".parse::<LabelSource>(), Ok(LabelSource::Gt));
-            assert_eq!(
-                "oracle-d0".parse::<LabelSource>(),
-                Ok(LabelSource::OracleD0)
-            );
+            for v in OracleVariant::ALL {
+                assert_eq!(v.name().parse::<LabelSource>(), Ok(LabelSource::Oracle(v)));
+                assert_eq!(LabelSource::Oracle(v).to_string(), v.name());
+            }
             assert_eq!(
                 "annotation/d0".parse::<LabelSource>(),
                 Ok(LabelSource::Dir(PathBuf::from("annotation/d0")))

@@ -9,6 +9,11 @@
 //! the camera), occlusion-tested against the ground-truth depth, or (b) `oracle-d0` only:
 //! are obstacle pixels hit by a LiDAR point (3×3 patch) or inside a detection box.
 //!
+//! `oracle-d0-paper` paints the same perfect footprints but classes them by the paper's
+//! rule instead of the ground truth (ego and pedestrian → Pedestrian, vehicle → Road, both →
+//! Crossing, through the core's [`resolve_in_place`]): what the rule itself costs, apart
+//! from detection, tracking, depth and obstacle errors.
+//!
 //! This module reads `gt/` by design; it lives under `eval` because nothing but
 //! ablations and evaluation may.
 
@@ -19,7 +24,8 @@ use nalgebra::{Isometry3, Point3, Vector3};
 use trackletmapper_core::camera::PinholeCamera;
 use trackletmapper_core::classes::{SurfaceClass, UNKNOWN_ID};
 use trackletmapper_core::footprint::{
-    Annotator, DepthImage, FlagImage, FootprintError, GroundPose, Occlusion, SourceFlags,
+    resolve_in_place, Annotator, DepthImage, FlagImage, FootprintError, GroundPose, Occlusion,
+    SourceFlags,
 };
 
 use crate::annotate::lidar::nearest;
@@ -32,8 +38,33 @@ use crate::segment::SegmentError;
 pub enum OracleVariant {
     /// Ego and agent footprints plus obstacles.
     D0,
+    /// As [`OracleVariant::D0`], but the footprints classed by the paper's rule, not the
+    /// ground truth (obstacles stay ground truth).
+    D0PaperClasses,
     /// The ego footprint only.
     Ego,
+}
+
+impl OracleVariant {
+    pub const ALL: [OracleVariant; 3] = [
+        OracleVariant::D0,
+        OracleVariant::D0PaperClasses,
+        OracleVariant::Ego,
+    ];
+
+    /// The `--labels` name.
+    pub fn name(self) -> &'static str {
+        match self {
+            OracleVariant::D0 => "oracle-d0",
+            OracleVariant::D0PaperClasses => "oracle-d0-paper",
+            OracleVariant::Ego => "oracle-ego",
+        }
+    }
+
+    /// Whether agent footprints and obstacles are painted (not only the ego path).
+    fn with_agents(self) -> bool {
+        self != OracleVariant::Ego
+    }
 }
 
 /// One trajectory in the world frame (f64): ground positions with headings, painted with
@@ -94,7 +125,7 @@ impl<'r> OracleLabeler<'r> {
         }];
 
         let mut detections_by_frame: HashMap<u32, Vec<[f64; 4]>> = HashMap::new();
-        if variant == OracleVariant::D0 {
+        if variant.with_agents() {
             tracks.extend(agent_tracks(rec)?);
             if rec.path(layout::DETECTIONS).is_file() {
                 for d in rec.detections()? {
@@ -176,11 +207,11 @@ impl<'r> OracleLabeler<'r> {
 
     /// The oracle needs the recording's ground truth: an error naming what is missing.
     pub fn require(rec: &'r Recording, variant: OracleVariant) -> Result<Self, SegmentError> {
-        let why = match variant {
-            OracleVariant::D0 => "--labels oracle-d0 paints ground-truth classes",
-            OracleVariant::Ego => "--labels oracle-ego paints ground-truth classes",
-        };
-        super::truth::TruthLabels::require(rec, why)?;
+        let why = format!(
+            "--labels {} paints ground-truth footprints and classes",
+            variant.name()
+        );
+        super::truth::TruthLabels::require(rec, &why)?;
         Self::new(rec, variant)
     }
 
@@ -203,12 +234,17 @@ impl<'r> OracleLabeler<'r> {
             &super::truth::depth(rec, i)?,
             &mut flags,
         )?;
-        for ((slot, &f), &g) in out.iter_mut().zip(&flags).zip(gt) {
-            if f != 0 {
-                *slot = g;
+        if self.variant == OracleVariant::D0PaperClasses {
+            resolve_in_place(&mut flags);
+            out = flags;
+        } else {
+            for ((slot, &f), &g) in out.iter_mut().zip(&flags).zip(gt) {
+                if f != 0 {
+                    *slot = g;
+                }
             }
         }
-        if self.variant == OracleVariant::D0 {
+        if self.variant.with_agents() {
             let obstacle = SurfaceClass::Obstacle.train_id();
             let mark = |u: i64, v: i64, out: &mut [u8]| {
                 if u >= 0 && v >= 0 && (u as usize) < w && (v as usize) < h {
@@ -388,6 +424,7 @@ mod tests {
         crate::synth::synthesize(&world, dir.path(), &|| {}).expect("synth");
         let rec = Recording::open(dir.path().join("train")).expect("recording");
         let labeler = OracleLabeler::new(&rec, OracleVariant::D0).expect("labeler");
+        let paper = OracleLabeler::new(&rec, OracleVariant::D0PaperClasses).expect("labeler");
         let cam = &rec.calibration.camera;
         let (w, h) = (cam.width as usize, cam.height as usize);
         // Every trajectory segment, hashed by the 1 m cells its buffer touches.
@@ -420,6 +457,21 @@ mod tests {
             let gt = rec.gt_labels(i).expect("gt").into_raw();
             let (labels, stats) = labeler.labels(i, &gt).expect("labels");
             assert_eq!(stats.wrong, 0, "labels are ground-truth classes");
+            // The paper's classes differ only on footprints: there the rule, unless an
+            // obstacle (ground truth, like the other oracle's) was marked on top.
+            let (by_rule, _) = paper.labels(i, &gt).expect("labels");
+            let obstacle = SurfaceClass::Obstacle.train_id();
+            for p in 0..w * h {
+                let mut rule = [flags[p]];
+                resolve_in_place(&mut rule);
+                let want = if flags[p] == 0 { labels[p] } else { rule[0] };
+                assert!(
+                    by_rule[p] == want || (by_rule[p] == obstacle && labels[p] == obstacle),
+                    "pixel {p}: flags {} -> {}, not {want}",
+                    flags[p],
+                    by_rule[p]
+                );
+            }
             for p in 0..w * h {
                 let d = depth[p] as f64;
                 if d <= 0.0 {

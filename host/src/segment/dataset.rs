@@ -142,7 +142,7 @@ impl LabelDir {
         };
         if !dir.is_dir() {
             return Err(SegmentError::Dataset(format!(
-                "{}: no such label directory (--labels takes a label dataset such as annotation/d0, written by `trackletmapper annotate`, relative to each recording; or gt, oracle-d0, oracle-ego)",
+                "{}: no such label directory (--labels takes a label dataset such as annotation/d0, written by `trackletmapper annotate`, relative to each recording; or gt, oracle-d0, oracle-d0-paper, oracle-ego)",
                 dir.display()
             )));
         }
