@@ -443,6 +443,7 @@ mod tests {
         }
         let (mut flagged, mut flagged_near, mut inside, mut inside_flagged) = (0, 0, 0, 0);
         let mut per_source = [0usize; 3];
+        let mut rule_differs = 0usize;
         for i in 0..rec.camera_times.len() {
             let world_from_camera = labeler
                 .world_from_base
@@ -465,6 +466,7 @@ mod tests {
                 let mut rule = [flags[p]];
                 resolve_in_place(&mut rule);
                 let want = if flags[p] == 0 { labels[p] } else { rule[0] };
+                rule_differs += (by_rule[p] != labels[p]) as usize;
                 assert!(
                     by_rule[p] == want || (by_rule[p] == obstacle && labels[p] == obstacle),
                     "pixel {p}: flags {} -> {}, not {want}",
@@ -519,7 +521,7 @@ mod tests {
         eprintln!(
             "footprints: {flagged} pixels painted (ego, pedestrian, vehicle: {per_source:?}), \
              {:.2} % within 0.1 m of a footprint quad; {:.2} % of {inside} pixels inside a \
-             quad painted",
+             quad painted; {rule_differs} pixels classed otherwise by the paper's rule",
             100.0 * precision,
             100.0 * recall
         );
@@ -527,6 +529,10 @@ mod tests {
         assert!(
             per_source[0] > 1000 && per_source[1] > 1000,
             "ego and pedestrian footprints paint: {per_source:?}"
+        );
+        assert!(
+            rule_differs > 0,
+            "the paper's rule classes some footprint pixel unlike the ground truth"
         );
         assert!(precision >= 0.98, "precision {precision}");
         assert!(recall >= 0.95, "recall {recall}");
