@@ -184,10 +184,11 @@ mod imp {
             Ok(match s {
                 "gt" => LabelSource::Gt,
                 "" => {
-                    return Err(
-                        "expected a label directory, gt, oracle-d0, oracle-d0-paper or oracle-ego"
-                            .into(),
-                    )
+                    let oracles: Vec<&str> = OracleVariant::ALL.iter().map(|v| v.name()).collect();
+                    return Err(format!(
+                        "expected a label directory, gt or one of {}",
+                        oracles.join(", ")
+                    ));
                 }
                 dir => LabelSource::Dir(PathBuf::from(dir)),
             })
