@@ -223,9 +223,8 @@ impl<'r> OracleLabeler<'r> {
         let t = *rec.camera_times.get(i).ok_or_else(|| {
             SegmentError::Dataset(format!("{}: no camera frame {i}", rec.root.display()))
         })?;
-        let mut out = vec![UNKNOWN_ID; w * h];
         let Some(world_from_base) = self.world_from_base.interpolate_clamped(t) else {
-            return Ok((out, LabelStats::default()));
+            return Ok((vec![UNKNOWN_ID; w * h], LabelStats::default()));
         };
         let world_from_camera: Isometry3<f64> = world_from_base * rec.calibration.base_from_camera;
         let mut flags = vec![0u8; w * h];
@@ -234,14 +233,14 @@ impl<'r> OracleLabeler<'r> {
             &super::truth::depth(rec, i)?,
             &mut flags,
         )?;
+        // The footprint flags become the labels in place: resolved by the paper's rule, or
+        // the ground-truth class wherever a footprint was painted.
+        let mut out = flags;
         if self.variant == OracleVariant::D0PaperClasses {
-            resolve_in_place(&mut flags);
-            out = flags;
+            resolve_in_place(&mut out);
         } else {
-            for ((slot, &f), &g) in out.iter_mut().zip(&flags).zip(gt) {
-                if f != 0 {
-                    *slot = g;
-                }
+            for (slot, &g) in out.iter_mut().zip(gt) {
+                *slot = if *slot != 0 { g } else { UNKNOWN_ID };
             }
         }
         if self.variant.with_agents() {
