@@ -13,7 +13,8 @@
 #                                              Adam's learning rate doubled: --lr 2e-3);
 #                                              ROW:SEED trains with another seed (e.g. all:8)
 # Needs out/default, out/suburb and out/oldtown (`trackletmapper synth --world
-# worlds/NAME.toml --out out/NAME`) and a release binary built with --features train.
+# worlds/NAME.toml --out out/NAME`; out/default from worlds/default-v1.toml, the one-run world
+# these rows were measured on) and a release binary built with --features train.
 set -euo pipefail
 out=${1:?usage: scripts/bench-augment.sh OUT [ROW...]}
 shift

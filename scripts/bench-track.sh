@@ -4,7 +4,7 @@
 # Both time the tracking only (no file I/O, no interpreter start-up), best of N runs.
 #   scripts/bench-track.sh REC [OURS_REPEATS] [REF_REPEATS]
 # REC: a recording with detections/det.txt, e.g. the default world's train run
-# (`trackletmapper synth --world worlds/default.toml --out D`, then D/train).
+# (`trackletmapper synth --world worlds/default-v1.toml --out D`, then D/train).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 REC=${1:?usage: scripts/bench-track.sh REC [OURS_REPEATS] [REF_REPEATS]}

@@ -8,7 +8,7 @@
 //!
 //! `small_world_*` synthesises `worlds/small.toml` into a temp dir (seconds) and asserts
 //! bounds a little below the measured figures. The `#[ignore]`d `default_world_figures`
-//! reads `out/default` (`trackletmapper synth --world worlds/default.toml --out out/default`;
+//! reads `out/default` (`trackletmapper synth --world worlds/default-v1.toml --out out/default`;
 //! or `$TRACKLETMAPPER_DEFAULT_DATA`) and prints the figures
 //! reported in `docs/fragments/ground.md`:
 //!

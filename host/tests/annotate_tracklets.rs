@@ -7,7 +7,8 @@
 //!
 //! * `small_world_tracklets_are_accurate_and_never_too_fast` — runs in CI (seconds).
 //! * `default_world_accuracy_report` — `#[ignore]`d: prints the figures for the report on
-//!   `out/default` (synth the default world there first; or `$TRACKLETS_EVAL_DATA`):
+//!   `out/default` (synth `worlds/default-v1.toml` there first, the one-run world of its
+//!   figures; or `$TRACKLETS_EVAL_DATA`):
 //!   `cargo test -p trackletmapper --test annotate_tracklets -- --ignored --nocapture`
 
 use std::collections::HashMap;

@@ -366,7 +366,7 @@ fn bad_inputs_get_clear_errors() {
 }
 
 /// The oracle figure on the default world (≥ 99 % of observed cells agree with
-/// `gt/bev.png`; docs/BENCHMARKS.md): `trackletmapper synth --world worlds/default.toml
+/// `gt/bev.png`; docs/BENCHMARKS.md): `trackletmapper synth --world worlds/default-v1.toml
 /// --out out/default && trackletmapper annotate out/default/train`, then
 /// `cargo test --release -p trackletmapper --test map_stage -- --ignored --nocapture`.
 #[test]

@@ -69,6 +69,20 @@ pub fn run(args: SynthArgs) -> anyhow::Result<()> {
             r.distance_m,
             args.out.join(&r.name).display()
         );
+        let t = &r.traffic;
+        println!(
+            "{:>8}  traffic: {} pedestrians ({:.0} per km of sidewalk), {} vehicles ({:.1} per km of lane), {} parked; {:.0} % of road crossings at crossings{}",
+            "",
+            t.pedestrians,
+            t.pedestrians_per_sidewalk_km,
+            t.vehicles,
+            t.vehicles_per_lane_km,
+            t.parked,
+            100.0 * t.road_crossings_at_crossings,
+            t.route_shared_with_avoided
+                .map(|s| format!("; {:.0} % of the route on routes it avoids", 100.0 * s))
+                .unwrap_or_default()
+        );
     }
     println!("synthesised in {secs:.1} s; pictures in <run>/pictures/");
     Ok(())

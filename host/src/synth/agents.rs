@@ -5,9 +5,12 @@
 //! graph and crosses at crossings. Positions are smoothed over a short window so paths
 //! round their corners the way people and cars do.
 
+use std::collections::BTreeSet;
+
 use super::city::{Axis, BlockKind, City};
-use super::noise::Rng;
+use super::noise::{mix, Draws, Rng};
 use super::scene::{Material, Object, Shape, YawedBox};
+use super::world::{RunConfig, StreamScheme, World};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum AgentKind {
@@ -371,9 +374,10 @@ fn walk(
     rng: &mut Rng,
     start: usize,
     length: f64,
-    weight: impl Fn(EdgeKind) -> f64,
-) -> (Vec<(f64, f64)>, Vec<EdgeKind>) {
+    weight: impl Fn(usize, usize, EdgeKind) -> f64,
+) -> Walk {
     let mut pts = vec![g.nodes.get(start).copied().unwrap_or((0.0, 0.0))];
+    let mut nodes = vec![start];
     let mut kinds = Vec::new();
     let (mut cur, mut prev) = (start, usize::MAX);
     let mut total = 0.0;
@@ -384,7 +388,7 @@ fn walk(
         let options: Vec<(usize, EdgeKind, f64)> = edges
             .iter()
             .filter(|(n, _)| *n != prev || edges.len() == 1)
-            .map(|&(n, k)| (n, k, weight(k)))
+            .map(|&(n, k)| (n, k, weight(cur, n, k)))
             .filter(|o| o.2 > 0.0)
             .collect();
         let sum: f64 = options.iter().map(|o| o.2).sum();
@@ -415,8 +419,41 @@ fn walk(
             total += ((p.0 - last.0).powi(2) + (p.1 - last.1).powi(2)).sqrt();
         }
         pts.push(p);
+        nodes.push(cur);
     }
-    (pts, kinds)
+    Walk { pts, nodes, kinds }
+}
+
+/// A walk on the sidewalk graph: its points, the nodes they are, and each step's edge kind.
+struct Walk {
+    pts: Vec<(f64, f64)>,
+    nodes: Vec<usize>,
+    kinds: Vec<EdgeKind>,
+}
+
+impl Walk {
+    /// The undirected graph edges the walk takes.
+    fn edges(&self) -> impl Iterator<Item = (usize, usize)> + '_ {
+        self.nodes.windows(2).filter_map(|w| match w {
+            [a, b] => Some(((*a).min(*b), (*a).max(*b))),
+            _ => None,
+        })
+    }
+
+    /// Length of the steps, in metres, split into those on `edges` and all.
+    fn length_on(&self, edges: &BTreeSet<(usize, usize)>) -> (f64, f64) {
+        let (mut on, mut all) = (0.0, 0.0);
+        for (e, w) in self.edges().zip(self.pts.windows(2)) {
+            if let [a, b] = w {
+                let l = ((b.0 - a.0).powi(2) + (b.1 - a.1).powi(2)).sqrt();
+                all += l;
+                if edges.contains(&e) {
+                    on += l;
+                }
+            }
+        }
+        (on, all)
+    }
 }
 
 const SHIRTS: [[f32; 3]; 10] = [
@@ -446,25 +483,118 @@ const PAINT: [[f32; 3]; 8] = [
 pub struct Traffic {
     pub agents: Vec<Agent>,
     pub robot: Path,
+    pub stats: TrafficStats,
 }
 
-pub fn generate(city: &City, world: &super::world::World, run_seed: u64, duration: f64) -> Traffic {
-    let mut rng = Rng::new(super::noise::mix(&[world.seed, run_seed, 0xA6E7]));
-    let g = build_graph(city, &mut rng);
+/// How busy a run's streets are, in the units traffic engineers use, to keep a world
+/// within what a city centre has.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct TrafficStats {
+    pub pedestrians: u32,
+    pub vehicles: u32,
+    pub parked: u32,
+    /// Lane length of the street grid, both directions, intersections included.
+    pub lane_km: f64,
+    /// Length of the sidewalk mid-lines around the blocks.
+    pub sidewalk_km: f64,
+    pub vehicles_per_lane_km: f64,
+    pub pedestrians_per_sidewalk_km: f64,
+    /// Of the pedestrians' road crossings, the share at a crossing (the rest jaywalk).
+    pub road_crossings_at_crossings: f64,
+    /// Share of the robot's route on sidewalks and crossings that a run it avoids took
+    /// (`None`: it avoids no run).
+    pub route_shared_with_avoided: Option<f64>,
+}
+
+/// Agent ids: in independent-stream worlds each kind numbers from its own base, so more
+/// vehicles never renumber a pedestrian or a parked car; shared-stream worlds number every
+/// agent in one sequence, as they always did.
+struct Ids {
+    shared: bool,
+    next: [u32; 3],
+}
+
+/// First id of each kind in independent-stream worlds (0 is "no agent" in the renderer).
+pub const FIRST_ID: [u32; 3] = [1, 100_001, 200_001];
+
+impl Ids {
+    fn next(&mut self, kind: AgentKind) -> u32 {
+        let k = if self.shared {
+            0
+        } else {
+            match kind {
+                AgentKind::Pedestrian => 0,
+                AgentKind::Vehicle => 1,
+                AgentKind::Parked => 2,
+            }
+        };
+        let id = self.next.get(k).copied().unwrap_or(0);
+        if let Some(n) = self.next.get_mut(k) {
+            *n += 1;
+        }
+        id
+    }
+}
+
+/// Pedestrians' road crossings, at crossings and away from them.
+#[derive(Default)]
+struct CrossingTally {
+    at_crossings: u64,
+    jaywalks: u64,
+}
+
+impl CrossingTally {
+    fn tally(&mut self, kinds: &[EdgeKind]) {
+        for k in kinds {
+            match k {
+                EdgeKind::Crossing => self.at_crossings += 1,
+                EdgeKind::Jaywalk => self.jaywalks += 1,
+                _ => {}
+            }
+        }
+    }
+}
+
+const PEDESTRIAN_STREAM: u64 = 0xBED;
+const VEHICLE_STREAM: u64 = 0xCA4;
+const ROUTE_STREAM: u64 = 0x40B7;
+
+/// A run's traffic and robot route. Independent streams (see [`World::streams`]): the
+/// sidewalk graph (with its jaywalking lines) comes from the city seed, each pedestrian
+/// and vehicle from its own stream of the run, the robot's route from another; shared
+/// streams draw them all, in that order, from one stream of the run.
+pub fn generate(city: &City, world: &World, run: &RunConfig, duration: f64) -> Traffic {
+    let run_seed = mix(&[world.seed, run.seed]);
+    let mut draws = match world.streams {
+        StreamScheme::Shared => Draws::shared(Rng::new(mix(&[world.seed, run_seed, 0xA6E7]))),
+        StreamScheme::Independent => Draws::independent(mix(&[run_seed, 0xA6E7])),
+    };
+    let g = if draws.is_shared() {
+        build_graph(city, draws.stream(&[]))
+    } else {
+        build_graph(city, &mut Rng::new(mix(&[world.seed, 0x6A47])))
+    };
     let tc = &world.traffic;
+    let pedestrians = run.pedestrians.unwrap_or(tc.pedestrians);
+    let vehicles = run.vehicles.unwrap_or(tc.vehicles);
     let mut agents = Vec::new();
-    let mut id = 1u32;
+    let mut ids = Ids {
+        shared: draws.is_shared(),
+        next: FIRST_ID,
+    };
+    let mut crossings = CrossingTally::default();
     let n_nodes = g.nodes.len().max(1);
-    for _ in 0..tc.pedestrians {
+    for i in 0..pedestrians {
+        let rng = draws.stream(&[PEDESTRIAN_STREAM, u64::from(i)]);
         let jay = rng.chance(tc.jaywalk_share);
         let speed = rng.range(tc.pedestrian_speed_mps[0], tc.pedestrian_speed_mps[1]);
         let start = rng.below(n_nodes);
-        let (pts, kinds) = walk(
+        let Walk { pts, kinds, .. } = walk(
             &g,
-            &mut rng,
+            rng,
             start,
             speed * (duration + 40.0) + 10.0,
-            |k| match k {
+            |_, _, k| match k {
                 EdgeKind::Sidewalk => 1.0,
                 EdgeKind::Crossing => 0.8,
                 EdgeKind::Plaza => 0.7,
@@ -487,8 +617,9 @@ pub fn generate(city: &City, world: &super::world::World, run_seed: u64, duratio
             })
             .collect();
         let height = rng.range(1.55, 1.92);
+        crossings.tally(&kinds);
         agents.push(Agent {
-            id,
+            id: ids.next(AgentKind::Pedestrian),
             kind: AgentKind::Pedestrian,
             path: Path::new(pts, lateral, speed, -rng.range(0.0, 20.0), 0.8),
             length: 0.5,
@@ -498,11 +629,11 @@ pub fn generate(city: &City, world: &super::world::World, run_seed: u64, duratio
             colour_b: *rng.pick(&SHIRTS[3..]).unwrap_or(&[0.2, 0.2, 0.3]),
             jaywalker: jay,
         });
-        id += 1;
     }
     // Vehicles on the intersection grid.
     let (nvx, nvy) = (city.n_vroads, city.roads.len() - city.n_vroads);
-    for _ in 0..tc.vehicles {
+    for i in 0..vehicles {
+        let rng = draws.stream(&[VEHICLE_STREAM, u64::from(i)]);
         let speed = rng.range(tc.vehicle_speed_mps[0], tc.vehicle_speed_mps[1]);
         let (mut i, mut j) = (rng.below(nvx) as i64, rng.below(nvy) as i64);
         let mut dir: (i64, i64) = (0, 0);
@@ -569,7 +700,7 @@ pub fn generate(city: &City, world: &super::world::World, run_seed: u64, duratio
         }
         let n = pts.len().saturating_sub(1);
         agents.push(Agent {
-            id,
+            id: ids.next(AgentKind::Vehicle),
             kind: AgentKind::Vehicle,
             path: Path::new(pts, vec![0.0; n], speed, -rng.range(0.0, 20.0), 0.5),
             length: rng.range(3.9, 4.8),
@@ -579,7 +710,6 @@ pub fn generate(city: &City, world: &super::world::World, run_seed: u64, duratio
             colour_b: [0.1, 0.1, 0.1],
             jaywalker: false,
         });
-        id += 1;
     }
     // Parked cars in parking strips (the layout seed places them: they are part of the city).
     let mut prng = Rng::new(super::noise::mix(&[world.seed, 0x9A4C]));
@@ -641,7 +771,7 @@ pub fn generate(city: &City, world: &super::world::World, run_seed: u64, duratio
                         (0.01 * yaw_dir, 0.0)
                     };
                     agents.push(Agent {
-                        id,
+                        id: ids.next(AgentKind::Parked),
                         kind: AgentKind::Parked,
                         path: Path::new(
                             vec![(x - ex, y - ey), (x + ex, y + ey)],
@@ -657,28 +787,110 @@ pub fn generate(city: &City, world: &super::world::World, run_seed: u64, duratio
                         colour_b: [0.1, 0.1, 0.1],
                         jaywalker: false,
                     });
-                    id += 1;
                 }
                 a += len + prng.range(0.8, 6.0);
             }
         }
     }
-    // The robot: along sidewalks, across at crossings, never jaywalking; it keeps close
-    // to the mid-line of the sidewalk, weaving a little as a teleoperator would.
-    let start = rng.below(n_nodes);
-    let (pts, kinds) = walk(
-        &g,
-        &mut rng,
+    // The robot: along sidewalks, across at crossings, never jaywalking, off the routes of
+    // the runs it avoids.
+    let mut avoid = BTreeSet::new();
+    for other in world
+        .runs
+        .iter()
+        .filter(|o| run.avoid_routes_of.contains(&o.name))
+    {
+        let mut d = Draws::independent(mix(&[mix(&[world.seed, other.seed]), 0xA6E7]));
+        let other_duration = super::run::duration(world, other);
+        let (_, w) = robot_walk(
+            &g,
+            world,
+            d.stream(&[ROUTE_STREAM]),
+            other_duration,
+            &BTreeSet::new(),
+        );
+        avoid.extend(w.edges());
+    }
+    let (robot, route) = robot_walk(&g, world, draws.stream(&[ROUTE_STREAM]), duration, &avoid);
+    let parked = agents
+        .iter()
+        .filter(|a| a.kind == AgentKind::Parked)
+        .count() as u32;
+    let stats = TrafficStats {
+        pedestrians,
+        vehicles,
+        parked,
+        lane_km: city.lane_km(),
+        sidewalk_km: sidewalk_km(city),
+        vehicles_per_lane_km: f64::from(vehicles) / city.lane_km().max(1e-9),
+        pedestrians_per_sidewalk_km: f64::from(pedestrians) / sidewalk_km(city).max(1e-9),
+        road_crossings_at_crossings: crossings.at_crossings as f64
+            / (crossings.at_crossings + crossings.jaywalks).max(1) as f64,
+        route_shared_with_avoided: (!run.avoid_routes_of.is_empty()).then(|| {
+            let (on, all) = route.length_on(&avoid);
+            on / all.max(1e-9)
+        }),
+    };
+    Traffic {
+        agents,
+        robot,
+        stats,
+    }
+}
+
+/// The teleoperated robot's walk: it keeps close to the mid-line of the sidewalk, weaving a
+/// little as a teleoperator would, prefers crossings, never jaywalks, and takes an edge of
+/// `avoid` only where nothing else goes on (a thousandth of the weight).
+fn robot_walk(
+    g: &Graph,
+    world: &World,
+    rng: &mut Rng,
+    duration: f64,
+    avoid: &BTreeSet<(usize, usize)>,
+) -> (Path, Walk) {
+    let n_nodes = g.nodes.len().max(1);
+    let free: Vec<usize> = (0..g.nodes.len())
+        .filter(|n| !avoid.iter().any(|&(a, b)| a == *n || b == *n))
+        .collect();
+    let start = if avoid.is_empty() || free.is_empty() {
+        rng.below(n_nodes)
+    } else {
+        free.get(rng.below(free.len())).copied().unwrap_or(0)
+    };
+    let w = walk(
+        g,
+        rng,
         start,
         world.robot.speed_mps * (duration + 10.0) + 10.0,
-        |k| match k {
-            EdgeKind::Sidewalk => 1.0,
-            EdgeKind::Crossing => 1.6,
-            EdgeKind::Plaza => 0.8,
-            EdgeKind::Jaywalk => 0.0,
+        |a, b, k| {
+            let base = match k {
+                EdgeKind::Sidewalk => 1.0,
+                EdgeKind::Crossing => 1.6,
+                EdgeKind::Plaza => 0.8,
+                EdgeKind::Jaywalk => 0.0,
+            };
+            if avoid.contains(&(a.min(b), a.max(b))) {
+                base * 1e-3
+            } else {
+                base
+            }
         },
     );
-    let lateral = kinds.iter().map(|_| rng.range(-0.3, 0.3)).collect();
-    let robot = Path::new(pts, lateral, world.robot.speed_mps, 0.0, 1.2);
-    Traffic { agents, robot }
+    let lateral = w.kinds.iter().map(|_| rng.range(-0.3, 0.3)).collect();
+    let path = Path::new(w.pts.clone(), lateral, world.robot.speed_mps, 0.0, 1.2);
+    (path, w)
+}
+
+/// Length of the sidewalk rings' mid-lines, in km.
+fn sidewalk_km(city: &City) -> f64 {
+    let (nx, ny) = (city.cfg.blocks_x as i32, city.cfg.blocks_y as i32);
+    let mut m = 0.0;
+    for j in 0..ny {
+        for i in 0..nx {
+            if let Some((x0, y0, x1, y1)) = loop_rect(city, i, j) {
+                m += 2.0 * ((x1 - x0) + (y1 - y0));
+            }
+        }
+    }
+    m / 1000.0
 }

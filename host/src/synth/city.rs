@@ -453,6 +453,20 @@ impl City {
         }
     }
 
+    /// Lane length (km, both directions, intersections included) of the street grid the
+    /// vehicles drive: each road from the first cross road's centre line to the last's.
+    pub fn lane_km(&self) -> f64 {
+        let span = |roads: &[Road]| match (roads.first(), roads.last()) {
+            (Some(a), Some(b)) => b.centre - a.centre,
+            _ => 0.0,
+        };
+        let (v, h) = (self.vroads(), self.hroads());
+        let lanes = |roads: &[Road]| -> f64 {
+            roads.iter().map(|r| 2.0 * f64::from(r.lanes_per_dir)).sum()
+        };
+        (lanes(v) * span(h) + lanes(h) * span(v)) / 1000.0
+    }
+
     pub fn vroads(&self) -> &[Road] {
         self.roads.get(..self.n_vroads).unwrap_or(&[])
     }

@@ -75,6 +75,57 @@ impl Rng {
     }
 }
 
+/// Where a group of draws takes its randomness from.
+///
+/// `Independent` gives every purpose (and every agent, frame, …) a stream of its own,
+/// seeded by a key: adding a vehicle, or drawing one more number for it, leaves every
+/// other stream as it was. `Shared` is the scheme of the first worlds, kept so their
+/// recordings (and the figures measured on them) can be reproduced byte for byte: one
+/// stream that every draw advances, so each draw depends on all the draws before it.
+pub struct Draws {
+    shared: Option<Rng>,
+    seed: u64,
+    own: Rng,
+}
+
+impl Draws {
+    /// One stream for everything, drawn in call order.
+    pub fn shared(rng: Rng) -> Draws {
+        Draws {
+            shared: Some(rng),
+            seed: 0,
+            own: Rng::new(0),
+        }
+    }
+
+    /// A fresh stream per key, all derived from `seed`.
+    pub fn independent(seed: u64) -> Draws {
+        Draws {
+            shared: None,
+            seed,
+            own: Rng::new(seed),
+        }
+    }
+
+    /// The stream for `key` (ignored when shared: the one stream goes on).
+    pub fn stream(&mut self, key: &[u64]) -> &mut Rng {
+        match &mut self.shared {
+            Some(rng) => rng,
+            None => {
+                let mut parts = Vec::with_capacity(key.len() + 1);
+                parts.push(self.seed);
+                parts.extend_from_slice(key);
+                self.own = Rng::new(mix(&parts));
+                &mut self.own
+            }
+        }
+    }
+
+    pub fn is_shared(&self) -> bool {
+        self.shared.is_some()
+    }
+}
+
 /// 32-bit integer hash of a lattice point and a seed.
 #[inline]
 pub fn hash3(x: i32, y: i32, seed: u32) -> u32 {

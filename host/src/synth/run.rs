@@ -10,10 +10,10 @@ use rayon::prelude::*;
 
 use super::agents::{Agent, AgentKind, Traffic};
 use super::city::City;
-use super::noise::{mix, Rng};
+use super::noise::{mix, Draws, Rng};
 use super::render::{render, silhouette_pixels, CameraModel, Lighting, ShadowMap};
 use super::scene::Object;
-use super::world::{RunConfig, World};
+use super::world::{RunConfig, StreamScheme, World};
 use super::SynthError;
 use crate::recording::{
     AgentState, BevMap, Calibration, CameraIntrinsics, Detection, LidarInfo, PoseTrack,
@@ -90,6 +90,11 @@ pub fn clocks(world: &World, run: &RunConfig) -> Clocks {
         slam,
         gt,
     }
+}
+
+/// Length of a run's traffic and route (seconds): its last SLAM pose.
+pub fn duration(world: &World, run: &RunConfig) -> f64 {
+    clocks(world, run).slam.last().copied().unwrap_or(0.0)
 }
 
 /// True `world_from_base` of the robot at `t`.
@@ -186,6 +191,8 @@ pub struct RunSummary {
     pub class_share: [f64; 5],
     pub pictures: Vec<String>,
     pub bev_picture: String,
+    /// Traffic densities and the route's overlap with the runs it avoids.
+    pub traffic: super::agents::TrafficStats,
 }
 
 fn agent_box_corners(a: &Agent, x: f64, y: f64, z: f64, yaw: f64) -> [nalgebra::Point3<f64>; 8] {
@@ -216,7 +223,7 @@ fn frame_ground_truth(
     t: f64,
     k: usize,
     robot_xy: (f64, f64),
-    rng: &mut Rng,
+    draws: &mut Draws,
 ) -> (Vec<Detection>, Vec<Detection>, Vec<AgentState>) {
     let intr = &model.intr;
     let (w, h) = (intr.width as f64, intr.height as f64);
@@ -302,6 +309,9 @@ fn frame_ground_truth(
         }
         let p_miss =
             (dc.miss_rate + 0.35 * (1.0 - vis) + if bh < 25.0 { 0.1 } else { 0.0 }).min(0.95);
+        // The detector's draws for this agent in this frame (a stream of its own unless the
+        // world shares streams).
+        let rng = draws.stream(&[u64::from(a.id)]);
         if rng.chance(p_miss) {
             continue;
         }
@@ -326,6 +336,7 @@ fn frame_ground_truth(
             visibility: -1.0,
         });
     }
+    let rng = draws.stream(&[u64::MAX]);
     for _ in 0..rng.poisson(dc.false_positives_per_frame) {
         let ped = rng.chance(0.6);
         let bh = rng.range(15.0, h * 0.4);
@@ -390,10 +401,9 @@ pub fn record_run(
     let run_seed = mix(&[world.seed, run.seed]);
     let calib = calibration(world);
     let clk = clocks(world, run);
-    let duration = clk.slam.last().copied().unwrap_or(0.0);
-    let traffic = super::agents::generate(city, world, run_seed, duration);
+    let traffic = super::agents::generate(city, world, run, duration(world, run));
     let mut lrng = Rng::new(mix(&[run_seed, 0x116]));
-    let light = Lighting::random(&mut lrng, world.light);
+    let light = Lighting::random(&mut lrng, run.light.unwrap_or(world.light));
     let shadows = ShadowMap::build(city, statics, &light);
     let model = CameraModel::new(&calib.camera);
     let writer = RecordingWriter::new(dir);
@@ -445,6 +455,10 @@ pub fn record_run(
             let mut l = light.clone();
             let mut frng = Rng::new(mix(&[run_seed, k as u64, 0xD7]));
             l.exposure *= frng.range(0.95, 1.05) as f32;
+            let mut detector = match world.streams {
+                StreamScheme::Shared => Draws::shared(frng),
+                StreamScheme::Independent => Draws::independent(mix(&[run_seed, k as u64, 0xDE7])),
+            };
             let frame = render(
                 city,
                 &model,
@@ -466,7 +480,7 @@ pub fn record_run(
                 t,
                 k,
                 (wfb.translation.x, wfb.translation.y),
-                &mut frng,
+                &mut detector,
             );
             let (w, h) = (calib.camera.width, calib.camera.height);
             let rgb = image::RgbImage::from_raw(w, h, frame.rgb)
@@ -561,6 +575,7 @@ pub fn record_run(
         class_share: [0.0; 5],
         pictures: Vec::new(),
         bev_picture: String::new(),
+        traffic: traffic.stats.clone(),
     };
     for (s, c) in summary.class_share.iter_mut().zip(class_pixels) {
         *s = c as f64 / total as f64;

@@ -342,3 +342,142 @@ fn texture_is_not_colour_separable_per_pixel() {
         .iter()
         .any(|b| b.kind == super::city::BlockKind::Plaza));
 }
+
+/// Issue 36: every draw comes from a stream of its own. Adding a run, or changing one run's
+/// traffic, leaves the city and every other run byte-identical, and within the changed run
+/// the robot's route, the parked cars and the agents that were there before stay as they
+/// were.
+#[test]
+fn runs_and_traffic_draw_from_streams_of_their_own() {
+    use super::agents::FIRST_ID;
+    let world = small([6, 3]);
+    assert_eq!(world.streams, super::world::StreamScheme::Independent);
+    let mut changed = world.clone();
+    let extra = super::world::RunConfig {
+        name: "extra".into(),
+        seed: 77,
+        camera_frames: 3,
+        ..Default::default()
+    };
+    changed.runs.push(extra);
+    let eval = changed.runs.get_mut(1).expect("eval run");
+    let vehicles = eval.vehicles.unwrap_or(world.traffic.vehicles);
+    eval.vehicles = Some(vehicles * 3);
+    eval.pedestrians = Some(world.traffic.pedestrians + 5);
+    let (a, b) = (
+        tempfile::tempdir().expect("tmp"),
+        tempfile::tempdir().expect("tmp"),
+    );
+    super::synthesize(&world, a.path(), &|| {}).expect("synth a");
+    super::synthesize(&changed, b.path(), &|| {}).expect("synth b");
+
+    // The untouched run: every file the same.
+    let (fa, fb) = (
+        files(&a.path().join("train")),
+        files(&b.path().join("train")),
+    );
+    assert_eq!(fa.len(), fb.len());
+    for ((na, da), (nb, db)) in fa.iter().zip(&fb) {
+        assert_eq!(na, nb);
+        assert!(
+            da == db,
+            "train/{na} changed when another run was added or changed"
+        );
+    }
+
+    // The run with more traffic: the same route, city and earlier agents.
+    let (ra, rb) = (
+        Recording::open(a.path().join("eval")).expect("open a"),
+        Recording::open(b.path().join("eval")).expect("open b"),
+    );
+    let read = |p: &Path| std::fs::read(p).expect("read");
+    for file in ["poses.txt", "gt/poses.txt", "gt/bev.png"] {
+        assert!(
+            read(&a.path().join("eval").join(file)) == read(&b.path().join("eval").join(file)),
+            "eval/{file} changed with the run's traffic"
+        );
+    }
+    let (aa, ab) = (
+        ra.gt_agents().expect("agents a"),
+        rb.gt_agents().expect("agents b"),
+    );
+    let old_ids = |id: i64| {
+        let id = id as u32;
+        (id >= FIRST_ID[0] && id < FIRST_ID[0] + world.traffic.pedestrians)
+            || (id >= FIRST_ID[1] && id < FIRST_ID[1] + vehicles)
+            || id >= FIRST_ID[2]
+    };
+    let kept: Vec<_> = ab.iter().filter(|s| old_ids(s.id)).collect();
+    assert_eq!(
+        kept.len(),
+        aa.len(),
+        "the run's earlier agents must all be there"
+    );
+    for (x, y) in aa.iter().zip(kept) {
+        assert_eq!(x, y, "an agent of the run changed with more traffic");
+    }
+    assert!(ab.iter().any(|s| s.id as u32 >= FIRST_ID[2]), "parked cars");
+    assert!(ab.len() > aa.len(), "more traffic must show in the run");
+}
+
+/// Shared-stream worlds (the first worlds, `streams = "shared"`) number all agents in one
+/// sequence and take no routes to avoid.
+#[test]
+fn shared_streams_keep_the_first_worlds_numbering() {
+    let mut world = small([3, 1]);
+    world.streams = super::world::StreamScheme::Shared;
+    let city = super::city::City::generate(&world.city, world.seed);
+    let run = world.runs.first().expect("run").clone();
+    let traffic = super::agents::generate(&city, &world, &run, 5.0);
+    let ids: Vec<u32> = traffic.agents.iter().map(|a| a.id).collect();
+    let expected: Vec<u32> = (1..=ids.len() as u32).collect();
+    assert_eq!(ids, expected);
+    let text = "streams = \"shared\"\n[[runs]]\nname = \"a\"\n[[runs]]\nname = \"b\"\navoid_routes_of = [\"a\"]\n";
+    let e = World::parse(Path::new("w.toml"), text)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("field runs[1].avoid_routes_of"), "{e}");
+}
+
+/// Held-out runs keep off the routes of the runs they avoid; naming a missing run, the run
+/// itself, or a run that avoids others is refused.
+#[test]
+fn held_out_routes_avoid_the_training_routes() {
+    let world = World::parse(Path::new("default.toml"), super::world::DEFAULT_WORLD)
+        .expect("default world parses");
+    let city = super::city::City::generate(&world.city, world.seed);
+    let mut held_out = 0;
+    for run in world.runs.iter().filter(|r| !r.avoid_routes_of.is_empty()) {
+        let traffic =
+            super::agents::generate(&city, &world, run, super::run::duration(&world, run));
+        let shared = traffic
+            .stats
+            .route_shared_with_avoided
+            .expect("avoids runs");
+        assert!(
+            shared < 0.2,
+            "{}: {:.0} % on avoided routes",
+            run.name,
+            100.0 * shared
+        );
+        held_out += 1;
+    }
+    assert_eq!(held_out, 2, "the default world has two held-out runs");
+    let t = super::agents::generate(&city, &world, world.runs.first().expect("run"), 60.0).stats;
+    assert!(
+        (10.0..=150.0).contains(&t.pedestrians_per_sidewalk_km)
+            && (1.0..=30.0).contains(&t.vehicles_per_lane_km),
+        "{t:?}"
+    );
+    for (text, expected) in [
+        ("[[runs]]\nname = \"a\"\navoid_routes_of = [\"b\"]\n", "names of runs"),
+        ("[[runs]]\nname = \"a\"\navoid_routes_of = [\"a\"]\n", "other runs"),
+        (
+            "[[runs]]\nname = \"a\"\navoid_routes_of = [\"b\"]\n[[runs]]\nname = \"b\"\navoid_routes_of = [\"c\"]\n[[runs]]\nname = \"c\"\n",
+            "other runs that avoid no routes",
+        ),
+    ] {
+        let e = World::parse(Path::new("w.toml"), text).unwrap_err().to_string();
+        assert!(e.contains(expected), "{e}");
+    }
+}

@@ -29,9 +29,26 @@ pub struct World {
     /// Light of every run: `varied` (each run draws sun, 30 % of runs overcast), `sunny`,
     /// `overcast` or `dusk` (low warm sun, dim sky, high gain and sensor noise).
     pub light: LightPreset,
+    /// How the random draws split into streams: `independent` (the default; the city
+    /// layout from `seed` alone, the scenery from its own stream, and per run the route,
+    /// every pedestrian, every vehicle, the light, the sensor noise and the detector from
+    /// streams of the run's own, so adding a run or changing a run's traffic leaves the city
+    /// and every other draw as it was) or `shared` (the first worlds' scheme, kept so that
+    /// their recordings are reproduced byte for byte: one stream per run that every draw
+    /// advances).
+    pub streams: StreamScheme,
     /// Recording runs in this city; each has its own seed (robot route, traffic,
     /// lighting), so training and held-out evaluation runs never share a trajectory.
     pub runs: Vec<RunConfig>,
+}
+
+/// See [`World::streams`].
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StreamScheme {
+    #[default]
+    Independent,
+    Shared,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -190,8 +207,20 @@ pub struct RunConfig {
     pub name: String,
     pub seed: u64,
     pub camera_frames: u32,
-    /// "train" or "eval" (informational, written to the run's meta.toml).
+    /// "train" or "eval" (written to the run's meta.toml; the demo trains on the `train`
+    /// runs and holds the `eval` runs out).
     pub split: String,
+    /// Pedestrians of this run (default: `traffic.pedestrians`).
+    pub pedestrians: Option<u32>,
+    /// Moving vehicles of this run (default: `traffic.vehicles`).
+    pub vehicles: Option<u32>,
+    /// Light of this run (default: the world's `light`): another time of day.
+    pub light: Option<LightPreset>,
+    /// Runs whose robot routes this run's robot keeps off: it starts away from them and
+    /// takes a sidewalk or crossing they used only where no other way goes on (held-out
+    /// runs on routes no training run takes). Each named run must avoid none itself;
+    /// needs `streams = "independent"`.
+    pub avoid_routes_of: Vec<String>,
 }
 
 impl Default for World {
@@ -207,6 +236,7 @@ impl Default for World {
             slam: SlamConfig::default(),
             detector: DetectorConfig::default(),
             light: LightPreset::Varied,
+            streams: StreamScheme::Independent,
             runs: vec![RunConfig::default()],
         }
     }
@@ -333,6 +363,10 @@ impl Default for RunConfig {
             seed: 1,
             camera_frames: 50,
             split: "train".into(),
+            pedestrians: None,
+            vehicles: None,
+            light: None,
+            avoid_routes_of: Vec::new(),
         }
     }
 }
@@ -502,6 +536,33 @@ impl World {
                     "a unique run name",
                     format!("{:?}", r.name),
                 ));
+            }
+            for name in &r.avoid_routes_of {
+                let field = format!("runs[{i}].avoid_routes_of");
+                if self.streams == StreamScheme::Shared {
+                    return Err(err(
+                        &field,
+                        "no routes to avoid in a world with streams = \"shared\"",
+                        format!("{name:?}"),
+                    ));
+                }
+                match self.runs.iter().find(|o| &o.name == name) {
+                    None => {
+                        return Err(err(
+                            &field,
+                            "names of runs of this world",
+                            format!("{name:?}"),
+                        ))
+                    }
+                    Some(o) if o.name == r.name || !o.avoid_routes_of.is_empty() => {
+                        return Err(err(
+                            &field,
+                            "other runs that avoid no routes themselves",
+                            format!("{name:?}"),
+                        ))
+                    }
+                    Some(_) => {}
+                }
             }
         }
         for (field, v) in [
