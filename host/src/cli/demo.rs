@@ -85,13 +85,18 @@ impl Command {
             .map_err(|e| anyhow::anyhow!("demo: internal command {argv:?}: {e}"))?;
         cli.run()
     }
+    /// Appends every path of `paths`.
+    fn paths(mut self, paths: &[PathBuf]) -> Command {
+        self.0.extend(paths.iter().map(|p| s(p)));
+        self
+    }
 }
 
 fn train_command(layout: &Layout, cfg: &DemoConfig, labels: &str, name: &str) -> Command {
     Command::new(&["train"])
-        .arg(s(&layout.train_run()))
+        .paths(&layout.train_recordings())
         .arg("--val")
-        .arg(s(&layout.eval_run()))
+        .paths(&layout.eval_recordings())
         .arg("--labels")
         .arg(labels)
         .arg("--out")
@@ -119,11 +124,6 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
             .build_global();
     }
     let common = &args.common;
-    let layout = Layout {
-        out: args.out.clone(),
-    };
-    std::fs::create_dir_all(&layout.out)
-        .with_context(|| format!("{}: cannot create", layout.out.display()))?;
     let (world_path, world_text) = match &cfg.world {
         Some(p) => (
             p.display().to_string(),
@@ -135,22 +135,30 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
         }
     };
     let world = World::parse(Path::new(&world_path), &world_text)?;
-    let runs: Vec<&str> = world.runs.iter().map(|r| r.name.as_str()).collect();
-    if !runs.contains(&"train") || !runs.contains(&"eval") {
-        bail!("{world_path}: the demo needs runs named \"train\" and \"eval\", found {runs:?}");
-    }
+    let layout = Layout::new(&args.out, &world).with_context(|| world_path.clone())?;
+    let training_frames: usize = world
+        .runs
+        .iter()
+        .filter(|r| layout.train_runs.contains(&r.name))
+        .map(|r| r.camera_frames as usize)
+        .sum();
+    cfg.epochs = cfg.epochs_for(training_frames);
+    std::fs::create_dir_all(&layout.out)
+        .with_context(|| format!("{}: cannot create", layout.out.display()))?;
     println!(
-        "demo ({} profile): world {} -> {}",
+        "demo ({} profile): world {} ({} training, {} held-out runs) -> {}",
         cfg.profile,
         world_path,
+        layout.train_runs.len(),
+        layout.eval_runs.len(),
         layout.out.display()
     );
 
-    let train = s(&layout.train_run());
-    let eval = s(&layout.eval_run());
+    let (train, eval) = (layout.train_recordings(), layout.eval_recordings());
+    // Every run of the area at once: the stage sees all of them together.
     let annotate = Command::new(&["annotate"])
-        .arg(&train)
-        .arg(&eval)
+        .paths(&train)
+        .paths(&eval)
         .arg("--variant")
         .arg("d0,ego");
     // The sparse labels weigh their classes by median-frequency balancing: footprints label a
@@ -168,42 +176,65 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
         .collect();
     let map_cmd = |m: &str| {
         Command::new(&["map"])
-            .arg(&train)
+            .paths(&train)
             .arg("--model")
             .arg(s(&layout.model(m)))
             .arg("--out")
             .arg(s(&layout.map(m)))
     };
     let reproject = Command::new(&["reproject"])
-        .arg(&train)
+        .paths(&train)
         .arg("--map")
         .arg(s(&layout.map("d0")));
     let train_d1 = train_command(&layout, &cfg, "annotation/d1", "d1");
-    let mut eval_heldout = Command::new(&["eval"]).arg(&eval).arg("--model");
-    for m in MODELS {
-        eval_heldout = eval_heldout.arg(s(&layout.model(m)));
-    }
-    let eval_heldout = eval_heldout
-        .arg("--tracks")
-        .arg("annotation/tracks.txt")
-        .arg("--out")
-        .arg(s(&layout.eval_dir("heldout")));
-    let eval_train = Command::new(&["eval"])
-        .arg(&train)
-        .arg("--labels")
-        .arg("annotation/ego")
-        .arg("annotation/d0")
-        .arg("annotation/d1")
-        .arg("--map")
-        .arg(s(&layout.map("d0")))
-        .arg("--out")
-        .arg(s(&layout.eval_dir("train")));
+    // Held-out runs: the three models, the tracks, the ego and D0 labels.
+    let eval_heldout: Vec<Command> = layout
+        .eval_runs
+        .iter()
+        .map(|run| {
+            let mut c = Command::new(&["eval"])
+                .arg(s(&layout.run(run)))
+                .arg("--model");
+            for m in MODELS {
+                c = c.arg(s(&layout.model(m)));
+            }
+            c.arg("--tracks")
+                .arg("annotation/tracks.txt")
+                .arg("--labels")
+                .arg("annotation/ego")
+                .arg("annotation/d0")
+                .arg("--out")
+                .arg(s(&layout.heldout_eval_dir(run)))
+        })
+        .collect();
+    // Training runs: every label dataset; Table H of map d0 against the first one's gt/bev.png
+    // (one city: every run's is the same).
+    let eval_train: Vec<Command> = layout
+        .train_runs
+        .iter()
+        .enumerate()
+        .map(|(k, run)| {
+            let c = Command::new(&["eval"])
+                .arg(s(&layout.run(run)))
+                .arg("--labels")
+                .arg("annotation/ego")
+                .arg("annotation/d0")
+                .arg("annotation/d1");
+            let c = if k == 0 {
+                c.arg("--map").arg(s(&layout.map("d0")))
+            } else {
+                c
+            };
+            c.arg("--out").arg(s(&layout.train_eval_dir(run)))
+        })
+        .collect();
     let eval_map_d1 = Command::new(&["eval"])
-        .arg(&train)
+        .arg(s(&layout.train_run()))
         .arg("--map")
         .arg(s(&layout.map("d1")))
         .arg("--out")
         .arg(s(&layout.eval_dir("map-d1")));
+    let joined = |cs: &[Command]| cs.iter().map(Command::text).collect::<Vec<_>>().join("\n");
     let mut commands: Vec<(String, String)> = vec![
         (
             "synth".into(),
@@ -220,8 +251,8 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
     commands.push(("map d0".into(), map_cmd("d0").text()));
     commands.push(("reproject d1".into(), reproject.text()));
     commands.push(("train d1".into(), train_d1.text()));
-    commands.push(("eval (held-out run)".into(), eval_heldout.text()));
-    commands.push(("eval (training run)".into(), eval_train.text()));
+    commands.push(("eval (held-out runs)".into(), joined(&eval_heldout)));
+    commands.push(("eval (training runs)".into(), joined(&eval_train)));
     commands.push(("map d1".into(), map_cmd("d1").text()));
     commands.push(("eval (map d1)".into(), eval_map_d1.text()));
 
@@ -266,10 +297,12 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
     // 8. eval: images (held-out), labels + tracks + BEV
     runner.run(
         "eval",
-        &format!("{}\n{}", eval_heldout.text(), eval_train.text()),
+        &format!("{}\n{}", joined(&eval_heldout), joined(&eval_train)),
         || {
-            eval_heldout.run(common)?;
-            eval_train.run(common)
+            for c in eval_heldout.iter().chain(&eval_train) {
+                c.run(common)?;
+            }
+            anyhow::Ok(())
         },
     )?;
     // 9. map with the D1 model

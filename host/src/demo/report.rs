@@ -3,9 +3,10 @@
 //! [`collect`] reads what the stages wrote — the `eval` stage's `eval.json` files, the plan's
 //! `routes.json`, the replay's `replay.json`, the pictures' index, the stage markers — into
 //! one [`Figures`] value (`report.json`, what the end-to-end test reads). [`markdown`] turns
-//! it into the report, and [`super::html`] into its HTML twin. Nothing here recomputes a
-//! figure: the report shows what the stages measured, so a reader can rerun any stage and
-//! compare.
+//! it into the report, and [`super::html`] into its HTML twin. Nothing here measures anew:
+//! the report shows what the stages measured, so a reader can rerun any stage and compare;
+//! a figure over several runs pools the counts the stages wrote for each (the models'
+//! confusion matrices, the label datasets' pixel counts).
 //!
 //! The paper's own figures (Table 1 and the labelled-pixel shares) are constants taken
 //! from the paper's source (`trackletmapper.tex`: Table `tab:results`, and the
@@ -21,6 +22,7 @@ use serde_json::Value;
 use super::config::DemoConfig;
 use super::stages::StageRecord;
 use super::DemoError;
+use crate::segment::metrics::Confusion;
 
 /// The paper's Table 1 rows we reproduce: IoU % of Road, Pedestrian, Crossing, Obstacle, mean
 /// (Zürn et al., CoRL 2022, Table 1, rows "Ego", "Ego + Tracklets", "Map Reprojection").
@@ -34,26 +36,80 @@ pub const PAPER_TABLE1: [(&str, [f64; 5]); 3] = [
 pub const PAPER_SHARES: [f64; 3] = [53.0, 70.0, 87.0];
 /// The three models / label datasets, in the paper's order.
 pub const MODELS: [&str; 3] = ["ego", "d0", "d1"];
+/// The label datasets of a held-out run (no D1: the map is built from the training runs).
+pub const HELDOUT_LABELS: [&str; 2] = ["ego", "d0"];
 /// Table 1 and Table H column order (the paper's): train ids of Road, Pedestrian, Crossing,
 /// Obstacle.
 pub const PAPER_CLASS_ORDER: [usize; 4] = [1, 2, 3, 0];
 pub const CLASS_NAMES: [&str; 4] = ["obstacle", "road", "pedestrian", "crossing"];
 
-/// Where everything of a demo run lives, relative to `OUT`.
+/// Where everything of a demo run lives, relative to `OUT`, and which of the world's runs
+/// train (`split = "train"`) and which are held out (`split = "eval"`).
 #[derive(Clone, Debug)]
 pub struct Layout {
     pub out: PathBuf,
+    pub train_runs: Vec<String>,
+    pub eval_runs: Vec<String>,
 }
 
 impl Layout {
+    /// The layout of `world`'s demo under `out`; the world needs a run of each split.
+    pub fn new(out: &Path, world: &crate::synth::World) -> Result<Layout, DemoError> {
+        let of_split = |split: &str| -> Vec<String> {
+            world
+                .runs
+                .iter()
+                .filter(|r| r.split == split)
+                .map(|r| r.name.clone())
+                .collect()
+        };
+        let layout = Layout {
+            out: out.to_path_buf(),
+            train_runs: of_split("train"),
+            eval_runs: of_split("eval"),
+        };
+        if layout.train_runs.is_empty() || layout.eval_runs.is_empty() {
+            return Err(DemoError::Other(format!(
+                "world {:?}: the demo needs runs with split = \"train\" and with split = \"eval\", found {:?}",
+                world.name,
+                world
+                    .runs
+                    .iter()
+                    .map(|r| format!("{} ({})", r.name, r.split))
+                    .collect::<Vec<_>>()
+            )));
+        }
+        Ok(layout)
+    }
     pub fn data(&self) -> PathBuf {
         self.out.join("data")
     }
-    pub fn train_run(&self) -> PathBuf {
-        self.out.join("data/train")
+    pub fn run(&self, name: &str) -> PathBuf {
+        self.data().join(name)
     }
+    /// The training runs' recordings.
+    pub fn train_recordings(&self) -> Vec<PathBuf> {
+        self.train_runs.iter().map(|r| self.run(r)).collect()
+    }
+    /// The held-out runs' recordings.
+    pub fn eval_recordings(&self) -> Vec<PathBuf> {
+        self.eval_runs.iter().map(|r| self.run(r)).collect()
+    }
+    /// The first training run (sample pictures, Table H's ground-truth map).
+    pub fn train_run(&self) -> PathBuf {
+        self.run(self.train_runs.first().map_or("train", |s| s.as_str()))
+    }
+    /// The first held-out run (sample pictures, the onboard replay).
     pub fn eval_run(&self) -> PathBuf {
-        self.out.join("data/eval")
+        self.run(self.eval_runs.first().map_or("eval", |s| s.as_str()))
+    }
+    /// `eval --out` of a held-out run (models, labels, tracks).
+    pub fn heldout_eval_dir(&self, run: &str) -> PathBuf {
+        self.eval_dir(&format!("heldout/{run}"))
+    }
+    /// `eval --out` of a training run (labels; Table H on the first).
+    pub fn train_eval_dir(&self, run: &str) -> PathBuf {
+        self.eval_dir(&format!("train/{run}"))
     }
     pub fn model(&self, name: &str) -> PathBuf {
         self.out.join(format!("models/{name}.onnx"))
@@ -126,9 +182,25 @@ pub struct MapRow {
     pub agreement: f64,
 }
 
-/// Tracking metrics of one class (fractions; MOTP is 1 − IoU).
+/// Image IoU of the three models on one held-out run.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct RunModelRows {
+    pub run: String,
+    pub models: Vec<ModelRow>,
+}
+
+/// The label datasets of one run.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct RunLabelRows {
+    pub run: String,
+    pub split: String,
+    pub labels: Vec<LabelRow>,
+}
+
+/// Tracking metrics of one class on one run (fractions; MOTP is 1 − IoU).
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct TrackRow {
+    pub run: String,
     pub class: String,
     pub mota: f64,
     pub motp: f64,
@@ -172,13 +244,17 @@ pub struct Figures {
     pub profile: String,
     pub world: String,
     pub runs: Vec<RunInfo>,
-    /// Image IoU on the held-out run: ego, d0, d1.
+    /// Image IoU on the held-out runs (their pixels pooled): ego, d0, d1.
     pub table1: Vec<ModelRow>,
-    /// Label datasets of the training run: ego, d0, d1.
+    /// The same per held-out run.
+    pub table1_per_run: Vec<RunModelRows>,
+    /// Label datasets of the training runs (their pixels pooled): ego, d0, d1.
     pub labels: Vec<LabelRow>,
+    /// Every run's label datasets (held-out runs: ego and d0).
+    pub labels_per_run: Vec<RunLabelRows>,
     /// Table H: the map built with the D0 model, then with the D1 model.
     pub table_h: Vec<MapRow>,
-    /// Tracks of the held-out run: pedestrian, vehicle, all.
+    /// Tracks of each held-out run: pedestrian, vehicle, all.
     pub tracking: Vec<TrackRow>,
     pub routes: Vec<RouteRow>,
     pub replay: Value,
@@ -210,49 +286,94 @@ fn num(v: &Value, key: &str, file: &Path) -> Result<f64, DemoError> {
         .ok_or_else(|| DemoError::file(file, format!("{key:?}: expected a number")))
 }
 
-fn opt_num(v: &Value) -> Option<f64> {
-    v.as_f64()
-}
-
 /// The key `eval` used for a graded path: the path as it was passed.
 pub fn eval_key(p: &Path) -> String {
     p.display().to_string()
 }
 
-fn model_row(images: &Value, name: &str, model: &Path, file: &Path) -> Result<ModelRow, DemoError> {
+/// The confusion counts `eval` wrote for `model` (`images[model].confusion`).
+fn model_confusion(
+    images: &Value,
+    model: &Path,
+    file: &Path,
+) -> Result<(Confusion, usize), DemoError> {
     let e = field(images, &eval_key(model), file)?;
-    let metrics = field(e, "metrics", file)?;
-    let mut iou = [None; 4];
-    if let Some(list) = field(metrics, "iou", file)?.as_array() {
-        for (k, pair) in list.iter().enumerate().take(4) {
-            iou[k] = pair.get(1).and_then(opt_num);
-        }
-    }
-    Ok(ModelRow {
-        model: name.to_string(),
-        iou,
-        miou: field(metrics, "miou", file)?.as_f64(),
-        frames: field(e, "frames", file)?.as_u64().unwrap_or(0) as usize,
-    })
+    let confusion: Confusion = serde_json::from_value(field(e, "confusion", file)?.clone())
+        .map_err(|err| DemoError::file(file, format!("confusion of {}: {err}", model.display())))?;
+    Ok((
+        confusion,
+        field(e, "frames", file)?.as_u64().unwrap_or(0) as usize,
+    ))
 }
 
-fn label_row(labels: &Value, name: &str, file: &Path) -> Result<LabelRow, DemoError> {
-    let key = format!("annotation/{name}");
-    let q = field(labels, &key, file)?;
-    let mut precision = [None; 4];
-    let mut recall = [None; 4];
-    if let Some(classes) = field(q, "classes", file)?.as_array() {
-        for (k, c) in classes.iter().enumerate().take(4) {
-            precision[k] = c.get("precision").and_then(opt_num);
-            recall[k] = c.get("recall").and_then(opt_num);
+fn model_row(name: &str, confusion: &Confusion, frames: usize) -> ModelRow {
+    ModelRow {
+        model: name.to_string(),
+        iou: confusion.iou(),
+        miou: confusion.miou(),
+        frames,
+    }
+}
+
+/// Pixel counts of one label dataset on one run, as `eval --labels` wrote them.
+#[derive(Clone, Copy, Default)]
+struct LabelCounts {
+    pixels: u64,
+    labelled: u64,
+    /// Per class: labelled, correct, ground truth.
+    classes: [[u64; 3]; 4],
+}
+
+impl LabelCounts {
+    fn read(labels: &Value, name: &str, file: &Path) -> Result<LabelCounts, DemoError> {
+        let key = format!("annotation/{name}");
+        let q = field(labels, &key, file)?;
+        let count = |v: &Value, k: &str| -> Result<u64, DemoError> {
+            field(v, k, file)?
+                .as_u64()
+                .ok_or_else(|| DemoError::file(file, format!("{key}: {k:?}: expected a count")))
+        };
+        let mut c = LabelCounts {
+            pixels: count(q, "pixels")?,
+            labelled: count(q, "labelled")?,
+            classes: [[0; 3]; 4],
+        };
+        if let Some(classes) = field(q, "classes", file)?.as_array() {
+            for (slot, v) in c.classes.iter_mut().zip(classes) {
+                *slot = [
+                    count(v, "labelled")?,
+                    count(v, "correct")?,
+                    count(v, "ground_truth")?,
+                ];
+            }
+        }
+        Ok(c)
+    }
+
+    fn add(&mut self, o: &LabelCounts) {
+        self.pixels += o.pixels;
+        self.labelled += o.labelled;
+        for (a, b) in self.classes.iter_mut().zip(&o.classes) {
+            for (x, y) in a.iter_mut().zip(b) {
+                *x += y;
+            }
         }
     }
-    Ok(LabelRow {
-        labels: name.to_string(),
-        share: num(q, "share", file)?,
-        precision,
-        recall,
-    })
+
+    fn row(&self, name: &str) -> LabelRow {
+        let ratio = |a: u64, b: u64| (b > 0).then(|| a as f64 / b as f64);
+        let mut row = LabelRow {
+            labels: name.to_string(),
+            share: ratio(self.labelled, self.pixels).unwrap_or(0.0),
+            precision: [None; 4],
+            recall: [None; 4],
+        };
+        for (k, [labelled, correct, truth]) in self.classes.iter().enumerate() {
+            row.precision[k] = ratio(*correct, *labelled);
+            row.recall[k] = ratio(*correct, *truth);
+        }
+        row
+    }
 }
 
 fn map_row(maps: &Value, name: &str, dir: &Path, file: &Path) -> Result<MapRow, DemoError> {
@@ -288,39 +409,90 @@ pub fn collect(
         serde_json::from_value(read_json(&p)?)
             .map_err(|e| DemoError::file(&p, format!("run summaries: {e}")))?
     };
-    let held = layout.eval_dir("heldout").join("eval.json");
-    let held_v = read_json(&held)?;
-    let images = field(&held_v, "images", &held)?;
-    let table1 = MODELS
-        .iter()
-        .map(|m| model_row(images, m, &layout.model(m), &held))
-        .collect::<Result<Vec<_>, _>>()?;
+    // Held-out runs: the models' confusion counts pooled over their frames, each run's
+    // tracks, and their ego / D0 labels.
+    let mut pooled = vec![(Confusion::new(), 0usize); MODELS.len()];
+    let mut table1_per_run = Vec::new();
     let mut tracking = Vec::new();
-    let tracks = field(&held_v, "tracking", &held)?;
-    let per_class = field(tracks, "annotation/tracks.txt", &held)?;
-    for class in ["pedestrian", "vehicle", "all"] {
-        let m = field(per_class, class, &held)?;
-        tracking.push(TrackRow {
-            class: class.to_string(),
-            mota: num(m, "mota", &held)?,
-            motp: num(m, "motp", &held)?,
-            idf1: num(m, "idf1", &held)?,
-            hota: num(m, "hota", &held)?,
-            id_switches: field(m, "id_switches", &held)?.as_u64().unwrap_or(0),
+    let mut labels_per_run = Vec::new();
+    for run in &layout.eval_runs {
+        let held = layout.heldout_eval_dir(run).join("eval.json");
+        let held_v = read_json(&held)?;
+        let images = field(&held_v, "images", &held)?;
+        let mut models = Vec::new();
+        for (m, (sum, frames)) in MODELS.iter().zip(pooled.iter_mut()) {
+            let (c, n) = model_confusion(images, &layout.model(m), &held)?;
+            sum.merge(&c);
+            *frames += n;
+            models.push(model_row(m, &c, n));
+        }
+        table1_per_run.push(RunModelRows {
+            run: run.clone(),
+            models,
+        });
+        let tracks = field(&held_v, "tracking", &held)?;
+        let per_class = field(tracks, "annotation/tracks.txt", &held)?;
+        for class in ["pedestrian", "vehicle", "all"] {
+            let m = field(per_class, class, &held)?;
+            tracking.push(TrackRow {
+                run: run.clone(),
+                class: class.to_string(),
+                mota: num(m, "mota", &held)?,
+                motp: num(m, "motp", &held)?,
+                idf1: num(m, "idf1", &held)?,
+                hota: num(m, "hota", &held)?,
+                id_switches: field(m, "id_switches", &held)?.as_u64().unwrap_or(0),
+            });
+        }
+        let labels_v = field(&held_v, "labels", &held)?;
+        let labels = HELDOUT_LABELS
+            .iter()
+            .map(|m| Ok(LabelCounts::read(labels_v, m, &held)?.row(m)))
+            .collect::<Result<Vec<_>, DemoError>>()?;
+        labels_per_run.push(RunLabelRows {
+            run: run.clone(),
+            split: "eval".into(),
+            labels,
         });
     }
-    let train = layout.eval_dir("train").join("eval.json");
-    let train_v = read_json(&train)?;
-    let labels_v = field(&train_v, "labels", &train)?;
+    let table1 = MODELS
+        .iter()
+        .zip(&pooled)
+        .map(|(m, (c, n))| model_row(m, c, *n))
+        .collect();
+    // Training runs: every label dataset, pooled and per run; Table H on the first.
+    let mut pooled_labels = [LabelCounts::default(); 3];
+    let mut train_runs = Vec::new();
+    for run in &layout.train_runs {
+        let file = layout.train_eval_dir(run).join("eval.json");
+        let v = read_json(&file)?;
+        let labels_v = field(&v, "labels", &file)?;
+        let mut rows = Vec::new();
+        for (m, sum) in MODELS.iter().zip(pooled_labels.iter_mut()) {
+            let c = LabelCounts::read(labels_v, m, &file)?;
+            sum.add(&c);
+            rows.push(c.row(m));
+        }
+        labels_per_run.push(RunLabelRows {
+            run: run.clone(),
+            split: "train".into(),
+            labels: rows,
+        });
+        train_runs.push((file, v));
+    }
     let labels = MODELS
         .iter()
-        .map(|m| label_row(labels_v, m, &train))
-        .collect::<Result<Vec<_>, _>>()?;
+        .zip(&pooled_labels)
+        .map(|(m, c)| c.row(m))
+        .collect();
+    let Some((train, train_v)) = train_runs.first() else {
+        return Err(DemoError::Other("the demo has no training run".into()));
+    };
     let mut table_h = vec![map_row(
-        field(&train_v, "maps", &train)?,
+        field(train_v, "maps", train)?,
         "d0",
         &layout.map("d0"),
-        &train,
+        train,
     )?];
     let d1 = layout.eval_dir("map-d1").join("eval.json");
     let d1_v = read_json(&d1)?;
@@ -371,7 +543,9 @@ pub fn collect(
         world: world.to_string(),
         runs,
         table1,
+        table1_per_run,
         labels,
+        labels_per_run,
         table_h,
         tracking,
         routes,
@@ -397,7 +571,7 @@ pub fn goals(f: &Figures) -> Vec<Goal> {
     let (ego, d0, d1) = (miou(0), miou(1), miou(2));
     let mut g = vec![
         Goal {
-            goal: "mIoU(ego) < mIoU(D0) < mIoU(D1) on the held-out run".into(),
+            goal: "mIoU(ego) < mIoU(D0) < mIoU(D1) on the held-out runs".into(),
             measured: format!("{} < {} < {}", pct(Some(ego)), pct(Some(d0)), pct(Some(d1))),
             pass: ego < d0 && d0 < d1,
         },
@@ -509,8 +683,8 @@ pub fn markdown(f: &Figures, commands: &[(String, String)]) -> String {
             r.name, r.split, r.camera_frames, r.lidar_scans, r.detections, r.gt_boxes, r.distance_m
         );
     }
-    let _ = writeln!(md, "\n## Table 1: image IoU on the held-out run (%)\n");
-    let _ = writeln!(md, "Ours (trained on the training run's labels, graded against the held-out run's ground truth) beside the paper's (Freiburg Pedestrian Scenes).\n");
+    let _ = writeln!(md, "\n## Table 1: image IoU on the held-out runs (%)\n");
+    let _ = writeln!(md, "Ours (trained on the training runs' labels, graded against the held-out runs' ground truth, their pixels pooled) beside the paper's (Freiburg Pedestrian Scenes).\n");
     let _ = writeln!(md, "| annotation source | | road | pedestrian | crossing | obstacle | mean |\n|---|---|---:|---:|---:|---:|---:|");
     for (row, (paper_name, paper)) in f.table1.iter().zip(PAPER_TABLE1) {
         let ours: Vec<String> = PAPER_CLASS_ORDER.iter().map(|&k| pct(row.iou[k])).collect();
@@ -524,9 +698,28 @@ pub fn markdown(f: &Figures, commands: &[(String, String)]) -> String {
         let p: Vec<String> = paper.iter().map(|v| format!("{v:.1}")).collect();
         let _ = writeln!(md, "| | paper | {} |", p.join(" | "));
     }
+    if f.table1_per_run.len() > 1 {
+        let _ = writeln!(
+            md,
+            "\nPer held-out run, mIoU ego / D0 / D1: {}.",
+            f.table1_per_run
+                .iter()
+                .map(|r| format!(
+                    "{} {}",
+                    r.run,
+                    r.models
+                        .iter()
+                        .map(|m| pct(m.miou))
+                        .collect::<Vec<_>>()
+                        .join(" / ")
+                ))
+                .collect::<Vec<_>>()
+                .join("; ")
+        );
+    }
     let _ = writeln!(
         md,
-        "\n## Labelled pixels and label quality (training run)\n"
+        "\n## Labelled pixels and label quality (training runs, pooled)\n"
     );
     let _ = writeln!(md, "| labels | labelled pixels | paper | precision road / pedestrian / crossing / obstacle | recall road / pedestrian / crossing / obstacle |\n|---|---:|---:|---|---|");
     for (l, paper) in f.labels.iter().zip(PAPER_SHARES) {
@@ -546,6 +739,33 @@ pub fn markdown(f: &Figures, commands: &[(String, String)]) -> String {
             p.join(" / "),
             r.join(" / ")
         );
+    }
+    let _ = writeln!(
+        md,
+        "\nPer run (precision and recall road / pedestrian / crossing / obstacle, %):\n"
+    );
+    let _ = writeln!(md, "| run | split | labels | labelled pixels | precision | recall |\n|---|---|---|---:|---|---|");
+    for r in &f.labels_per_run {
+        for l in &r.labels {
+            let p: Vec<String> = PAPER_CLASS_ORDER
+                .iter()
+                .map(|&k| pct(l.precision[k]))
+                .collect();
+            let q: Vec<String> = PAPER_CLASS_ORDER
+                .iter()
+                .map(|&k| pct(l.recall[k]))
+                .collect();
+            let _ = writeln!(
+                md,
+                "| {} | {} | {} | {:.1} % | {} | {} |",
+                r.run,
+                r.split,
+                l.labels,
+                100.0 * l.share,
+                p.join(" / "),
+                q.join(" / ")
+            );
+        }
     }
     let _ = writeln!(
         md,
@@ -578,13 +798,14 @@ pub fn markdown(f: &Figures, commands: &[(String, String)]) -> String {
     }
     let _ = writeln!(
         md,
-        "\n## Tracking (held-out run, ByteTrack on the detections)\n"
+        "\n## Tracking (held-out runs, ByteTrack on the detections)\n"
     );
-    let _ = writeln!(md, "| class | MOTA % | MOTP (1 − IoU) | IDF1 % | HOTA % | ID switches |\n|---|---:|---:|---:|---:|---:|");
+    let _ = writeln!(md, "| run | class | MOTA % | MOTP (1 − IoU) | IDF1 % | HOTA % | ID switches |\n|---|---|---:|---:|---:|---:|---:|");
     for t in &f.tracking {
         let _ = writeln!(
             md,
-            "| {} | {:.1} | {:.3} | {:.1} | {:.1} | {} |",
+            "| {} | {} | {:.1} | {:.3} | {:.1} | {:.1} | {} |",
+            t.run,
             t.class,
             100.0 * t.mota,
             t.motp,
@@ -668,4 +889,62 @@ pub fn markdown(f: &Figures, commands: &[(String, String)]) -> String {
         let _ = writeln!(md, "```");
     }
     md
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synth::world::{World, DEFAULT_WORLD, SMALL_WORLD};
+
+    #[test]
+    fn the_layout_trains_on_the_train_split_and_holds_out_the_eval_split() {
+        let world = World::parse(Path::new("default.toml"), DEFAULT_WORLD).expect("world");
+        let l = Layout::new(Path::new("out"), &world).expect("layout");
+        assert_eq!(l.train_runs.len(), 6);
+        assert_eq!(l.eval_runs, ["eval-1", "eval-2"]);
+        assert_eq!(l.train_run(), Path::new("out/data/train-1"));
+        assert_eq!(
+            l.heldout_eval_dir("eval-2"),
+            Path::new("out/eval/heldout/eval-2")
+        );
+        let mut small = World::parse(Path::new("small.toml"), SMALL_WORLD).expect("small");
+        for r in &mut small.runs {
+            r.split = "train".into();
+        }
+        let e = Layout::new(Path::new("out"), &small)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("split = \"eval\""), "{e}");
+    }
+
+    #[test]
+    fn label_counts_pool_into_precision_recall_and_share() {
+        let run = |labelled: u64, correct: u64, truth: u64| {
+            serde_json::json!({"annotation/d0": {
+            "pixels": 100, "labelled": labelled,
+            "classes": [
+                {"labelled": labelled, "correct": correct, "ground_truth": truth},
+                {"labelled": 0, "correct": 0, "ground_truth": 5},
+                {"labelled": 0, "correct": 0, "ground_truth": 0},
+                {"labelled": 0, "correct": 0, "ground_truth": 0}
+            ]}})
+        };
+        let file = Path::new("eval.json");
+        let mut sum = LabelCounts::default();
+        for v in [run(10, 5, 20), run(30, 30, 40)] {
+            sum.add(&LabelCounts::read(&v, "d0", file).expect("counts"));
+        }
+        let row = sum.row("d0");
+        assert!((row.share - 0.2).abs() < 1e-12);
+        assert_eq!(row.precision[0], Some(35.0 / 40.0));
+        assert_eq!(row.recall[0], Some(35.0 / 60.0));
+        assert_eq!(row.precision[1], None, "nothing labelled: undefined");
+        assert_eq!(row.recall[1], Some(0.0));
+        let bad = serde_json::json!({"annotation/d0": {"pixels": 1}});
+        let e = LabelCounts::read(&bad, "d0", file)
+            .err()
+            .expect("missing field")
+            .to_string();
+        assert!(e.contains("eval.json") && e.contains("labelled"), "{e}");
+    }
 }
