@@ -350,8 +350,8 @@ fn texture_is_not_colour_separable_per_pixel() {
 #[test]
 fn runs_and_traffic_draw_from_streams_of_their_own() {
     use super::agents::FIRST_ID;
-    let world = small([6, 3]);
-    assert_eq!(world.streams, super::world::StreamScheme::Independent);
+    let mut world = small([6, 3]);
+    world.streams = super::world::StreamScheme::Independent;
     let mut changed = world.clone();
     let extra = super::world::RunConfig {
         name: "extra".into(),
@@ -424,8 +424,8 @@ fn runs_and_traffic_draw_from_streams_of_their_own() {
 /// sequence and take no routes to avoid.
 #[test]
 fn shared_streams_keep_the_first_worlds_numbering() {
-    let mut world = small([3, 1]);
-    world.streams = super::world::StreamScheme::Shared;
+    let world = small([3, 1]);
+    assert_eq!(world.streams, super::world::StreamScheme::Shared);
     let city = super::city::City::generate(&world.city, world.seed);
     let run = world.runs.first().expect("run").clone();
     let traffic = super::agents::generate(&city, &world, &run, 5.0);
