@@ -62,4 +62,12 @@ pub enum PlanError {
     /// A planning setting out of range.
     #[error("plan configuration: {0}")]
     Config(String),
+    /// A `routes.json` that cannot be read, or whose map is not the one it records
+    /// (`field` names the key).
+    #[error("{path}: {field}: {reason}")]
+    Routes {
+        path: PathBuf,
+        field: String,
+        reason: String,
+    },
 }

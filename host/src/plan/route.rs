@@ -115,7 +115,7 @@ pub enum MapSource {
 }
 
 /// How a grid addresses its cells (module doc).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum CellFrame {
     /// Global map cells, `floor(x / cell_size)`.
@@ -141,6 +141,10 @@ pub struct CostGrid {
     pub background: Vec<[u8; 3]>,
     /// Pipeline maps: the train id per cell (255 unobserved/unknown), row 0 = south.
     pub train_ids: Option<Vec<u8>>,
+    /// Whether the source had information on a cell, row 0 = south: a pipeline map's
+    /// observed cells (`cells.bin` has them), a map_server map's cells other than "no
+    /// information". The other cells are planned on at the unknown cost.
+    pub observed: Vec<bool>,
 }
 
 fn unknown_cost_checked(cost: u8, field: &str) -> Result<u8, PlanError> {
@@ -200,6 +204,11 @@ impl CostGrid {
             costs: flip_rows(&costs, w, h),
             background: flip_rows(&background, w, h),
             train_ids: Some(flip_rows(&ids, w, h)),
+            observed: flip_rows(
+                &r.cells.iter().map(Option::is_some).collect::<Vec<bool>>(),
+                w,
+                h,
+            ),
         })
     }
 
@@ -240,6 +249,7 @@ impl CostGrid {
             first_cell: CellCoord::new(0, 0),
             width: w,
             height: h,
+            observed: m.costs.iter().map(|&c| c != COST_NO_INFORMATION).collect(),
             costs,
             background,
             train_ids: None,
@@ -292,6 +302,15 @@ impl CostGrid {
     pub fn cost(&self, c: CellCoord) -> Option<u8> {
         let (x, y) = self.local(c)?;
         self.costs.get(y * self.width + x).copied()
+    }
+
+    /// Whether the source had information on the cell containing `(x, y)` metres
+    /// ([`CostGrid::observed`]); `false` outside the grid.
+    pub fn observed_at(&self, x: f64, y: f64) -> bool {
+        self.cell_of(x, y)
+            .and_then(|c| self.local(c))
+            .and_then(|(lx, ly)| self.observed.get(ly * self.width + lx).copied())
+            .unwrap_or(false)
     }
 
     /// Metres of a cell's centre.
@@ -489,7 +508,7 @@ impl Planner {
 }
 
 /// The map a plan ran on (`routes.json` `map`).
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct MapInfo {
     pub source: PathBuf,
     pub kind: CellFrame,
@@ -503,7 +522,7 @@ pub struct MapInfo {
 }
 
 /// `routes.json`.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PlanReport {
     pub format_version: u32,
     pub map: MapInfo,
@@ -512,6 +531,111 @@ pub struct PlanReport {
     pub costmap: String,
     pub picture: String,
     pub routes: Vec<Route>,
+}
+
+impl PlanReport {
+    /// Reads a `routes.json` written by [`plan_routes`] (`format_version` 1).
+    pub fn read(path: &Path) -> Result<PlanReport, PlanError> {
+        let err = |field: &str, reason: String| PlanError::Routes {
+            path: path.to_path_buf(),
+            field: field.to_string(),
+            reason,
+        };
+        let text =
+            std::fs::read_to_string(path).map_err(|e| err("file", format!("cannot read: {e}")))?;
+        let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| {
+            err(
+                &format!("line {} column {}", e.line(), e.column()),
+                format!("not JSON: {e}"),
+            )
+        })?;
+        let version = v.get("format_version").and_then(serde_json::Value::as_u64);
+        if version != Some(u64::from(FORMAT_VERSION)) {
+            return Err(err(
+                "format_version",
+                format!(
+                    "expected {FORMAT_VERSION} (a routes.json of `trackletmapper plan`), found {}",
+                    v.get("format_version")
+                        .map_or("nothing".to_string(), |x| x.to_string())
+                ),
+            ));
+        }
+        serde_json::from_value(v).map_err(|e| {
+            err(
+                "routes.json",
+                format!("expected the layout of docs/FORMAT.md \"Plan outputs\": {e}"),
+            )
+        })
+    }
+
+    /// The costmap these routes were planned on: `map.source` — or `map_override`, a map
+    /// of the same kind — opened with the recorded `settings`, and checked to have the
+    /// recorded geometry (`map.resolution`, `origin`, `width`, `height`, `first_cell`), so
+    /// a map rebuilt or moved since is an error, not a silently different mask. A relative
+    /// `map.source` is as `plan` was given it: relative to the directory it ran in.
+    /// `path` is the `routes.json` (for errors).
+    pub fn planning_grid(
+        &self,
+        path: &Path,
+        map_override: Option<&Path>,
+    ) -> Result<CostGrid, PlanError> {
+        let err = |field: &str, reason: String| PlanError::Routes {
+            path: path.to_path_buf(),
+            field: field.to_string(),
+            reason,
+        };
+        let dir = map_override.unwrap_or(&self.map.source).to_path_buf();
+        let field = if map_override.is_some() {
+            "the map given instead of map.source"
+        } else {
+            "map.source"
+        };
+        if !dir.exists() {
+            return Err(err(
+                field,
+                format!(
+                    "{} does not exist (a relative map.source is relative to the directory `plan` ran in; give the map explicitly)",
+                    dir.display()
+                ),
+            ));
+        }
+        let source = match self.map.kind {
+            CellFrame::Pipeline => MapSource::Pipeline(dir.clone()),
+            CellFrame::MapServer => MapSource::MapServer(dir.clone()),
+        };
+        let grid = CostGrid::open(&source, &self.settings)?;
+        let m = &self.map;
+        let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * a.abs().max(b.abs()).max(1.0);
+        let same = grid.frame == m.kind
+            && grid.width == m.width
+            && grid.height == m.height
+            && [grid.first_cell.x, grid.first_cell.y] == m.first_cell
+            && close(grid.resolution, m.resolution)
+            && close(grid.origin.0, m.origin[0])
+            && close(grid.origin.1, m.origin[1]);
+        if !same {
+            return Err(err(
+                field,
+                format!(
+                    "{} is not the map these routes were planned on: it is {} × {} cells of {} m from ({}, {}) m (first cell {:?}), routes.json records {} × {} cells of {} m from ({}, {}) m (first cell {:?})",
+                    dir.display(),
+                    grid.width,
+                    grid.height,
+                    grid.resolution,
+                    grid.origin.0,
+                    grid.origin.1,
+                    [grid.first_cell.x, grid.first_cell.y],
+                    m.width,
+                    m.height,
+                    m.resolution,
+                    m.origin[0],
+                    m.origin[1],
+                    m.first_cell
+                ),
+            ));
+        }
+        Ok(grid)
+    }
 }
 
 /// Route colour and start / goal marker colours of the picture.
