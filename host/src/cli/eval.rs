@@ -1,6 +1,7 @@
 //! `trackletmapper eval REC [--model M.onnx…] [--predictions DIR…] [--labels DIR…] [--tracks
-//! FILE…] [--map DIR…] [--out DIR]`: how good a stage's outputs are, against the recording's
-//! ground truth (`gt/`) — the only stage that reads it — or a user's label directory (`--gt`).
+//! FILE…] [--map DIR…] [--routes ROUTES.json… [--routes-map MAP]] [--out DIR]`: how good a
+//! stage's outputs are, against the recording's ground truth (`gt/`) — the only stage that
+//! reads it — or a user's label directory (`--gt`).
 
 use std::path::PathBuf;
 
@@ -12,8 +13,10 @@ use trackletmapper::eval::images::{
     image_iou, iou_table, write_confusion, GroundTruth, ImageEval, Predictions,
 };
 use trackletmapper::eval::labels::label_quality;
+use trackletmapper::eval::routes::{render_route_safety, route_safety};
 use trackletmapper::map::export;
-use trackletmapper::recording::{read_mot, BevMap, Detection, MotClass, Recording};
+use trackletmapper::plan::route::PlanReport;
+use trackletmapper::recording::{read_mot, write_png, BevMap, Detection, MotClass, Recording};
 use trackletmapper::segment::infer::{parse_class_map, Segmenter};
 use trackletmapper::track::metrics::{evaluate, MetricsConfig, TrackingMetrics};
 
@@ -75,7 +78,19 @@ pub struct EvalArgs {
     /// precision and recall over the observed cells (the paper's Table H).
     #[arg(long, num_args = 1..)]
     pub map: Vec<PathBuf>,
-    /// Output directory: eval.json, eval.md and the confusion matrices (CSV + PNG).
+    /// routes.json files of `trackletmapper plan` to grade against gt/bev.png: the share of
+    /// each route's length on true road (crossings excluded), on obstacles, and on cells
+    /// the planning map had not observed (that map is the one routes.json records as
+    /// map.source); with --out, a picture routes-NAME.png.
+    #[arg(long, num_args = 1..)]
+    pub routes: Vec<PathBuf>,
+    /// The map the --routes were planned on, if it is no longer at routes.json's
+    /// map.source: a map directory or map_server YAML, of the kind routes.json records
+    /// (checked against its recorded size and origin).
+    #[arg(long, value_name = "MAP", requires = "routes")]
+    pub routes_map: Option<PathBuf>,
+    /// Output directory: eval.json, eval.md, the confusion matrices (CSV + PNG) and the
+    /// route pictures.
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// `--threads` is also ONNX Runtime's intra-op thread count (0 = its default: all cores).
@@ -102,12 +117,18 @@ fn stem(p: &std::path::Path) -> String {
 pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     let rec = Recording::open(&args.recording)?;
     let images = !args.model.is_empty() || !args.predictions.is_empty();
-    if !images && args.labels.is_empty() && args.tracks.is_empty() && args.map.is_empty() {
-        bail!("nothing to evaluate: pass --model M.onnx, --predictions DIR, --labels DIR, --tracks FILE and/or --map DIR");
+    if !images
+        && args.labels.is_empty()
+        && args.tracks.is_empty()
+        && args.map.is_empty()
+        && args.routes.is_empty()
+    {
+        bail!("nothing to evaluate: pass --model M.onnx, --predictions DIR, --labels DIR, --tracks FILE, --map DIR and/or --routes ROUTES.json");
     }
     let needs_gt = !args.labels.is_empty()
         || !args.tracks.is_empty()
         || !args.map.is_empty()
+        || !args.routes.is_empty()
         || (images && args.gt.is_none());
     if needs_gt && !rec.has_ground_truth() {
         bail!(
@@ -222,7 +243,51 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
             maps.insert(dir.display().to_string(), json!(q));
         }
     }
+    let mut routes = serde_json::Map::new();
+    let mut summaries = Vec::new();
+    if !args.routes.is_empty() {
+        let gt = trackletmapper::eval::truth::bev(&rec)?;
+        for file in &args.routes {
+            let report = PlanReport::read(file)?;
+            let grid = report.planning_grid(file, args.routes_map.as_deref())?;
+            let map_used = args
+                .routes_map
+                .clone()
+                .unwrap_or_else(|| report.map.source.clone());
+            let observed = |x: f64, y: f64| grid.observed_at(x, y);
+            let safety = route_safety(&gt, &observed, &report.routes);
+            let summary = format!("routes {}: {}", file.display(), safety.summary());
+            md.push_str(&format!(
+                "## routes {} (planned on {})
+
+{}
+
+{}
+",
+                file.display(),
+                map_used.display(),
+                safety.summary(),
+                safety.markdown()
+            ));
+            let mut entry = serde_json::Map::new();
+            entry.insert("map".into(), json!(map_used));
+            if let Some(out) = &args.out {
+                let name = format!("routes-{}.png", stem(file));
+                let img = render_route_safety(&gt, &observed, &report.routes);
+                write_png(&out.join(&name), &img)?;
+                entry.insert("picture".into(), json!(name));
+            }
+            if let serde_json::Value::Object(fields) = json!(safety) {
+                entry.extend(fields);
+            }
+            routes.insert(file.display().to_string(), serde_json::Value::Object(entry));
+            summaries.push(summary);
+        }
+    }
     print!("{md}");
+    for s in &summaries {
+        println!("{s}");
+    }
     if let Some(out) = &args.out {
         let text = serde_json::to_string_pretty(&json!({
             "recording": args.recording,
@@ -230,6 +295,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
             "labels": report,
             "tracking": tracking,
             "maps": maps,
+            "routes": routes,
         }))?;
         trackletmapper::fsutil::write_bytes_atomic(&out.join("eval.json"), text.as_bytes())?;
         trackletmapper::fsutil::write_bytes_atomic(&out.join("eval.md"), md.as_bytes())?;
