@@ -258,12 +258,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
             let safety = route_safety(&gt, &observed, &report.routes);
             let summary = format!("routes {}: {}", file.display(), safety.summary());
             md.push_str(&format!(
-                "## routes {} (planned on {})
-
-{}
-
-{}
-",
+                "## routes {} (planned on {})\n\n{}\n\n{}\n",
                 file.display(),
                 map_used.display(),
                 safety.summary(),
