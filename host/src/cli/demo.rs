@@ -314,11 +314,25 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
             eval_map_d1.run(common)
         },
     )?;
-    // 10. plan routes across the city
+    // 10. plan routes across the city, and grade them against the true map: how much of
+    // their length runs on true road (outside crossings), on obstacles, on unseen cells
+    let eval_routes = Command::new(&["eval"])
+        .arg(s(&layout.train_run()))
+        .arg("--routes")
+        .arg(s(&layout.plan_dir().join("routes.json")))
+        .arg("--out")
+        .arg(s(&layout.eval_dir("routes")));
     runner.run(
         "plan",
-        &format!("plan {} routes on maps/d1", cfg.routes),
-        || plan_stage(&layout, cfg.routes),
+        &format!(
+            "plan {} random far-apart routes on maps/d1\n{}",
+            cfg.routes,
+            eval_routes.text()
+        ),
+        || {
+            plan_stage(&layout, cfg.routes)?;
+            eval_routes.run(common)
+        },
     )?;
     // 11. onboard replay
     runner.run(
@@ -353,6 +367,7 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
     }
     plan.push_str(&format!(" --out {}", s(&layout.plan_dir())));
     commands.push(("plan".into(), plan));
+    commands.push(("route safety".into(), eval_routes.text()));
     commands.push((
         "replay (every frame; the demo streams the first ones)".into(),
         format!(

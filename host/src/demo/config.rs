@@ -43,7 +43,7 @@ impl DemoConfig {
             frame_budget: 20 * 600,
             max_steps: 0,
             replay_frames: 60,
-            routes: 3,
+            routes: 20,
             sample_frames: 3,
             threads: 0,
         }
@@ -58,7 +58,7 @@ impl DemoConfig {
             frame_budget: 0,
             max_steps: 0,
             replay_frames: 8,
-            routes: 2,
+            routes: 4,
             sample_frames: 2,
             threads: 0,
         }

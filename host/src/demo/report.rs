@@ -221,6 +221,20 @@ pub struct RouteRow {
     pub expansions: u32,
 }
 
+/// Where the planned routes ran, against the true map (fractions of their total length).
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct RouteSafetyRow {
+    pub length_m: f64,
+    /// On true road outside crossings.
+    pub road: f64,
+    pub obstacle: f64,
+    pub crossing: f64,
+    /// On cells the D1 map had not observed.
+    pub unobserved: f64,
+    /// The picture of the routes over the true map, relative to OUT.
+    pub picture: String,
+}
+
 /// One goal of the issue, measured.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Goal {
@@ -257,6 +271,8 @@ pub struct Figures {
     /// Tracks of each held-out run: pedestrian, vehicle, all.
     pub tracking: Vec<TrackRow>,
     pub routes: Vec<RouteRow>,
+    /// The routes against the true map (`eval --routes`), length-weighted over all.
+    pub route_safety: RouteSafetyRow,
     pub replay: Value,
     pub stages: Vec<StageRow>,
     /// Sum of the stages' wall times (as they were completed).
@@ -521,6 +537,28 @@ pub fn collect(
             expansions: r.expansions,
         })
         .collect();
+    let safety_file = layout.eval_dir("routes").join("eval.json");
+    let safety_v = read_json(&safety_file)?;
+    let key = eval_key(&layout.plan_dir().join("routes.json"));
+    let entry = field(
+        field(&safety_v, "routes", &safety_file)?,
+        &key,
+        &safety_file,
+    )?;
+    let total = field(entry, "total", &safety_file)?;
+    let route_safety = RouteSafetyRow {
+        length_m: num(total, "length_m", &safety_file)?,
+        road: num(total, "road", &safety_file)?,
+        obstacle: num(total, "obstacle", &safety_file)?,
+        crossing: num(total, "crossing", &safety_file)?,
+        unobserved: num(total, "unobserved", &safety_file)?,
+        picture: format!(
+            "eval/routes/{}",
+            field(entry, "picture", &safety_file)?
+                .as_str()
+                .unwrap_or_default()
+        ),
+    };
     let replay = read_json(&layout.replay_json())?;
     let pictures: Vec<Picture> = {
         let p = layout.pictures_dir().join("pictures.json");
@@ -549,6 +587,7 @@ pub fn collect(
         table_h,
         tracking,
         routes,
+        route_safety,
         replay,
         stages,
         total_seconds,
@@ -624,6 +663,18 @@ pub fn goals(f: &Figures) -> Vec<Goal> {
         goal: "every planned route found".into(),
         measured: format!("{ok_routes} of {}", f.routes.len()),
         pass: !f.routes.is_empty() && ok_routes == f.routes.len(),
+    });
+    let rs = &f.route_safety;
+    g.push(Goal {
+        goal: "routes: ≤ 1 % of their length on true road outside crossings, 0 % on obstacles"
+            .into(),
+        measured: format!(
+            "{:.2} % on road, {:.2} % on obstacles, of {:.0} m",
+            100.0 * rs.road,
+            100.0 * rs.obstacle,
+            rs.length_m
+        ),
+        pass: rs.length_m > 0.0 && rs.road <= 0.01 && rs.obstacle == 0.0,
     });
     let all_equal = f
         .replay
@@ -831,6 +882,17 @@ pub fn markdown(f: &Figures, commands: &[(String, String)]) -> String {
             r.expansions
         );
     }
+    let rs = &f.route_safety;
+    let _ = writeln!(
+        md,
+        "\nAgainst the true map (`gt/bev.png`), of the routes' {:.0} m: {:.2} % on road outside crossings, {:.2} % on obstacles, {:.1} % on crossings, {:.1} % on cells the map had not observed.\n\n![route safety]({})",
+        rs.length_m,
+        100.0 * rs.road,
+        100.0 * rs.obstacle,
+        100.0 * rs.crossing,
+        100.0 * rs.unobserved,
+        rs.picture
+    );
     let _ = writeln!(md, "\n## Onboard replay (host-native coprocessor board)\n");
     let g = |k: &str| f.replay.get(k).cloned().unwrap_or(Value::Null);
     let _ = writeln!(md, "| frames | plans equal | map digest (coproc / host) | window cells differing | frames/s | bytes sent / received | retransmissions |\n|---:|---:|---|---:|---:|---|---:|");
