@@ -158,3 +158,166 @@ fn annotation_reads_no_ground_truth_and_is_deterministic() {
     );
     assert_eq!(ego.source_pixels.pedestrian + ego.source_pixels.vehicle, 0);
 }
+
+/// The small world with more traffic and longer runs (the small world's 24 + 12 frames
+/// see one parked car and no moving one).
+fn synthesize_busy_small_world(dir: &Path) {
+    use trackletmapper::synth::world::{World, SMALL_WORLD};
+    let text = SMALL_WORLD
+        .replace("vehicles = 6", "vehicles = 40")
+        .replace("camera_frames = 24", "camera_frames = 60")
+        .replace("camera_frames = 12", "camera_frames = 30");
+    assert_ne!(text, SMALL_WORLD);
+    let world = World::parse(Path::new("busy.toml"), &text).expect("busy world");
+    trackletmapper::synth::synthesize(&world, dir, &|| {}).expect("synth");
+}
+
+/// `--rule area` on the two runs (one area) of a busier small world:
+///
+/// * **sensor-only rule** — the same outputs with `gt/` deleted from both recordings;
+/// * the traffic map is written (`traffic/usage.{txt,png}`, `shard.txt`) and parses back;
+/// * against the ground truth (tests may read `gt/`) its Road labels are more precise than
+///   the paper rule's, its Crossing labels cover more at (nearly) the same precision;
+/// * a run without tracks is a counted skip, not an error.
+#[test]
+fn area_rule_reads_no_ground_truth_and_is_more_precise_than_the_paper_rule() {
+    use trackletmapper::annotate::stage::annotate_area;
+    use trackletmapper::annotate::traffic::{files, Rule, UsageGrid};
+    use trackletmapper::eval::labels::label_quality;
+
+    let dir = tempfile::tempdir().expect("tempdir");
+    let data = dir.path().join("data");
+    synthesize_busy_small_world(&data);
+    let runs = ["train", "eval"];
+    for r in runs {
+        copy_dir(
+            &data.join(r),
+            &dir.path().join("no-gt").join(r),
+            &["gt", "pictures"],
+        );
+    }
+    let area_cfg = AnnotateConfig {
+        variants: Variant::ALL.to_vec(),
+        rule: Rule::Area,
+        overlay_every: 5,
+        ..AnnotateConfig::default()
+    };
+    let annotate_runs = |root: &Path, out: &str, cfg: &AnnotateConfig| {
+        let recs: Vec<Recording> = runs
+            .iter()
+            .map(|r| Recording::open(root.join(r)).expect("recording"))
+            .collect();
+        let outs: Vec<_> = runs.iter().map(|r| dir.path().join(out).join(r)).collect();
+        let pairs: Vec<_> = recs
+            .iter()
+            .zip(&outs)
+            .map(|(r, o)| (r, o.as_path()))
+            .collect();
+        annotate_area(&pairs, cfg, &NoProgress).expect("annotate")
+    };
+    let stats = annotate_runs(&data, "area", &area_cfg);
+    annotate_runs(&dir.path().join("no-gt"), "area-no-gt", &area_cfg);
+    let without_details = |bytes: &[u8]| {
+        let mut v = stats_without_run_details(bytes);
+        if let Some(t) = v.get_mut("traffic").and_then(|t| t.as_object_mut()) {
+            t.remove("area_recordings");
+        }
+        v
+    };
+    for r in runs {
+        let mut a = tree(&dir.path().join("area").join(r));
+        let mut b = tree(&dir.path().join("area-no-gt").join(r));
+        for v in ["d0", "ego"] {
+            let k = Path::new(v).join("stats.json");
+            assert_eq!(
+                without_details(&a.remove(&k).expect("stats")),
+                without_details(&b.remove(&k).expect("stats"))
+            );
+        }
+        assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());
+        for (rel, bytes) in &a {
+            assert!(
+                b.get(rel) == Some(bytes),
+                "{r}/{} differs without gt/",
+                rel.display()
+            );
+        }
+        for f in [files::USAGE_TXT, files::SHARD_TXT, files::USAGE_PNG] {
+            assert!(a.contains_key(Path::new(f)), "{r}: {f} missing");
+        }
+        let usage = UsageGrid::parse(
+            Path::new(files::USAGE_TXT),
+            std::str::from_utf8(&a[Path::new(files::USAGE_TXT)]).expect("utf-8"),
+        )
+        .expect("usage.txt parses");
+        assert!(!usage.is_empty());
+    }
+    // Both runs carry the same area map.
+    let usage = |r: &str| std::fs::read(dir.path().join("area").join(r).join(files::USAGE_TXT));
+    assert_eq!(usage("train").expect("train"), usage("eval").expect("eval"));
+    for s in stats.iter().flatten() {
+        assert_eq!(s.rule, Rule::Area);
+        let t = s.traffic.as_ref().expect("traffic stats");
+        assert_eq!(t.area_recordings.len(), 2);
+        assert!(t.area_cells.cells > 0 && t.area_cells.vehicle_cells + t.area_cells.both_cells > 0);
+        assert!(s.labelled_pixels > 0);
+    }
+
+    // Precision against gt/: the area rule beats the paper rule on Road and Crossing.
+    let paper_cfg = AnnotateConfig {
+        variants: vec![Variant::D0],
+        overlay_every: 0,
+        ..AnnotateConfig::default()
+    };
+    annotate_runs(&data, "paper", &paper_cfg);
+    // (precision, recall) of one class over both runs.
+    let quality = |out: &str, class: usize| {
+        let (mut correct, mut labelled, mut truth) = (0u64, 0u64, 0u64);
+        for r in runs {
+            let rec = Recording::open(data.join(r)).expect("recording");
+            let q = label_quality(&rec, &dir.path().join(out).join(r).join("d0")).expect("eval");
+            correct += q.classes[class].correct;
+            labelled += q.classes[class].labelled;
+            truth += q.classes[class].ground_truth;
+        }
+        (
+            correct as f64 / labelled.max(1) as f64,
+            correct as f64 / truth.max(1) as f64,
+        )
+    };
+    let (paper, area) = (quality("paper", 1), quality("area", 1));
+    eprintln!("road (precision, recall): paper {paper:.3?}, area {area:.3?}");
+    assert!(
+        area.0 > paper.0 + 0.1,
+        "road precision: area {area:.3?}, paper {paper:.3?}"
+    );
+    let (paper, area) = (quality("paper", 3), quality("area", 3));
+    eprintln!("crossing (precision, recall): paper {paper:.3?}, area {area:.3?}");
+    assert!(
+        area.1 > 2.0 * paper.1 && area.0 > paper.0 - 0.02,
+        "crossing: area {area:.3?}, paper {paper:.3?}"
+    );
+
+    // A run without tracks: its ego path still counts, the skip is counted.
+    let no_tracks = dir.path().join("no-tracks");
+    copy_dir(&data.join("eval"), &no_tracks, &[]);
+    std::fs::write(no_tracks.join("detections/det.txt"), "").expect("empty det.txt");
+    let recs = [
+        Recording::open(data.join("train")).expect("train"),
+        Recording::open(&no_tracks).expect("no tracks"),
+    ];
+    let outs = [dir.path().join("nt/train"), dir.path().join("nt/eval")];
+    let stats = annotate_area(
+        &[(&recs[0], outs[0].as_path()), (&recs[1], outs[1].as_path())],
+        &AnnotateConfig {
+            overlay_every: 0,
+            ..area_cfg.clone()
+        },
+        &NoProgress,
+    )
+    .expect("a run without tracks is no error");
+    let t = stats[1][0].traffic.as_ref().expect("traffic");
+    assert_eq!(t.recordings_without_tracklets, 1);
+    assert_eq!(t.shard.pedestrian_tracks + t.shard.vehicle_tracks, 0);
+    assert!(t.shard.cells > 0, "the ego path counts");
+}

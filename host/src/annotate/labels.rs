@@ -281,12 +281,8 @@ impl Painter {
         })
     }
 
-    /// The labels of one frame for `variant`.
-    pub fn paint(
-        &self,
-        input: &FrameInputs<'_>,
-        variant: Variant,
-    ) -> Result<FrameLabels, AnnotateError> {
+    /// Errors unless the frame inputs have the camera's size.
+    fn check_inputs(&self, input: &FrameInputs<'_>) -> Result<(), AnnotateError> {
         let (w, h) = (self.width, self.height);
         let n = w * h;
         if input.depth.len() != n
@@ -302,6 +298,18 @@ impl Painter {
                 ),
             ));
         }
+        Ok(())
+    }
+
+    /// The labels of one frame for `variant`.
+    pub fn paint(
+        &self,
+        input: &FrameInputs<'_>,
+        variant: Variant,
+    ) -> Result<FrameLabels, AnnotateError> {
+        self.check_inputs(input)?;
+        let (w, h) = (self.width, self.height);
+        let n = w * h;
         let core_err = |what: &str, e: trackletmapper_core::footprint::FootprintError| {
             AnnotateError::invalid("annotate", format!("{what}: {e:?}"))
         };
@@ -320,7 +328,6 @@ impl Painter {
 
         let mut flags = vec![0u8; n];
         let mut occluded = 0u64;
-        let mut sources = SourcePixels::default();
         {
             let mut image = FlagImage::new(w, h, &mut flags).map_err(|e| core_err("image", e))?;
             let walkers_and_vehicles: Box<dyn Iterator<Item = &Path>> = match variant {
@@ -365,6 +372,50 @@ impl Painter {
                     }
                 }
             }
+        }
+        self.finish(flags, occluded, input)
+    }
+
+    /// The labels of one frame from footprint flags made elsewhere (the area rule,
+    /// [`super::traffic`]): obstacles on top exactly as [`paint`](Self::paint) puts them,
+    /// then the core's resolution.
+    pub fn paint_with_flags(
+        &self,
+        input: &FrameInputs<'_>,
+        flags: Vec<u8>,
+        occluded: u64,
+    ) -> Result<FrameLabels, AnnotateError> {
+        self.check_inputs(input)?;
+        if flags.len() != self.width * self.height {
+            return Err(AnnotateError::invalid(
+                "annotate",
+                format!(
+                    "{} footprint flags for a {}×{} camera",
+                    flags.len(),
+                    self.width,
+                    self.height
+                ),
+            ));
+        }
+        self.finish(flags, occluded, input)
+    }
+
+    /// Obstacles (LiDAR mask, then tracked boxes) over the footprint `flags`, the source
+    /// tallies and the train ids.
+    fn finish(
+        &self,
+        mut flags: Vec<u8>,
+        occluded: u64,
+        input: &FrameInputs<'_>,
+    ) -> Result<FrameLabels, AnnotateError> {
+        let (w, h) = (self.width, self.height);
+        let n = w * h;
+        let core_err = |what: &str, e: trackletmapper_core::footprint::FootprintError| {
+            AnnotateError::invalid("annotate", format!("{what}: {e:?}"))
+        };
+        let mut sources = SourcePixels::default();
+        {
+            let mut image = FlagImage::new(w, h, &mut flags).map_err(|e| core_err("image", e))?;
             for (f, &o) in image.data_mut().iter_mut().zip(input.obstacle) {
                 if o {
                     *f |= SourceFlags::OBSTACLE.0;
@@ -464,6 +515,20 @@ impl Painter {
         }
         Ok(occluded)
     }
+}
+
+/// The robot's ground path of [`ego_poses`] for the area traffic map
+/// ([`super::traffic::run_shard`]), sampled every [`LabelConfig::ego_sample_s`].
+pub fn ego_path(rec: &Recording, cfg: &LabelConfig) -> Vec<super::traffic::PathPose> {
+    ego_poses(rec, cfg.ego_sample_s.max(0.01))
+        .into_iter()
+        .map(|p| super::traffic::PathPose {
+            t: p.t,
+            x: p.x,
+            y: p.y,
+            yaw: p.yaw,
+        })
+        .collect()
 }
 
 /// The robot's ground path: the SLAM poses sampled every `step` seconds, base origin on the

@@ -14,6 +14,9 @@
 //!   color/000000.png        the same in class colours
 //!   overlays/000000.png     camera image blended with the colours
 //!   stats.json              labelled share per class and source, skips, timings
+//! traffic/                only with --rule area ([`traffic`]):
+//!   usage.txt, usage.png    the area's merged usage grid (text; picture, one pixel a cell)
+//!   shard.txt               this recording's own usage grid (same text format)
 //! ```
 //!
 //! The pieces, each one module:
@@ -25,6 +28,9 @@
 //!   box's bottom centre dropped onto the ground, outliers rejected, smoothed per track.
 //! * [`labels`] — footprints of the ego path and the tracklets painted with the core's
 //!   annotator (occlusion-tested against the LiDAR depth), obstacles on top.
+//! * [`traffic`] — the area traffic map (`--rule area`, issue #36): every run's ego path
+//!   and tracklets fused into a world-space usage grid (walker / vehicle passes per cell),
+//!   merged over the runs of an area; each ground pixel is labelled from its cell.
 //! * [`stage`] — runs them in order over a recording and writes the outputs atomically.
 //!
 //! Owns: the sparse label datasets (D0, ego) and the LiDAR ground map, from sensor data.
@@ -37,6 +43,7 @@ pub mod lidar;
 pub mod obstacles;
 pub mod stage;
 pub mod tracklets;
+pub mod traffic;
 
 use std::path::PathBuf;
 

@@ -19,7 +19,11 @@ use super::ground::{GroundConfig, GroundMap};
 use super::labels::{FrameInputs, FrameLabels, LabelConfig, Painter, SourcePixels, Variant};
 use super::lidar::{frame_lidar, world_from_camera};
 use super::obstacles::{frame_geometry, ObstacleConfig};
-use super::tracklets::{lift_tracks, write_tracklets, LiftStats, TrackletConfig};
+use super::tracklets::{lift_tracks, write_tracklets, LiftStats, Tracklet3d, TrackletConfig};
+use super::traffic::{
+    merge_area, run_shard, AreaLabeller, Evidence, Rule, ShardStats, TrafficConfig, UsageGrid,
+    UsageSummary,
+};
 use super::AnnotateError;
 use crate::recording::{layout, write_png_gray8, Detection, Recording};
 use crate::track::bytetrack::{
@@ -53,6 +57,11 @@ pub struct AnnotateConfig {
     pub obstacles: Option<ObstacleConfig>,
     pub tracklets: TrackletConfig,
     pub labels: LabelConfig,
+    /// How footprints become labels: `paper` (the paper's image-space rule) or `area`
+    /// (the area traffic map, [`super::traffic`]).
+    pub rule: Rule,
+    /// The usage grid and the area rule's thresholds.
+    pub traffic: TrafficConfig,
     /// Write a colour overlay for every n-th frame (0 = none).
     pub overlay_every: usize,
 }
@@ -66,6 +75,8 @@ impl Default for AnnotateConfig {
             obstacles: None,
             tracklets: TrackletConfig::default(),
             labels: LabelConfig::default(),
+            rule: Rule::Paper,
+            traffic: TrafficConfig::default(),
             overlay_every: 10,
         }
     }
@@ -90,6 +101,8 @@ pub struct Shares {
 #[derive(Clone, Debug, Serialize)]
 pub struct VariantStats {
     pub variant: Variant,
+    /// The labelling rule (also in `config.rule`).
+    pub rule: Rule,
     pub recording: PathBuf,
     pub frames: usize,
     /// Frames with no SLAM pose at their time: written all unknown.
@@ -105,9 +118,32 @@ pub struct VariantStats {
     pub shares: Shares,
     pub tracks: TrackSummary,
     pub tracklets: LiftStats,
+    /// Only with `--rule area`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub traffic: Option<TrafficStats>,
     pub timings_s: Timings,
     pub frames_per_second: f64,
     pub config: AnnotateConfig,
+}
+
+/// `stats.json`'s `traffic` object (`--rule area`).
+#[derive(Clone, Debug, Serialize)]
+pub struct TrafficStats {
+    /// The recordings whose runs make the area's usage grid.
+    pub area_recordings: Vec<PathBuf>,
+    /// This recording's own contribution.
+    pub shard: ShardStats,
+    pub shard_cells: UsageSummary,
+    /// The merged grid of the area, at the thresholds of `config.traffic`.
+    pub area_cells: UsageSummary,
+    /// Area recordings that had no tracklets (their ego path still counts): a documented
+    /// skip, not an error.
+    pub recordings_without_tracklets: usize,
+    /// Vehicle-only cells made Crossing by `traffic.crossing_grow_m`.
+    pub grown_crossing_cells: usize,
+    /// Ground pixels (not obstacle, ray on the LiDAR ground within range, not occluded)
+    /// whose cell had no evidence: left unknown.
+    pub no_evidence_pixels: u64,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -124,6 +160,9 @@ pub struct Timings {
     pub tracking: f64,
     pub ground: f64,
     pub tracklets: f64,
+    /// The run's usage shard (`--rule area`; the merge of the area is not included).
+    #[serde(default)]
+    pub traffic: f64,
     pub labels: f64,
     pub total: f64,
 }
@@ -160,6 +199,7 @@ struct Tally {
     classes: [u64; NUM_CLASSES],
     sources: SourcePixels,
     occluded: u64,
+    no_evidence: u64,
     without_pose: usize,
     without_lidar: usize,
 }
@@ -185,20 +225,140 @@ impl Tally {
         }
         self.sources.add(&o.sources);
         self.occluded += o.occluded;
+        self.no_evidence += o.no_evidence;
         self.without_pose += o.without_pose;
         self.without_lidar += o.without_lidar;
     }
 }
 
 /// Annotates `rec` into `out` (see the module doc of [`crate::annotate`]); returns the
-/// stats of each variant, also written as `out/VARIANT/stats.json`.
+/// stats of each variant, also written as `out/VARIANT/stats.json`. Under `--rule area`
+/// the recording is its own area (for several runs of one area: [`annotate_area`]).
 pub fn annotate(
     rec: &Recording,
     out: &Path,
     cfg: &AnnotateConfig,
     progress: &dyn Progress,
 ) -> Result<Vec<VariantStats>, AnnotateError> {
-    let started = Instant::now();
+    let mut all = annotate_area(&[(rec, out)], cfg, progress)?;
+    Ok(all.pop().unwrap_or_default())
+}
+
+/// Annotates several recordings (`(recording, output directory)`). Under the paper's rule
+/// each is labelled alone, one after the other. Under `--rule area` they are runs of one
+/// area: steps 1–3 run for every recording, their usage shards ([`super::traffic`]) are
+/// merged into the area's grid (an error names a recording of another area, or one with
+/// no usage), the grid is written to every output's `traffic/`, then every recording is
+/// labelled from it. Returns each recording's variant stats, in the order given.
+pub fn annotate_area(
+    runs: &[(&Recording, &Path)],
+    cfg: &AnnotateConfig,
+    progress: &dyn Progress,
+) -> Result<Vec<Vec<VariantStats>>, AnnotateError> {
+    if cfg.rule == Rule::Paper {
+        return runs
+            .iter()
+            .map(|&(rec, out)| {
+                let started = Instant::now();
+                let prepared = prepare(rec, out, cfg, progress)?;
+                label(rec, out, cfg, &prepared, None, started, progress)
+            })
+            .collect();
+    }
+    let mut prepared = Vec::new();
+    let mut shards = Vec::new();
+    for &(rec, out) in runs {
+        let started = Instant::now();
+        let mut p = prepare(rec, out, cfg, progress)?;
+        let t = Instant::now();
+        let ego = super::labels::ego_path(rec, &cfg.labels);
+        let (shard, shard_stats) = run_shard(
+            rec,
+            &ego,
+            &p.tracklets,
+            cfg.labels.pedestrian_half_width_m,
+            cfg.labels.vehicle_half_width_m,
+            cfg.labels.max_tracklet_gap_s,
+            &cfg.traffic,
+        )?;
+        crate::fsutil::write_bytes_atomic(
+            &out.join(super::traffic::files::SHARD_TXT),
+            shard.to_text().as_bytes(),
+        )?;
+        p.timings.traffic = t.elapsed().as_secs_f64();
+        p.prep_s = started.elapsed().as_secs_f64();
+        prepared.push((p, shard_stats));
+        shards.push(shard);
+    }
+    let named: Vec<(&Path, &UsageGrid)> = runs
+        .iter()
+        .zip(&shards)
+        .map(|(&(rec, _), g)| (rec.root.as_path(), g))
+        .collect();
+    let area = merge_area(&named, cfg.traffic.cell_size_m, cfg.traffic.max_area_gap_m)?;
+    for &(_, out) in runs {
+        area.write_area(out, &cfg.traffic)?;
+    }
+    let without_tracklets = prepared
+        .iter()
+        .filter(|(p, _)| p.tracklets.is_empty())
+        .count();
+    let members: Vec<PathBuf> = runs.iter().map(|(r, _)| r.root.clone()).collect();
+    let area_cells = area.summary(&cfg.traffic);
+    let evidence = Evidence::new(&area, &cfg.traffic, false);
+    let ego_evidence = Evidence::new(&area, &cfg.traffic, true);
+    let mut all = Vec::new();
+    for ((&(rec, out), (p, shard_stats)), shard) in runs.iter().zip(&prepared).zip(&shards) {
+        let started = Instant::now();
+        let ctx = AreaContext {
+            evidence: evidence.clone(),
+            ego_evidence: ego_evidence.clone(),
+            labeller: AreaLabeller::new(rec, &cfg.traffic),
+            stats: TrafficStats {
+                area_recordings: members.clone(),
+                shard: shard_stats.clone(),
+                shard_cells: shard.summary(&cfg.traffic),
+                area_cells,
+                recordings_without_tracklets: without_tracklets,
+                grown_crossing_cells: evidence.grown_cells,
+                no_evidence_pixels: 0,
+            },
+        };
+        // The run's time so far (steps 1–3 and its shard) counts in its total.
+        let started = started
+            .checked_sub(std::time::Duration::from_secs_f64(p.prep_s))
+            .unwrap_or(started);
+        all.push(label(rec, out, cfg, p, Some(&ctx), started, progress)?);
+    }
+    Ok(all)
+}
+
+/// What the area rule's labelling shares.
+struct AreaContext {
+    evidence: Evidence,
+    ego_evidence: Evidence,
+    labeller: AreaLabeller,
+    stats: TrafficStats,
+}
+
+/// Steps 1–3 of one recording: tracks, ground, 3D tracklets (written to `out`).
+struct Prepared {
+    tracks: Vec<Detection>,
+    track_summary: TrackSummary,
+    ground: GroundMap,
+    tracklets: Vec<Tracklet3d>,
+    lift_stats: LiftStats,
+    timings: Timings,
+    /// Seconds spent before labelling.
+    prep_s: f64,
+}
+
+fn prepare(
+    rec: &Recording,
+    out: &Path,
+    cfg: &AnnotateConfig,
+    progress: &dyn Progress,
+) -> Result<Prepared, AnnotateError> {
     crate::fsutil::remove_stale_temps(out)?;
     let mut timings = Timings::default();
 
@@ -259,10 +419,41 @@ pub fn annotate(
     write_tracklets(&out.join(files::TRACKLETS), &tracklets)?;
     timings.tracklets = t.elapsed().as_secs_f64();
 
+    Ok(Prepared {
+        tracks,
+        track_summary,
+        ground,
+        tracklets,
+        lift_stats,
+        timings,
+        prep_s: 0.0,
+    })
+}
+
+/// Step 4: the labels of every frame and variant, and `stats.json`.
+fn label(
+    rec: &Recording,
+    out: &Path,
+    cfg: &AnnotateConfig,
+    prepared: &Prepared,
+    area: Option<&AreaContext>,
+    started: Instant,
+    progress: &dyn Progress,
+) -> Result<Vec<VariantStats>, AnnotateError> {
+    let Prepared {
+        tracks,
+        track_summary,
+        ground,
+        tracklets,
+        lift_stats,
+        timings,
+        ..
+    } = prepared;
+    let mut timings = timings.clone();
     // 4. Labels, per frame in parallel.
     progress.step("labels", rec.camera_times.len() as u64);
     let t = Instant::now();
-    let painter = Painter::new(rec, &tracklets, &cfg.labels)?;
+    let painter = Painter::new(rec, tracklets, &cfg.labels)?;
     let cam = &rec.calibration.camera;
     let obstacles = cfg
         .obstacles
@@ -273,11 +464,12 @@ pub fn annotate(
         out,
         cfg,
         obstacles: &obstacles,
-        ground: &ground,
+        ground,
         painter: &painter,
+        area,
     };
     let mut boxes_by_frame: Vec<Vec<[f64; 4]>> = vec![Vec::new(); rec.camera_times.len()];
-    for d in &tracks {
+    for d in tracks {
         if let Some(b) = (d.frame as usize)
             .checked_sub(1)
             .and_then(|i| boxes_by_frame.get_mut(i))
@@ -309,6 +501,7 @@ pub fn annotate(
         let class = |c: SurfaceClass| share(tally.classes[c.train_id() as usize]);
         let stats = VariantStats {
             variant,
+            rule: cfg.rule,
             recording: rec.root.clone(),
             frames,
             frames_without_pose: tally.without_pose,
@@ -332,6 +525,10 @@ pub fn annotate(
             },
             tracks: track_summary.clone(),
             tracklets: lift_stats.clone(),
+            traffic: area.map(|a| TrafficStats {
+                no_evidence_pixels: tally.no_evidence,
+                ..a.stats.clone()
+            }),
             timings_s: timings.clone(),
             frames_per_second: frames as f64 / timings.total.max(1e-9),
             config: cfg.clone(),
@@ -356,6 +553,7 @@ struct FrameContext<'a> {
     obstacles: &'a ObstacleConfig,
     ground: &'a GroundMap,
     painter: &'a Painter,
+    area: Option<&'a AreaContext>,
 }
 
 fn label_frame(
@@ -370,6 +568,7 @@ fn label_frame(
         obstacles,
         ground,
         painter,
+        area,
     } = *ctx;
     let cam = &rec.calibration.camera;
     let (w, h) = (cam.width as usize, cam.height as usize);
@@ -423,10 +622,45 @@ fn label_frame(
                     .map_or(&no_depth, |g| &g.height_above_ground),
                 boxes,
             };
-            cfg.variants
-                .iter()
-                .map(|&v| painter.paint(&input, v))
-                .collect::<Result<_, _>>()?
+            match area {
+                None => cfg
+                    .variants
+                    .iter()
+                    .map(|&v| painter.paint(&input, v))
+                    .collect::<Result<_, _>>()?,
+                Some(area) => {
+                    let c = world_from_camera.translation.vector;
+                    let z_below = ground.height_near(c.x, c.y, 2.0).unwrap_or_else(|| {
+                        rec.poses
+                            .interpolate(t)
+                            .map_or(c.z - 1.5, |p| p.translation.vector.z)
+                    });
+                    let occlusion = cfg.labels.occlusion_test.then_some((
+                        cfg.labels.occlusion_absolute_m,
+                        cfg.labels.occlusion_relative,
+                    ));
+                    let mut out = Vec::new();
+                    for (&v, tally) in cfg.variants.iter().zip(&mut tallies) {
+                        let evidence = if v == Variant::Ego {
+                            &area.ego_evidence
+                        } else {
+                            &area.evidence
+                        };
+                        let f = area.labeller.frame_flags(
+                            evidence,
+                            ground,
+                            &world_from_camera,
+                            z_below,
+                            input.obstacle,
+                            input.depth,
+                            occlusion,
+                        );
+                        tally.no_evidence += f.no_evidence;
+                        out.push(painter.paint_with_flags(&input, f.flags, f.occluded)?);
+                    }
+                    out
+                }
+            }
         }
     };
     for ((&variant, l), tally) in cfg.variants.iter().zip(&labels).zip(&mut tallies) {

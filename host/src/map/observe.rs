@@ -93,6 +93,11 @@ impl PixelRays {
             rays,
         }
     }
+
+    /// The rays, row-major.
+    pub fn rays(&self) -> &[Vector3<f64>] {
+        &self.rays
+    }
 }
 
 /// One cell's averaged observation in one frame.
@@ -217,6 +222,20 @@ fn hit_ground(
         return Err(Miss::BeyondRange);
     }
     Ok((origin.x + t * dir.x, origin.y + t * dir.y, z))
+}
+
+/// Where the ray `origin + t · dir` (world frame) meets the estimated ground surface
+/// (module doc, step 2): `(x, y, z)`, or `None` above the horizon, beyond
+/// [`ObserveConfig::max_range_m`] or over unmapped ground. The annotation stage's area
+/// rule (`annotate::traffic`) back-projects its pixels through this same function.
+pub fn ground_hit(
+    origin: &Vector3<f64>,
+    dir: &Vector3<f64>,
+    z_start: f64,
+    ground: &GroundMap,
+    cfg: &ObserveConfig,
+) -> Option<(f64, f64, f64)> {
+    hit_ground(origin, dir, z_start, ground, cfg).ok()
 }
 
 /// Back-projects one frame's pixels onto the ground and averages them per cell (module

@@ -1,0 +1,1006 @@
+//! # The area traffic map: who passes where, over every run of an area (issue #36)
+//!
+//! The paper labels a frame from the footprints seen around it: the robot's own path is
+//! Pedestrian, a vehicle's Road, and Crossing only where two strips meet in the image. So
+//! the ego path over a crossing is called Pedestrian and a vehicle path over one Road.
+//! This module aggregates instead, in **world space**, over every recording of one area
+//! (recordings that share a world frame, such as the synthetic runs `train` and `eval`):
+//!
+//! 1. **Usage grid** ([`UsageGrid`]). Square cells of [`TrafficConfig::cell_size_m`] with
+//!    global integer coordinates (`floor(x / cell_size)`, as the core's grids), each holding
+//!    [`CellUsage`]: passes of the robot (ego), of pedestrians and of moving vehicles, and
+//!    the first and last time anything passed. A *pass* is one track over one cell: every
+//!    track (the robot's path of one run is one track) counts at most once per cell, however
+//!    many frames it spends there. Footprints are the paper's: pedestrians 0.25 m, vehicles
+//!    1.0 m, the robot half its base width on each side of the path; quads between
+//!    consecutive poses (corners offset along each pose's heading normal) are rasterized
+//!    into cells with the core's polygon rasterizer ([`fill_polygon_spans`]: a cell is inside
+//!    when its centre is). Vehicles whose track moves less than
+//!    [`TrafficConfig::min_vehicle_travel_m`] are parked, not traffic, and are skipped.
+//! 2. **Shards and merge.** Each run makes its own grid ([`run_shard`]); grids merge by
+//!    summing counts (saturating) and taking the min / max of times ([`UsageGrid::merge`]),
+//!    which is associative and commutative, and cells are kept sorted, so shards from any
+//!    number of machines reduce to the same bytes in any order.
+//! 3. **Labels** ([`AreaLabeller`]). Every ground pixel of a frame — not a LiDAR obstacle,
+//!    its ray meeting the LiDAR ground map ([`crate::map::observe::ground_hit`], the map's
+//!    own back-projection) within [`TrafficConfig::max_range_m`], and not hidden behind a
+//!    nearer LiDAR surface (the footprint occlusion test) — looks up its cell: walkers
+//!    (ego + pedestrians) with at least [`TrafficConfig::min_walker_passes`] passes set the
+//!    walker source bits, vehicles with at least [`TrafficConfig::min_vehicle_passes`] the
+//!    vehicle bit. The core's resolution then makes it Crossing (both), Road (vehicles only)
+//!    or Pedestrian (walkers only), whatever the time or run; obstacles stay on top as in
+//!    the paper's rule; a cell with no evidence leaves the pixel unknown (255).
+//!
+//! Outputs (`docs/FORMAT.md` "Annotation"): `traffic/usage.txt` (the merged grid of the
+//! area, text), `traffic/shard.txt` (this run's own grid, same format) and
+//! `traffic/usage.png` (one pixel per cell, north up: walker-only cells in the Pedestrian
+//! colour, vehicle-only in the Road colour, both in the Crossing colour, none black).
+//!
+//! Owns: the usage grid, its text and picture, the area rule's per-pixel lookup. Must not:
+//! read `gt/`.
+
+// `!(a < b)` is written on purpose: it also rejects NaN.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
+use std::collections::{BTreeMap, HashMap};
+use std::path::Path;
+
+use nalgebra::{Isometry3, Point2, Vector3};
+use serde::{Deserialize, Serialize};
+
+use trackletmapper_core::classes::SurfaceClass;
+use trackletmapper_core::footprint::SourceFlags;
+use trackletmapper_core::raster::fill_polygon_spans;
+
+use super::ground::GroundMap;
+use super::tracklets::Tracklet3d;
+use super::AnnotateError;
+use crate::map::observe::{ground_hit, ObserveConfig, PixelRays};
+use crate::recording::{layout, MotClass, Recording};
+
+/// Output file names, relative to the annotation directory.
+pub mod files {
+    pub const DIR: &str = "traffic";
+    pub const USAGE_TXT: &str = "traffic/usage.txt";
+    pub const SHARD_TXT: &str = "traffic/shard.txt";
+    pub const USAGE_PNG: &str = "traffic/usage.png";
+}
+
+/// How per-frame labels are made from the footprints.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Rule {
+    /// The paper's image-space rule: footprints around the frame's time, painted into the
+    /// image; walker ∩ vehicle strips are Crossing.
+    #[default]
+    Paper,
+    /// The area traffic map: every ground pixel classed by who passed its world cell in
+    /// any run of the area (module doc).
+    Area,
+}
+
+impl Rule {
+    pub fn name(self) -> &'static str {
+        match self {
+            Rule::Paper => "paper",
+            Rule::Area => "area",
+        }
+    }
+}
+
+impl std::str::FromStr for Rule {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "paper" => Ok(Rule::Paper),
+            "area" => Ok(Rule::Area),
+            other => Err(format!("expected paper or area, found {other:?}")),
+        }
+    }
+}
+
+impl std::fmt::Display for Rule {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// Parameters of the usage grid and of the area rule (table `[traffic]` of the annotate
+/// config TOML).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrafficConfig {
+    /// Cell edge (metres).
+    pub cell_size_m: f64,
+    /// Fewest walker passes (ego + pedestrians) that make a cell walked.
+    pub min_walker_passes: u32,
+    /// Fewest vehicle passes that make a cell driven.
+    pub min_vehicle_passes: u32,
+    /// Vehicle tracks whose points span less than this (bounding-box diagonal, metres)
+    /// are parked cars, not traffic.
+    pub min_vehicle_travel_m: f64,
+    /// Recordings annotated together must pass within this distance of one another (their
+    /// usage extents, metres), else they are refused as recordings of different areas.
+    pub max_area_gap_m: f64,
+    /// Vehicle-only cells within this distance (metres) of a cell both walked and driven
+    /// are Crossing too: a walker crosses a road on a band a few metres wide, its own
+    /// footprint covers a strip of it (0 = off).
+    pub crossing_grow_m: f64,
+    /// Ground pixels farther than this from the camera (horizontal, metres) stay unknown.
+    pub max_range_m: f64,
+    /// Search radius for a known LiDAR ground cell around a pixel's hit (metres).
+    pub ground_search_m: f64,
+    /// Most re-intersections of a pixel's ray with the ground map.
+    pub ground_iterations: usize,
+}
+
+impl Default for TrafficConfig {
+    fn default() -> Self {
+        TrafficConfig {
+            cell_size_m: 0.2,
+            min_walker_passes: 1,
+            min_vehicle_passes: 1,
+            min_vehicle_travel_m: 3.0,
+            max_area_gap_m: 100.0,
+            crossing_grow_m: 1.5,
+            max_range_m: 40.0,
+            ground_search_m: 0.5,
+            ground_iterations: 4,
+        }
+    }
+}
+
+/// What passed over one cell.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CellUsage {
+    /// Passes of the robot (one per run whose path covers the cell).
+    pub ego: u32,
+    /// Passes of pedestrian tracks.
+    pub pedestrian: u32,
+    /// Passes of moving vehicle tracks.
+    pub vehicle: u32,
+    /// Earliest and latest time of a footprint over the cell (recording clock, seconds).
+    pub first_s: f64,
+    pub last_s: f64,
+}
+
+impl CellUsage {
+    /// Walker passes: ego + pedestrians.
+    pub fn walkers(&self) -> u32 {
+        self.ego.saturating_add(self.pedestrian)
+    }
+
+    /// Sums counts and widens the time span (associative, commutative).
+    pub fn merge(&mut self, o: &CellUsage) {
+        self.ego = self.ego.saturating_add(o.ego);
+        self.pedestrian = self.pedestrian.saturating_add(o.pedestrian);
+        self.vehicle = self.vehicle.saturating_add(o.vehicle);
+        self.first_s = self.first_s.min(o.first_s);
+        self.last_s = self.last_s.max(o.last_s);
+    }
+
+    /// The source bits this cell's evidence sets (0: not enough evidence).
+    pub fn flags(&self, cfg: &TrafficConfig) -> u8 {
+        let mut f = 0;
+        if self.walkers() >= cfg.min_walker_passes.max(1) {
+            if self.ego > 0 {
+                f |= SourceFlags::EGO.0;
+            }
+            if self.pedestrian > 0 {
+                f |= SourceFlags::PEDESTRIAN.0;
+            }
+        }
+        if self.vehicle >= cfg.min_vehicle_passes.max(1) {
+            f |= SourceFlags::VEHICLE.0;
+        }
+        f
+    }
+}
+
+/// Who passed a track: selects the counter of [`CellUsage`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Agent {
+    Ego,
+    Pedestrian,
+    Vehicle,
+}
+
+/// A pose of a path: time, world position on the ground, heading.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PathPose {
+    pub t: f64,
+    pub x: f64,
+    pub y: f64,
+    pub yaw: f64,
+}
+
+/// Cells with their usage, sorted by (y, x) (module doc, step 1).
+#[derive(Clone, Debug, PartialEq)]
+pub struct UsageGrid {
+    pub cell_size_m: f64,
+    /// Key `(y, x)`: global cell coordinates.
+    cells: BTreeMap<(i32, i32), CellUsage>,
+}
+
+/// Counts over a grid's cells.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct UsageSummary {
+    pub cells: usize,
+    /// Cells with walker evidence only, vehicle evidence only, both (at the thresholds).
+    pub walker_cells: usize,
+    pub vehicle_cells: usize,
+    pub both_cells: usize,
+}
+
+impl UsageGrid {
+    pub fn new(cell_size_m: f64) -> UsageGrid {
+        UsageGrid {
+            cell_size_m,
+            cells: BTreeMap::new(),
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.cells.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.cells.is_empty()
+    }
+
+    /// The usage of global cell `(x, y)`.
+    pub fn get(&self, x: i32, y: i32) -> Option<&CellUsage> {
+        self.cells.get(&(y, x))
+    }
+
+    /// The usage of the cell holding world point `(x, y)` (metres).
+    pub fn at(&self, x: f64, y: f64) -> Option<&CellUsage> {
+        let c = |v: f64| {
+            let k = (v / self.cell_size_m).floor();
+            (k.is_finite() && k.abs() < i32::MAX as f64).then_some(k as i32)
+        };
+        self.get(c(x)?, c(y)?)
+    }
+
+    /// Cells `((x, y), usage)` in (y, x) order.
+    pub fn iter(&self) -> impl Iterator<Item = ((i32, i32), &CellUsage)> {
+        self.cells.iter().map(|(&(y, x), u)| ((x, y), u))
+    }
+
+    /// Adds one use of cell `(x, y)`.
+    pub fn add_cell(&mut self, x: i32, y: i32, usage: CellUsage) {
+        self.cells
+            .entry((y, x))
+            .and_modify(|u| u.merge(&usage))
+            .or_insert(usage);
+    }
+
+    /// Merges `other` into `self`: counts summed, times widened. Errors on different
+    /// cell sizes.
+    pub fn merge(&mut self, other: &UsageGrid) -> Result<(), AnnotateError> {
+        if self.cell_size_m.to_bits() != other.cell_size_m.to_bits() {
+            return Err(AnnotateError::invalid(
+                files::USAGE_TXT,
+                format!(
+                    "cannot merge usage grids of {} m and {} m cells",
+                    self.cell_size_m, other.cell_size_m
+                ),
+            ));
+        }
+        for (&k, u) in &other.cells {
+            self.cells.entry(k).and_modify(|v| v.merge(u)).or_insert(*u);
+        }
+        Ok(())
+    }
+
+    /// Inclusive cell extent `(x0, y0, x1, y1)`; `None` when empty.
+    pub fn extent(&self) -> Option<(i32, i32, i32, i32)> {
+        let (&(y0, _), _) = self.cells.first_key_value()?;
+        let (&(y1, _), _) = self.cells.last_key_value()?;
+        let x0 = self.cells.keys().map(|k| k.1).min()?;
+        let x1 = self.cells.keys().map(|k| k.1).max()?;
+        Some((x0, y0, x1, y1))
+    }
+
+    /// Whether the extents of `self` and `other`, each widened by `margin_m`, intersect
+    /// (runs of one area pass near each other; runs of different areas do not).
+    pub fn near(&self, other: &UsageGrid, margin_m: f64) -> bool {
+        let (Some(a), Some(b)) = (self.extent(), other.extent()) else {
+            return false;
+        };
+        let m = (margin_m.max(0.0) / self.cell_size_m)
+            .ceil()
+            .min(f64::from(i32::MAX / 4)) as i64;
+        let (a, b) = (
+            [a.0, a.1, a.2, a.3].map(i64::from),
+            [b.0, b.1, b.2, b.3].map(i64::from),
+        );
+        a[0] - m <= b[2] + m && b[0] - m <= a[2] + m && a[1] - m <= b[3] + m && b[1] - m <= a[3] + m
+    }
+
+    pub fn summary(&self, cfg: &TrafficConfig) -> UsageSummary {
+        let mut s = UsageSummary {
+            cells: self.len(),
+            ..UsageSummary::default()
+        };
+        for u in self.cells.values() {
+            let f = u.flags(cfg);
+            let walk = f & (SourceFlags::EGO.0 | SourceFlags::PEDESTRIAN.0) != 0;
+            let drive = f & SourceFlags::VEHICLE.0 != 0;
+            match (walk, drive) {
+                (true, true) => s.both_cells += 1,
+                (true, false) => s.walker_cells += 1,
+                (false, true) => s.vehicle_cells += 1,
+                (false, false) => {}
+            }
+        }
+        s
+    }
+
+    /// Adds one track: its footprint (quads between consecutive poses, `half_width_m` on
+    /// each side) counts once per covered cell for `agent`.
+    pub fn add_track(&mut self, agent: Agent, half_width_m: f64, poses: &[PathPose]) {
+        let s = self.cell_size_m;
+        if !(s > 0.0) || !(half_width_m > 0.0) {
+            return;
+        }
+        // Cell -> (first, last) time of this track over it.
+        let mut covered: BTreeMap<(i32, i32), (f64, f64)> = BTreeMap::new();
+        for pair in poses.windows(2) {
+            let (a, b) = (&pair[0], &pair[1]);
+            let corner = |p: &PathPose, side: f64| {
+                let (sn, cs) = p.yaw.sin_cos();
+                (
+                    p.x - side * half_width_m * sn,
+                    p.y + side * half_width_m * cs,
+                )
+            };
+            let quad = [
+                corner(a, 1.0),
+                corner(b, 1.0),
+                corner(b, -1.0),
+                corner(a, -1.0),
+            ];
+            if quad.iter().any(|(x, y)| !(x.is_finite() && y.is_finite())) {
+                continue;
+            }
+            // The quad's cell window; cell (i, j) has its centre at pixel (i − i0, j − j0).
+            let lo =
+                |f: fn(&(f64, f64)) -> f64| quad.iter().map(f).fold(f64::INFINITY, f64::min) / s;
+            let hi = |f: fn(&(f64, f64)) -> f64| {
+                quad.iter().map(f).fold(f64::NEG_INFINITY, f64::max) / s
+            };
+            let (fx0, fy0, fx1, fy1) = (lo(|p| p.0), lo(|p| p.1), hi(|p| p.0), hi(|p| p.1));
+            let limit = f64::from(i32::MAX / 2);
+            if [fx0, fy0, fx1, fy1].iter().any(|v| v.abs() > limit) {
+                continue;
+            }
+            let (i0, j0) = (fx0.floor() as i32 - 1, fy0.floor() as i32 - 1);
+            let (w, h) = (
+                (fx1.ceil() as i32 - i0 + 2) as usize,
+                (fy1.ceil() as i32 - j0 + 2) as usize,
+            );
+            // A jump of hundreds of metres between two poses is not a footprint.
+            if w.saturating_mul(h) > 4_000_000 {
+                continue;
+            }
+            let poly: Vec<Point2<f32>> = quad
+                .iter()
+                .map(|&(x, y)| {
+                    Point2::new(
+                        (x / s - 0.5 - f64::from(i0)) as f32,
+                        (y / s - 0.5 - f64::from(j0)) as f32,
+                    )
+                })
+                .collect();
+            let (t0, t1) = (a.t.min(b.t), a.t.max(b.t));
+            // Cannot fail: 4 finite vertices.
+            let _ = fill_polygon_spans(&poly, w, h, |row, xs, xe| {
+                let y = j0 + row as i32;
+                for col in xs..xe {
+                    covered
+                        .entry((y, i0 + col as i32))
+                        .and_modify(|(f, l)| {
+                            *f = f.min(t0);
+                            *l = l.max(t1);
+                        })
+                        .or_insert((t0, t1));
+                }
+            });
+        }
+        for ((y, x), (first_s, last_s)) in covered {
+            let one = |a: Agent| u32::from(agent == a);
+            self.add_cell(
+                x,
+                y,
+                CellUsage {
+                    ego: one(Agent::Ego),
+                    pedestrian: one(Agent::Pedestrian),
+                    vehicle: one(Agent::Vehicle),
+                    first_s,
+                    last_s,
+                },
+            );
+        }
+    }
+
+    /// The text form (`docs/FORMAT.md` "Annotation"): a header, then one line per cell in
+    /// (y, x) order: `x y ego pedestrian vehicle first_s last_s`.
+    pub fn to_text(&self) -> String {
+        use std::fmt::Write;
+        let mut s = format!(
+            "# trackletmapper usage grid v1\n# cell_size_m {}\n# x y ego pedestrian vehicle first_s last_s\n",
+            self.cell_size_m
+        );
+        for ((x, y), u) in self.iter() {
+            let _ = writeln!(
+                s,
+                "{x} {y} {} {} {} {} {}",
+                u.ego, u.pedestrian, u.vehicle, u.first_s, u.last_s
+            );
+        }
+        s
+    }
+
+    /// Parses [`to_text`](Self::to_text); errors name `path` and the line.
+    pub fn parse(path: &Path, text: &str) -> Result<UsageGrid, AnnotateError> {
+        let mut lines = text.lines().enumerate();
+        let bad =
+            |n: usize, why: &str| AnnotateError::invalid(path, format!("line {}: {why}", n + 1));
+        match lines.next() {
+            Some((_, "# trackletmapper usage grid v1")) => {}
+            _ => return Err(bad(0, "expected '# trackletmapper usage grid v1'")),
+        }
+        let cell_size_m = match lines.next() {
+            Some((n, l)) => l
+                .strip_prefix("# cell_size_m ")
+                .and_then(|v| v.parse::<f64>().ok())
+                .filter(|v| *v > 0.0)
+                .ok_or_else(|| bad(n, "expected '# cell_size_m SIZE' with SIZE > 0"))?,
+            None => return Err(bad(1, "missing cell_size_m")),
+        };
+        let mut grid = UsageGrid::new(cell_size_m);
+        for (n, line) in lines {
+            if line.starts_with('#') || line.trim().is_empty() {
+                continue;
+            }
+            let f: Vec<&str> = line.split_whitespace().collect();
+            if f.len() != 7 {
+                return Err(bad(
+                    n,
+                    "expected 7 fields: x y ego pedestrian vehicle first_s last_s",
+                ));
+            }
+            let int = |i: usize, what: &str| {
+                f[i].parse::<i32>().map_err(|_| {
+                    bad(
+                        n,
+                        &format!("field {what}: expected an integer, found {:?}", f[i]),
+                    )
+                })
+            };
+            let count = |i: usize, what: &str| {
+                f[i].parse::<u32>().map_err(|_| {
+                    bad(
+                        n,
+                        &format!("field {what}: expected a count, found {:?}", f[i]),
+                    )
+                })
+            };
+            let time = |i: usize, what: &str| {
+                f[i].parse::<f64>()
+                    .ok()
+                    .filter(|v| v.is_finite())
+                    .ok_or_else(|| {
+                        bad(
+                            n,
+                            &format!("field {what}: expected seconds, found {:?}", f[i]),
+                        )
+                    })
+            };
+            grid.add_cell(
+                int(0, "x")?,
+                int(1, "y")?,
+                CellUsage {
+                    ego: count(2, "ego")?,
+                    pedestrian: count(3, "pedestrian")?,
+                    vehicle: count(4, "vehicle")?,
+                    first_s: time(5, "first_s")?,
+                    last_s: time(6, "last_s")?,
+                },
+            );
+        }
+        Ok(grid)
+    }
+
+    /// One pixel per cell over the grid's extent, north up: walkers only Pedestrian
+    /// colour, vehicles only Road colour, both Crossing colour, no evidence black.
+    pub fn image(&self, cfg: &TrafficConfig) -> image::RgbImage {
+        let Some((x0, y0, x1, y1)) = self.extent() else {
+            return image::RgbImage::new(1, 1);
+        };
+        let (w, h) = ((x1 - x0 + 1) as u32, (y1 - y0 + 1) as u32);
+        let mut img = image::RgbImage::new(w, h);
+        for ((x, y), u) in self.iter() {
+            let f = u.flags(cfg);
+            let walk = f & (SourceFlags::EGO.0 | SourceFlags::PEDESTRIAN.0) != 0;
+            let drive = f & SourceFlags::VEHICLE.0 != 0;
+            let colour = match (walk, drive) {
+                (true, true) => SurfaceClass::Crossing.colour(),
+                (true, false) => SurfaceClass::Pedestrian.colour(),
+                (false, true) => SurfaceClass::Road.colour(),
+                (false, false) => continue,
+            };
+            let (px, py) = ((x - x0) as u32, (y1 - y) as u32);
+            if px < w && py < h {
+                img.put_pixel(px, py, image::Rgb(colour));
+            }
+        }
+        img
+    }
+
+    /// Writes `dir/traffic/usage.txt` and `usage.png` atomically.
+    pub fn write_area(&self, dir: &Path, cfg: &TrafficConfig) -> Result<(), AnnotateError> {
+        crate::fsutil::write_bytes_atomic(&dir.join(files::USAGE_TXT), self.to_text().as_bytes())?;
+        crate::recording::write_png(&dir.join(files::USAGE_PNG), &self.image(cfg))?;
+        Ok(())
+    }
+}
+
+/// What building a run's shard counted.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct ShardStats {
+    pub ego_poses: usize,
+    pub pedestrian_tracks: usize,
+    pub vehicle_tracks: usize,
+    /// Vehicle tracks skipped as parked ([`TrafficConfig::min_vehicle_travel_m`]).
+    pub parked_vehicle_tracks: usize,
+    pub cells: usize,
+}
+
+/// One run's usage grid from its SLAM ego path and its 3D tracklets (module doc, step 1).
+/// `ego` is the robot's path ([`super::labels::ego_path`]); tracklets are split where
+/// consecutive points lie more than `max_gap_s` apart, as the painter does.
+pub fn run_shard(
+    rec: &Recording,
+    ego: &[PathPose],
+    tracklets: &[Tracklet3d],
+    pedestrian_half_width_m: f64,
+    vehicle_half_width_m: f64,
+    max_gap_s: f64,
+    cfg: &TrafficConfig,
+) -> Result<(UsageGrid, ShardStats), AnnotateError> {
+    if !(cfg.cell_size_m > 0.0 && cfg.cell_size_m.is_finite()) {
+        return Err(AnnotateError::invalid(
+            "annotate config",
+            format!(
+                "field traffic.cell_size_m: expected a positive size in metres, found {}",
+                cfg.cell_size_m
+            ),
+        ));
+    }
+    let width_m = rec.calibration.robot_base_width_m;
+    if !(width_m > 0.0 && width_m.is_finite()) {
+        return Err(AnnotateError::invalid(
+            rec.path(layout::CALIBRATION),
+            format!(
+                "field robot_base_width_m: expected a positive width in metres, found {width_m}"
+            ),
+        ));
+    }
+    let mut grid = UsageGrid::new(cfg.cell_size_m);
+    let mut stats = ShardStats {
+        ego_poses: ego.len(),
+        ..ShardStats::default()
+    };
+    grid.add_track(Agent::Ego, width_m / 2.0, ego);
+    for tr in tracklets {
+        let (agent, half_width) = match tr.class {
+            MotClass::Pedestrian => (Agent::Pedestrian, pedestrian_half_width_m),
+            MotClass::Car => (Agent::Vehicle, vehicle_half_width_m),
+        };
+        if agent == Agent::Vehicle {
+            let span = |f: fn(&super::tracklets::TrackletPoint) -> f64| {
+                let lo = tr.points.iter().map(f).fold(f64::INFINITY, f64::min);
+                let hi = tr.points.iter().map(f).fold(f64::NEG_INFINITY, f64::max);
+                hi - lo
+            };
+            let travel = span(|p| p.x).hypot(span(|p| p.y));
+            if !(travel >= cfg.min_vehicle_travel_m) {
+                stats.parked_vehicle_tracks += 1;
+                continue;
+            }
+            stats.vehicle_tracks += 1;
+        } else {
+            stats.pedestrian_tracks += 1;
+        }
+        // One track, one pass per cell: the pieces (split at gaps) share one footprint.
+        let mut track = UsageGrid::new(cfg.cell_size_m);
+        let mut piece: Vec<PathPose> = Vec::new();
+        for p in tr.points.iter().map(Some).chain(std::iter::once(None)) {
+            let gap = match (p, piece.last()) {
+                (Some(p), Some(q)) => p.t - q.t > max_gap_s,
+                (None, _) => true,
+                _ => false,
+            };
+            if gap {
+                track.add_track(agent, half_width, &piece);
+                piece.clear();
+            }
+            if let Some(p) = p {
+                piece.push(PathPose {
+                    t: p.t,
+                    x: p.x,
+                    y: p.y,
+                    yaw: p.yaw,
+                });
+            }
+        }
+        for ((x, y), u) in track.iter() {
+            let mut once = *u;
+            once.ego = once.ego.min(1);
+            once.pedestrian = once.pedestrian.min(1);
+            once.vehicle = once.vehicle.min(1);
+            grid.add_cell(x, y, once);
+        }
+    }
+    stats.cells = grid.len();
+    Ok((grid, stats))
+}
+
+/// Merges the shards of every run of an area; errors name the recording whose shard is
+/// empty, or whose usage extent lies farther than `max_gap_m` from every other one's
+/// (recordings of different areas).
+pub fn merge_area(
+    shards: &[(&Path, &UsageGrid)],
+    cell_size_m: f64,
+    max_gap_m: f64,
+) -> Result<UsageGrid, AnnotateError> {
+    let mut area = UsageGrid::new(cell_size_m);
+    if let Some((rec, _)) = shards.iter().find(|(_, s)| s.is_empty()) {
+        return Err(AnnotateError::invalid(
+            rec,
+            "--rule area: the recording has no usage (no ego path, no tracklets)",
+        ));
+    }
+    for (i, (rec, shard)) in shards.iter().enumerate() {
+        if shards.len() > 1 {
+            let others = shards
+                .iter()
+                .enumerate()
+                .filter(|(j, _)| *j != i)
+                .any(|(_, (_, o))| o.near(shard, max_gap_m / 2.0));
+            if !others {
+                return Err(AnnotateError::invalid(
+                    rec,
+                    format!("--rule area: its paths pass nowhere within {max_gap_m} m of the other recordings' (traffic.max_area_gap_m) — recordings of different areas (world frames) cannot share a traffic map; annotate them separately"),
+                ));
+            }
+        }
+        area.merge(shard)?;
+    }
+    if area.is_empty() {
+        return Err(AnnotateError::invalid(
+            "annotate",
+            "--rule area: the usage grid is empty",
+        ));
+    }
+    Ok(area)
+}
+
+/// The source bits the area rule labels each cell with: [`CellUsage::flags`] at the
+/// thresholds, then crossings grown ([`TrafficConfig::crossing_grow_m`]).
+#[derive(Clone, Debug, Default)]
+pub struct Evidence {
+    cell_size_m: f64,
+    bits: HashMap<(i32, i32), u8>,
+    /// Vehicle-only cells made Crossing by the growth.
+    pub grown_cells: usize,
+}
+
+impl Evidence {
+    /// The evidence of `grid`; `ego_only` counts the robot's passes alone (the `ego`
+    /// variant), which leaves nothing to grow.
+    pub fn new(grid: &UsageGrid, cfg: &TrafficConfig, ego_only: bool) -> Evidence {
+        let mut bits: HashMap<(i32, i32), u8> = grid
+            .iter()
+            .map(|(k, u)| {
+                let u = if ego_only {
+                    CellUsage {
+                        pedestrian: 0,
+                        vehicle: 0,
+                        ..*u
+                    }
+                } else {
+                    *u
+                };
+                (k, u.flags(cfg))
+            })
+            .filter(|(_, f)| *f != 0)
+            .collect();
+        let walk = SourceFlags::EGO.0 | SourceFlags::PEDESTRIAN.0;
+        let drive = SourceFlags::VEHICLE.0;
+        let both = |f: u8| f & walk != 0 && f & drive != 0;
+        let mut seeds: Vec<(i32, i32)> = bits
+            .iter()
+            .filter(|(_, &f)| both(f))
+            .map(|(&k, _)| k)
+            .collect();
+        seeds.sort_unstable();
+        let k = (cfg.crossing_grow_m.max(0.0) / grid.cell_size_m)
+            .floor()
+            .min(1000.0) as i32;
+        let mut grown = 0;
+        for (x, y) in seeds {
+            for dy in -k..=k {
+                for dx in -k..=k {
+                    if dx * dx + dy * dy > k * k {
+                        continue;
+                    }
+                    let key = (x.saturating_add(dx), y.saturating_add(dy));
+                    if let Some(f) = bits.get_mut(&key) {
+                        if *f & drive != 0 && *f & walk == 0 {
+                            *f |= SourceFlags::PEDESTRIAN.0;
+                            grown += 1;
+                        }
+                    }
+                }
+            }
+        }
+        Evidence {
+            cell_size_m: grid.cell_size_m,
+            bits,
+            grown_cells: grown,
+        }
+    }
+
+    /// The bits of the cell holding world point `(x, y)` (0: no evidence).
+    pub fn at(&self, x: f64, y: f64) -> u8 {
+        let c = |v: f64| {
+            let k = (v / self.cell_size_m).floor();
+            (k.is_finite() && k.abs() < f64::from(i32::MAX)).then_some(k as i32)
+        };
+        match (c(x), c(y)) {
+            (Some(cx), Some(cy)) => self.bits.get(&(cx, cy)).copied().unwrap_or(0),
+            _ => 0,
+        }
+    }
+}
+
+/// Per-frame lookup of the area rule (module doc, step 3).
+pub struct AreaLabeller {
+    rays: PixelRays,
+    observe: ObserveConfig,
+}
+
+/// One frame's area-rule footprint flags.
+pub struct AreaFlags {
+    pub flags: Vec<u8>,
+    /// Ground pixels hidden by a nearer LiDAR surface.
+    pub occluded: u64,
+    /// Ground pixels whose cell has no evidence.
+    pub no_evidence: u64,
+}
+
+impl AreaLabeller {
+    pub fn new(rec: &Recording, cfg: &TrafficConfig) -> AreaLabeller {
+        AreaLabeller {
+            rays: PixelRays::new(&rec.calibration.camera),
+            observe: ObserveConfig {
+                max_range_m: cfg.max_range_m,
+                ground_search_m: cfg.ground_search_m,
+                ground_iterations: cfg.ground_iterations,
+                ..ObserveConfig::default()
+            },
+        }
+    }
+
+    /// The walker / vehicle source bits of every ground pixel of a frame; `obstacle`
+    /// pixels are skipped, `depth` (LiDAR optical depth, NaN = unknown) hides ground behind
+    /// nearer surfaces by the footprint occlusion rule `(absolute_m, relative)` when
+    /// `occlusion` is given.
+    #[allow(clippy::too_many_arguments)]
+    pub fn frame_flags(
+        &self,
+        evidence: &Evidence,
+        ground: &GroundMap,
+        world_from_camera: &Isometry3<f64>,
+        z_below_camera: f64,
+        obstacle: &[bool],
+        depth: &[f32],
+        occlusion: Option<(f32, f32)>,
+    ) -> AreaFlags {
+        let n = self.rays.width * self.rays.height;
+        let mut out = AreaFlags {
+            flags: vec![0u8; n],
+            occluded: 0,
+            no_evidence: 0,
+        };
+        let origin = world_from_camera.translation.vector;
+        let rotation = world_from_camera.rotation;
+        let axis = rotation * Vector3::z();
+        for (i, (ray, f)) in self.rays.rays().iter().zip(&mut out.flags).enumerate() {
+            if obstacle.get(i).copied().unwrap_or(false) {
+                continue;
+            }
+            let dir = rotation * ray;
+            let Some((x, y, z)) = ground_hit(&origin, &dir, z_below_camera, ground, &self.observe)
+            else {
+                continue;
+            };
+            if let (Some((abs, rel)), Some(&d)) = (occlusion, depth.get(i)) {
+                let hit_depth = (Vector3::new(x, y, z) - origin).dot(&axis) as f32;
+                if d.is_finite() && hit_depth > d * (1.0 + rel) + abs {
+                    out.occluded += 1;
+                    continue;
+                }
+            }
+            let bits = evidence.at(x, y);
+            if bits == 0 {
+                out.no_evidence += 1;
+            }
+            *f = bits;
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
+mod tests {
+    use super::*;
+    use std::collections::BTreeSet;
+
+    fn straight(x0: f64, y0: f64, x1: f64, y1: f64, t0: f64) -> Vec<PathPose> {
+        let yaw = (y1 - y0).atan2(x1 - x0);
+        (0..=20)
+            .map(|k| {
+                let s = k as f64 / 20.0;
+                PathPose {
+                    t: t0 + s * 10.0,
+                    x: x0 + s * (x1 - x0),
+                    y: y0 + s * (y1 - y0),
+                    yaw,
+                }
+            })
+            .collect()
+    }
+
+    /// A small deterministic generator (xorshift), so the test needs no crate.
+    struct Rng(u64);
+    impl Rng {
+        fn next(&mut self) -> u64 {
+            self.0 ^= self.0 << 13;
+            self.0 ^= self.0 >> 7;
+            self.0 ^= self.0 << 17;
+            self.0
+        }
+        fn f(&mut self, lo: f64, hi: f64) -> f64 {
+            lo + (hi - lo) * (self.next() % 1_000_000) as f64 / 1_000_000.0
+        }
+    }
+
+    fn shards(n: usize) -> Vec<UsageGrid> {
+        let mut rng = Rng(0x9e37_79b9_7f4a_7c15);
+        (0..n)
+            .map(|k| {
+                let mut g = UsageGrid::new(0.2);
+                for j in 0..6 {
+                    let agent = [Agent::Ego, Agent::Pedestrian, Agent::Vehicle][j % 3];
+                    let hw = [0.3, 0.25, 1.0][j % 3];
+                    let (x0, y0) = (rng.f(-20.0, 20.0), rng.f(-20.0, 20.0));
+                    let (x1, y1) = (rng.f(-20.0, 20.0), rng.f(-20.0, 20.0));
+                    g.add_track(
+                        agent,
+                        hw,
+                        &straight(x0, y0, x1, y1, rng.f(0.0, 100.0) + k as f64),
+                    );
+                }
+                g
+            })
+            .collect()
+    }
+
+    #[test]
+    fn shards_merge_to_the_same_bytes_in_any_order() {
+        let shards = shards(7);
+        let mut reference = UsageGrid::new(0.2);
+        for s in &shards {
+            reference.merge(s).unwrap();
+        }
+        let bytes = reference.to_text();
+        assert!(reference.len() > 1000);
+        let mut rng = Rng(12345);
+        for _ in 0..20 {
+            // A random order, and a random tree of partial merges (machines, then racks).
+            let mut order: Vec<usize> = (0..shards.len()).collect();
+            for i in (1..order.len()).rev() {
+                order.swap(i, (rng.next() % (i as u64 + 1)) as usize);
+            }
+            let mut partial: Vec<UsageGrid> = order.iter().map(|&i| shards[i].clone()).collect();
+            while partial.len() > 1 {
+                let i = (rng.next() % partial.len() as u64) as usize;
+                let a = partial.swap_remove(i);
+                let j = (rng.next() % partial.len() as u64) as usize;
+                partial[j].merge(&a).unwrap();
+            }
+            assert_eq!(partial[0].to_text(), bytes);
+        }
+        // The text form round-trips.
+        let back = UsageGrid::parse(Path::new("usage.txt"), &bytes).unwrap();
+        assert_eq!(back, reference);
+        // Different cell sizes do not merge.
+        assert!(reference.merge(&UsageGrid::new(0.5)).is_err());
+    }
+
+    #[test]
+    fn a_track_counts_once_per_cell_and_footprints_have_their_width() {
+        let mut g = UsageGrid::new(0.2);
+        // Forth and back along the same line: still one pass.
+        let mut there_and_back = straight(0.0, 0.0, 10.0, 0.0, 0.0);
+        there_and_back.extend(
+            straight(10.0, 0.0, 0.0, 0.0, 10.0)
+                .into_iter()
+                .map(|mut p| {
+                    p.yaw = 0.0;
+                    p
+                }),
+        );
+        g.add_track(Agent::Vehicle, 1.0, &there_and_back);
+        assert!(g.iter().all(|(_, u)| u.vehicle == 1 && u.walkers() == 0));
+        // 2 m wide: cells whose centres lie in |y| < 1 → 10 rows (y = -5..=4).
+        let rows: BTreeSet<i32> = g.iter().map(|((_, y), _)| y).collect();
+        assert_eq!(rows, (-5..=4).collect());
+        let u = g.get(25, 0).unwrap();
+        assert!(u.first_s < 10.0 && u.last_s > 10.0, "{u:?}");
+
+        // A walker across it: both where they meet.
+        g.add_track(Agent::Pedestrian, 0.25, &straight(5.0, -5.0, 5.0, 5.0, 0.0));
+        let cfg = TrafficConfig::default();
+        let s = g.summary(&cfg);
+        assert!(
+            s.both_cells > 0 && s.walker_cells > 0 && s.vehicle_cells > 0,
+            "{s:?}"
+        );
+        let both = g.at(5.05, 0.05).unwrap();
+        assert_eq!(
+            both.flags(&cfg),
+            SourceFlags::PEDESTRIAN.0 | SourceFlags::VEHICLE.0
+        );
+        // Thresholds: two vehicle passes required → the cell is walker-only.
+        let strict = TrafficConfig {
+            min_vehicle_passes: 2,
+            ..cfg
+        };
+        assert_eq!(both.flags(&strict), SourceFlags::PEDESTRIAN.0);
+    }
+
+    #[test]
+    fn areas_without_overlap_or_usage_are_refused_by_name() {
+        let mut a = UsageGrid::new(0.2);
+        a.add_track(Agent::Ego, 0.3, &straight(0.0, 0.0, 10.0, 0.0, 0.0));
+        let mut b = UsageGrid::new(0.2);
+        b.add_track(Agent::Ego, 0.3, &straight(5.0, -3.0, 5.0, 3.0, 0.0));
+        let mut far = UsageGrid::new(0.2);
+        far.add_track(Agent::Ego, 0.3, &straight(500.0, 0.0, 510.0, 0.0, 0.0));
+        let (pa, pb, pf) = (Path::new("runA"), Path::new("runB"), Path::new("runFar"));
+        assert!(merge_area(&[(pa, &a), (pb, &b)], 0.2, 100.0).is_ok());
+        let err = merge_area(&[(pa, &a), (pf, &far), (pb, &b)], 0.2, 100.0)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(
+            err.starts_with("runFar:") && err.contains("different areas"),
+            "{err}"
+        );
+        let empty = UsageGrid::new(0.2);
+        let err = merge_area(&[(pa, &a), (pb, &empty)], 0.2, 100.0)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(
+            err.starts_with("runB:") && err.contains("no usage"),
+            "{err}"
+        );
+    }
+}
