@@ -141,6 +141,8 @@ pub struct TrafficStats {
     pub recordings_without_tracklets: usize,
     /// Vehicle-only cells made Crossing by `traffic.crossing_grow_m`.
     pub grown_crossing_cells: usize,
+    /// Walker-only cells made Crossing by the carriageway cue (`traffic.road_level_m`).
+    pub road_level_crossing_cells: usize,
     /// Ground pixels (not obstacle, ray on the LiDAR ground within range, not occluded)
     /// whose cell had no evidence: left unknown.
     pub no_evidence_pixels: u64,
@@ -305,13 +307,15 @@ pub fn annotate_area(
         .count();
     let members: Vec<PathBuf> = runs.iter().map(|(r, _)| r.root.clone()).collect();
     let area_cells = area.summary(&cfg.traffic);
-    let evidence = Evidence::new(&area, &cfg.traffic, false);
-    let ego_evidence = Evidence::new(&area, &cfg.traffic, true);
+    let ego_evidence = Evidence::new(&area, &cfg.traffic, true, None);
     let mut all = Vec::new();
     for ((&(rec, out), (p, shard_stats)), shard) in runs.iter().zip(&prepared).zip(&shards) {
         let started = Instant::now();
+        // The carriageway cue reads this run's LiDAR ground.
+        let evidence = Evidence::new(&area, &cfg.traffic, false, Some(&p.ground));
+        let (grown, road_level) = (evidence.grown_cells, evidence.road_level_cells);
         let ctx = AreaContext {
-            evidence: evidence.clone(),
+            evidence,
             ego_evidence: ego_evidence.clone(),
             labeller: AreaLabeller::new(rec, &cfg.traffic),
             stats: TrafficStats {
@@ -320,7 +324,8 @@ pub fn annotate_area(
                 shard_cells: shard.summary(&cfg.traffic),
                 area_cells,
                 recordings_without_tracklets: without_tracklets,
-                grown_crossing_cells: evidence.grown_cells,
+                grown_crossing_cells: grown,
+                road_level_crossing_cells: road_level,
                 no_evidence_pixels: 0,
             },
         };

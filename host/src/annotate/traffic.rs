@@ -30,6 +30,11 @@
 //!    vehicle bit. The core's resolution then makes it Crossing (both), Road (vehicles only)
 //!    or Pedestrian (walkers only), whatever the time or run; obstacles stay on top as in
 //!    the paper's rule; a cell with no evidence leaves the pixel unknown (255).
+//! 4. **Region cues** ([`Evidence`]): cells both walked and driven are nearly all crossing
+//!    but cover little of it, so driven-only cells within [`TrafficConfig::crossing_grow_m`]
+//!    of one are Crossing too, and a walker-only cell whose LiDAR ground lies at road level
+//!    (below the curb: within [`TrafficConfig::road_level_m`] of the driven cells' median
+//!    ground around it) is a walker on the carriageway: Crossing. Both are switchable.
 //!
 //! Outputs (`docs/FORMAT.md` "Annotation"): `traffic/usage.txt` (the merged grid of the
 //! area, text), `traffic/shard.txt` (this run's own grid, same format) and
@@ -126,6 +131,13 @@ pub struct TrafficConfig {
     /// are Crossing too: a walker crosses a road on a band a few metres wide, its own
     /// footprint covers a strip of it (0 = off).
     pub crossing_grow_m: f64,
+    /// The carriageway cue ([`Evidence::new`]): a walker-only cell whose LiDAR ground lies
+    /// less than this above the driven cells' around it is Crossing (metres; 0 = off).
+    pub road_level_m: f64,
+    /// Radius of the driven cells that give the road level (metres) ...
+    pub road_level_radius_m: f64,
+    /// ... and how many of them it needs.
+    pub road_level_min_cells: usize,
     /// Ground pixels farther than this from the camera (horizontal, metres) stay unknown.
     pub max_range_m: f64,
     /// Search radius for a known LiDAR ground cell around a pixel's hit (metres).
@@ -143,6 +155,9 @@ impl Default for TrafficConfig {
             min_vehicle_travel_m: 3.0,
             max_area_gap_m: 100.0,
             crossing_grow_m: 1.5,
+            road_level_m: 0.04,
+            road_level_radius_m: 6.0,
+            road_level_min_cells: 5,
             max_range_m: 40.0,
             ground_search_m: 0.5,
             ground_iterations: 4,
@@ -696,12 +711,25 @@ pub struct Evidence {
     bits: HashMap<(i32, i32), u8>,
     /// Vehicle-only cells made Crossing by the growth.
     pub grown_cells: usize,
+    /// Walker-only cells made Crossing by the carriageway cue.
+    pub road_level_cells: usize,
 }
 
 impl Evidence {
     /// The evidence of `grid`; `ego_only` counts the robot's passes alone (the `ego`
     /// variant), which leaves nothing to grow.
-    pub fn new(grid: &UsageGrid, cfg: &TrafficConfig, ego_only: bool) -> Evidence {
+    ///
+    /// With `ground` (the LiDAR ground map) and [`TrafficConfig::road_level_m`] > 0, the
+    /// carriageway cue runs too: a walker-only cell whose ground lies less than
+    /// `road_level_m` above the median ground of the driven cells within
+    /// [`TrafficConfig::road_level_radius_m`] is on the carriageway, below the curb — a
+    /// walker there crosses the road: Crossing (its vehicle bit is set).
+    pub fn new(
+        grid: &UsageGrid,
+        cfg: &TrafficConfig,
+        ego_only: bool,
+        ground: Option<&GroundMap>,
+    ) -> Evidence {
         let mut bits: HashMap<(i32, i32), u8> = grid
             .iter()
             .map(|(k, u)| {
@@ -747,10 +775,17 @@ impl Evidence {
                 }
             }
         }
+        let road_level_cells = match ground {
+            Some(g) if cfg.road_level_m > 0.0 && !ego_only => {
+                road_level_crossings(&mut bits, g, grid.cell_size_m, cfg)
+            }
+            _ => 0,
+        };
         Evidence {
             cell_size_m: grid.cell_size_m,
             bits,
             grown_cells: grown,
+            road_level_cells,
         }
     }
 
@@ -765,6 +800,76 @@ impl Evidence {
             _ => 0,
         }
     }
+}
+
+/// The carriageway cue of [`Evidence::new`]; returns the cells it made Crossing.
+fn road_level_crossings(
+    bits: &mut HashMap<(i32, i32), u8>,
+    ground: &GroundMap,
+    cell_size_m: f64,
+    cfg: &TrafficConfig,
+) -> usize {
+    let walk = SourceFlags::EGO.0 | SourceFlags::PEDESTRIAN.0;
+    let drive = SourceFlags::VEHICLE.0;
+    let centre = |(x, y): (i32, i32)| {
+        (
+            (f64::from(x) + 0.5) * cell_size_m,
+            (f64::from(y) + 0.5) * cell_size_m,
+        )
+    };
+    // Ground heights of driven cells, binned into tiles of the search radius.
+    let tile_m = cfg.road_level_radius_m.max(cell_size_m);
+    let tile = |x: f64, y: f64| ((x / tile_m).floor() as i64, (y / tile_m).floor() as i64);
+    // Tile -> (x, y, ground z) of its driven cells.
+    type Tiles = HashMap<(i64, i64), Vec<(f64, f64, f64)>>;
+    let mut driven: Tiles = HashMap::new();
+    for (&k, &f) in bits.iter() {
+        if f & drive != 0 && f & walk == 0 {
+            let (x, y) = centre(k);
+            if let Some(z) = ground.height_at(x, y) {
+                driven.entry(tile(x, y)).or_default().push((x, y, z));
+            }
+        }
+    }
+    let mut walkers: Vec<(i32, i32)> = bits
+        .iter()
+        .filter(|(_, &f)| f & walk != 0 && f & drive == 0)
+        .map(|(&k, _)| k)
+        .collect();
+    walkers.sort_unstable();
+    let r2 = cfg.road_level_radius_m * cfg.road_level_radius_m;
+    let mut made = 0;
+    for k in walkers {
+        let (x, y) = centre(k);
+        let Some(z) = ground.height_at(x, y) else {
+            continue;
+        };
+        let (tx, ty) = tile(x, y);
+        let mut near: Vec<f64> = Vec::new();
+        for dy in -1..=1 {
+            for dx in -1..=1 {
+                if let Some(v) = driven.get(&(tx + dx, ty + dy)) {
+                    near.extend(
+                        v.iter()
+                            .filter(|(vx, vy, _)| (vx - x).powi(2) + (vy - y).powi(2) <= r2)
+                            .map(|p| p.2),
+                    );
+                }
+            }
+        }
+        if near.len() < cfg.road_level_min_cells.max(1) {
+            continue;
+        }
+        near.sort_by(f64::total_cmp);
+        let road = near[near.len() / 2];
+        if z - road < cfg.road_level_m {
+            if let Some(f) = bits.get_mut(&k) {
+                *f |= drive;
+                made += 1;
+            }
+        }
+    }
+    made
 }
 
 /// Per-frame lookup of the area rule (module doc, step 3).
@@ -1001,6 +1106,76 @@ mod tests {
         assert!(
             err.starts_with("runB:") && err.contains("no usage"),
             "{err}"
+        );
+    }
+
+    #[test]
+    fn crossings_grow_into_driven_cells_and_walkers_below_the_curb_cross() {
+        // A road along x (|y| < 4 m, ground 0), sidewalk above y = 4 m (ground 0.15 m).
+        let cfg = TrafficConfig::default();
+        let mut g = UsageGrid::new(0.2);
+        for lane in [-2.0, 2.0] {
+            g.add_track(Agent::Vehicle, 1.0, &straight(-20.0, lane, 20.0, lane, 0.0));
+        }
+        // The robot crosses the road at x = 0 and walks the sidewalk; a pedestrian crosses
+        // at x = 10 where no vehicle footprint reaches (between the lanes).
+        g.add_track(Agent::Ego, 0.3, &straight(0.0, -6.0, 0.0, 6.0, 0.0));
+        g.add_track(Agent::Ego, 0.3, &straight(0.0, 6.0, 15.0, 6.0, 10.0));
+        g.add_track(
+            Agent::Pedestrian,
+            0.25,
+            &straight(10.0, -0.5, 10.0, 0.5, 0.0),
+        );
+        let (w, h) = (200, 100);
+        let mut ground = GroundMap {
+            origin_x: -40.0,
+            origin_y: -20.0,
+            cell_size: 0.4,
+            width: w,
+            height: h,
+            heights: vec![0.0; w * h],
+            counts: vec![1; w * h],
+        };
+        for row in 0..h {
+            for col in 0..w {
+                let (_, y) = ground.cell_centre(col, row);
+                if y.abs() > 4.0 {
+                    ground.heights[row * w + col] = 0.15;
+                }
+            }
+        }
+        let crossing = |e: &Evidence, x: f64, y: f64| {
+            trackletmapper_core::footprint::resolve_train_id(e.at(x, y))
+                == SurfaceClass::Crossing.train_id()
+        };
+        let plain = Evidence::new(
+            &g,
+            &TrafficConfig {
+                crossing_grow_m: 0.0,
+                road_level_m: 0.0,
+                ..cfg.clone()
+            },
+            false,
+            Some(&ground),
+        );
+        assert!(crossing(&plain, 0.05, 2.05) && !crossing(&plain, 1.05, 2.05));
+        assert!(!crossing(&plain, 10.05, 0.05));
+        let e = Evidence::new(&g, &cfg, false, Some(&ground));
+        assert!(e.grown_cells > 0 && e.road_level_cells > 0);
+        // Grown 1.5 m along the lanes around the robot's crossing, not farther.
+        assert!(crossing(&e, 1.05, 2.05) && !crossing(&e, 3.05, 2.05));
+        // The pedestrian between the lanes walks at road level: Crossing; the robot on the
+        // sidewalk stays Pedestrian.
+        assert!(crossing(&e, 10.05, 0.05));
+        assert_eq!(
+            trackletmapper_core::footprint::resolve_train_id(e.at(8.05, 6.05)),
+            SurfaceClass::Pedestrian.train_id()
+        );
+        // The ego variant counts the robot alone: Pedestrian everywhere it went.
+        let ego = Evidence::new(&g, &cfg, true, Some(&ground));
+        assert_eq!(
+            trackletmapper_core::footprint::resolve_train_id(ego.at(0.05, 2.05)),
+            SurfaceClass::Pedestrian.train_id()
         );
     }
 }
