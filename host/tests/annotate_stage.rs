@@ -322,4 +322,41 @@ fn area_rule_reads_no_ground_truth_and_is_more_precise_than_the_paper_rule() {
     assert_eq!(t.recordings_without_tracklets, 1);
     assert_eq!(t.shard.pedestrian_tracks + t.shard.vehicle_tracks, 0);
     assert!(t.shard.cells > 0, "the ego path counts");
+
+    // Recordings of different areas: the same run moved 1 km east (every pose shifted, so
+    // its ego path and tracklets lie 1 km away) is refused by name.
+    let moved = dir.path().join("moved");
+    copy_dir(&data.join("eval"), &moved, &["gt", "pictures"]);
+    let poses = std::fs::read_to_string(moved.join("poses.txt")).expect("poses");
+    let shifted: String = poses
+        .lines()
+        .map(|l| {
+            let mut f: Vec<String> = l.split_whitespace().map(str::to_string).collect();
+            if !l.starts_with('#') && f.len() == 8 {
+                f[1] = format!("{:.6}", f[1].parse::<f64>().expect("x") + 1000.0);
+            }
+            f.join(" ") + "\n"
+        })
+        .collect();
+    std::fs::write(moved.join("poses.txt"), shifted).expect("write poses");
+    let moved_rec = Recording::open(&moved).expect("moved");
+    let outs = [dir.path().join("da/train"), dir.path().join("da/moved")];
+    let err = annotate_area(
+        &[
+            (&recs[0], outs[0].as_path()),
+            (&moved_rec, outs[1].as_path()),
+        ],
+        &AnnotateConfig {
+            overlay_every: 0,
+            ..area_cfg
+        },
+        &NoProgress,
+    )
+    .err()
+    .expect("different areas are refused")
+    .to_string();
+    assert!(
+        err.contains("data/train") && err.contains("moved") && err.contains("different areas"),
+        "{err}"
+    );
 }

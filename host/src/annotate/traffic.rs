@@ -688,7 +688,16 @@ pub fn merge_area(
             if !others {
                 return Err(AnnotateError::invalid(
                     rec,
-                    format!("--rule area: its paths pass nowhere within {max_gap_m} m of the other recordings' (traffic.max_area_gap_m) — recordings of different areas (world frames) cannot share a traffic map; annotate them separately"),
+                    format!(
+                        "--rule area: its paths pass nowhere within {max_gap_m} m of those of {} (traffic.max_area_gap_m) — recordings of different areas (world frames) cannot share a traffic map; annotate them separately",
+                        shards
+                            .iter()
+                            .enumerate()
+                            .filter(|(j, _)| *j != i)
+                            .map(|(_, (p, _))| p.display().to_string())
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    ),
                 ));
             }
         }
