@@ -352,8 +352,7 @@ fn area_rule_reads_no_ground_truth_and_is_more_precise_than_the_paper_rule() {
         },
         &NoProgress,
     )
-    .err()
-    .expect("different areas are refused")
+    .expect_err("different areas are refused")
     .to_string();
     assert!(
         err.contains("data/train") && err.contains("moved") && err.contains("different areas"),
