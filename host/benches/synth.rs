@@ -18,7 +18,8 @@ fn bench(c: &mut Criterion) {
     let world = World::parse(Path::new("default.toml"), DEFAULT_WORLD).expect("default world");
     let city = City::generate(&world.city, world.seed);
     let statics = scenery::generate(&city, world.seed);
-    let traffic = agents::generate(&city, &world, 1, 60.0);
+    let run = world.runs.first().expect("a run").clone();
+    let traffic = agents::generate(&city, &world, &run, 60.0);
     let light = Lighting::random(&mut Rng::new(3), world.light);
     let shadows = ShadowMap::build(&city, &statics, &light);
     let t = 20.0;
