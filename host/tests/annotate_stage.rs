@@ -40,6 +40,7 @@ fn annotation_reads_no_ground_truth_and_is_deterministic() {
     let cfg = AnnotateConfig {
         variants: Variant::ALL.to_vec(),
         overlay_every: 5,
+        rule: trackletmapper::annotate::traffic::Rule::Paper,
         ..AnnotateConfig::default()
     };
     let run = |rec: &Path, out: &Path| {
@@ -267,6 +268,7 @@ fn area_rule_reads_no_ground_truth_and_is_more_precise_than_the_paper_rule() {
     let paper_cfg = AnnotateConfig {
         variants: vec![Variant::D0],
         overlay_every: 0,
+        rule: trackletmapper::annotate::traffic::Rule::Paper,
         ..AnnotateConfig::default()
     };
     annotate_runs(&data, "paper", &paper_cfg);

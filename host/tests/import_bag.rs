@@ -159,7 +159,10 @@ fn imported_bag_equals_rosbags_decoding() {
     let stats = annotate(
         &rec,
         &rec.root.join(trackletmapper::annotate::stage::DEFAULT_DIR),
-        &AnnotateConfig::default(),
+        &AnnotateConfig {
+            rule: trackletmapper::annotate::traffic::Rule::Paper,
+            ..AnnotateConfig::default()
+        },
         &NoProgress,
     )
     .expect("annotate");

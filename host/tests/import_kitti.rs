@@ -135,7 +135,12 @@ fn imported_drive_equals_the_kitti_reader() {
 
     // annotate runs on the imported drive, from sensor data only.
     let ann = tmp.path().join("annotation");
-    let stats = annotate(&rec, &ann, &AnnotateConfig::default(), &NoProgress).expect("annotate");
+    // The paper's rule: one KITTI drive is no area of many runs.
+    let cfg = AnnotateConfig {
+        rule: trackletmapper::annotate::traffic::Rule::Paper,
+        ..AnnotateConfig::default()
+    };
+    let stats = annotate(&rec, &ann, &cfg, &NoProgress).expect("annotate");
     assert!(!stats.is_empty());
     assert_eq!(stats[0].frames, 4);
 }

@@ -39,6 +39,7 @@ fn world() -> &'static Path {
             let rec = Recording::open(dir.path().join(run)).expect("open");
             let cfg = AnnotateConfig {
                 overlay_every: 0,
+                rule: trackletmapper::annotate::traffic::Rule::Paper,
                 ..AnnotateConfig::default()
             };
             annotate(&rec, &rec.root.join("annotation"), &cfg, &NoProgress).expect("annotate");

@@ -590,6 +590,7 @@ fn annotate_into(
     let rec = open(root)?;
     let cfg = stage::AnnotateConfig {
         variants: Variant::ALL.to_vec(),
+        rule: trackletmapper::annotate::traffic::Rule::Paper,
         ..stage::AnnotateConfig::default()
     };
     stage::annotate(&rec, &root.join("annotation"), &cfg, &stage::NoProgress)

@@ -357,6 +357,7 @@ fn replay_recording() -> &'static Path {
         let rec = Recording::open(dir.path().join("eval")).unwrap();
         let cfg = AnnotateConfig {
             overlay_every: 0,
+            rule: trackletmapper::annotate::traffic::Rule::Paper,
             ..AnnotateConfig::default()
         };
         annotate(&rec, &rec.root.join("annotation"), &cfg, &NoProgress).unwrap();

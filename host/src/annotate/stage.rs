@@ -75,7 +75,7 @@ impl Default for AnnotateConfig {
             obstacles: None,
             tracklets: TrackletConfig::default(),
             labels: LabelConfig::default(),
-            rule: Rule::Paper,
+            rule: Rule::default(),
             traffic: TrafficConfig::default(),
             overlay_every: 10,
         }

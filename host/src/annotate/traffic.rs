@@ -76,11 +76,15 @@ pub mod files {
 #[serde(rename_all = "lowercase")]
 pub enum Rule {
     /// The paper's image-space rule: footprints around the frame's time, painted into the
-    /// image; walker ∩ vehicle strips are Crossing.
-    #[default]
+    /// image; walker ∩ vehicle strips are Crossing. Selectable by name, so the paper's
+    /// Table 1 is still reproduced.
     Paper,
     /// The area traffic map: every ground pixel classed by who passed its world cell in
-    /// any run of the area (module doc).
+    /// any run of the area (module doc). The default: the best measured (docs/BENCHMARKS.md
+    /// "Area traffic map (issue 36)": on the default world's eight runs Road precision 91.0
+    /// against the paper rule's 80.0, Pedestrian 96.8 against 89.0, Crossing recall 19.6
+    /// against 1.4; the D0 model 67.9 held-out mIoU against 61.2).
+    #[default]
     Area,
 }
 

@@ -27,7 +27,7 @@ pub struct AnnotateArgs {
     /// How footprints become labels: paper (the paper's image-space rule, per recording)
     /// or area (the recordings are runs of one area: every run's ego path and tracklets
     /// make one world-space traffic map, and each ground pixel is classed by who passed
-    /// its cell; writes traffic/usage.{txt,png}). Default: the config's `rule`, else paper.
+    /// its cell; writes traffic/usage.{txt,png}). Default: the config's `rule`, else area.
     #[arg(long)]
     pub rule: Option<Rule>,
     /// Label variants to write: d0 (ego + tracklets + obstacles) and/or ego (ego +

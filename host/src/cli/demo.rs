@@ -155,10 +155,12 @@ pub fn run(args: DemoArgs) -> anyhow::Result<()> {
     );
 
     let (train, eval) = (layout.train_recordings(), layout.eval_recordings());
-    // Every run of the area at once: the stage sees all of them together.
+    // Every run of the area at once: the area rule labels each from all of them together.
     let annotate = Command::new(&["annotate"])
         .paths(&train)
         .paths(&eval)
+        .arg("--rule")
+        .arg("area")
         .arg("--variant")
         .arg("d0,ego");
     // The sparse labels weigh their classes by median-frequency balancing: footprints label a
