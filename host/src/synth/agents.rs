@@ -816,14 +816,15 @@ pub fn generate(city: &City, world: &World, run: &RunConfig, duration: f64) -> T
         .iter()
         .filter(|a| a.kind == AgentKind::Parked)
         .count() as u32;
+    let (lane_km, sidewalk_km) = (city.lane_km(), sidewalk_km(city));
     let stats = TrafficStats {
         pedestrians,
         vehicles,
         parked,
-        lane_km: city.lane_km(),
-        sidewalk_km: sidewalk_km(city),
-        vehicles_per_lane_km: f64::from(vehicles) / city.lane_km().max(1e-9),
-        pedestrians_per_sidewalk_km: f64::from(pedestrians) / sidewalk_km(city).max(1e-9),
+        lane_km,
+        sidewalk_km,
+        vehicles_per_lane_km: f64::from(vehicles) / lane_km.max(1e-9),
+        pedestrians_per_sidewalk_km: f64::from(pedestrians) / sidewalk_km.max(1e-9),
         road_crossings_at_crossings: crossings.at_crossings as f64
             / (crossings.at_crossings + crossings.jaywalks).max(1) as f64,
         route_shared_with_avoided: (!run.avoid_routes_of.is_empty()).then(|| {

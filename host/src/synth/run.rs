@@ -92,9 +92,16 @@ pub fn clocks(world: &World, run: &RunConfig) -> Clocks {
     }
 }
 
-/// Length of a run's traffic and route (seconds): its last SLAM pose.
+impl Clocks {
+    /// Length of the run's traffic and route (seconds): its last SLAM pose.
+    pub fn duration(&self) -> f64 {
+        self.slam.last().copied().unwrap_or(0.0)
+    }
+}
+
+/// [`Clocks::duration`] of a run.
 pub fn duration(world: &World, run: &RunConfig) -> f64 {
-    clocks(world, run).slam.last().copied().unwrap_or(0.0)
+    clocks(world, run).duration()
 }
 
 /// True `world_from_base` of the robot at `t`.
@@ -401,7 +408,7 @@ pub fn record_run(
     let run_seed = mix(&[world.seed, run.seed]);
     let calib = calibration(world);
     let clk = clocks(world, run);
-    let traffic = super::agents::generate(city, world, run, duration(world, run));
+    let traffic = super::agents::generate(city, world, run, clk.duration());
     let mut lrng = Rng::new(mix(&[run_seed, 0x116]));
     let light = Lighting::random(&mut lrng, run.light.unwrap_or(world.light));
     let shadows = ShadowMap::build(city, statics, &light);
