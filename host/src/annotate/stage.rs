@@ -143,6 +143,10 @@ pub struct TrafficStats {
     pub grown_crossing_cells: usize,
     /// Walker-only cells made Crossing by the carriageway cue (`traffic.road_level_m`).
     pub road_level_crossing_cells: usize,
+    /// Cells without evidence made Road, and Crossing, by the carriageway region cue
+    /// (`traffic.road_region_m`).
+    pub road_region_cells: usize,
+    pub crossing_region_cells: usize,
     /// Ground pixels (not obstacle, ray on the LiDAR ground within range, not occluded)
     /// whose cell had no evidence: left unknown.
     pub no_evidence_pixels: u64,
@@ -313,7 +317,13 @@ pub fn annotate_area(
         let started = Instant::now();
         // The carriageway cue reads this run's LiDAR ground.
         let evidence = Evidence::new(&area, &cfg.traffic, false, Some(&p.ground));
+        crate::recording::write_png(
+            &out.join(super::traffic::files::EVIDENCE_PNG),
+            &evidence.image(&area),
+        )?;
         let (grown, road_level) = (evidence.grown_cells, evidence.road_level_cells);
+        let (road_region, crossing_region) =
+            (evidence.road_region_cells, evidence.crossing_region_cells);
         let ctx = AreaContext {
             evidence,
             ego_evidence: ego_evidence.clone(),
@@ -326,6 +336,8 @@ pub fn annotate_area(
                 recordings_without_tracklets: without_tracklets,
                 grown_crossing_cells: grown,
                 road_level_crossing_cells: road_level,
+                road_region_cells: road_region,
+                crossing_region_cells: crossing_region,
                 no_evidence_pixels: 0,
             },
         };

@@ -34,12 +34,17 @@
 //!    but cover little of it, so driven-only cells within [`TrafficConfig::crossing_grow_m`]
 //!    of one are Crossing too, and a walker-only cell whose LiDAR ground lies at road level
 //!    (below the curb: within [`TrafficConfig::road_level_m`] of the driven cells' median
-//!    ground around it) is a walker on the carriageway: Crossing. Both are switchable.
+//!    ground around it) is a walker on the carriageway: Crossing. Footprints cover a strip
+//!    of each lane, curbs bound the carriageway: LiDAR ground reached from the driven cells
+//!    without climbing a curb is Road, and Crossing near crossing evidence and along the
+//!    line a walker's strip draws across the road ([`carriageway_regions`]). Each cue is
+//!    switchable; `traffic/evidence.png` shows what they give.
 //!
 //! Outputs (`docs/FORMAT.md` "Annotation"): `traffic/usage.txt` (the merged grid of the
-//! area, text), `traffic/shard.txt` (this run's own grid, same format) and
+//! area, text), `traffic/shard.txt` (this run's own grid, same format),
 //! `traffic/usage.png` (one pixel per cell, north up: walker-only cells in the Pedestrian
-//! colour, vehicle-only in the Road colour, both in the Crossing colour, none black).
+//! colour, vehicle-only in the Road colour, both in the Crossing colour, none black) and
+//! `traffic/evidence.png` (the class each cell labels this run with, after the cues).
 //!
 //! Owns: the usage grid, its text and picture, the area rule's per-pixel lookup. Must not:
 //! read `gt/`.
@@ -47,7 +52,7 @@
 // `!(a < b)` is written on purpose: it also rejects NaN.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::{hash_map::Entry, BTreeMap, HashMap, VecDeque};
 use std::path::Path;
 
 use nalgebra::{Isometry3, Point2, Vector3};
@@ -69,6 +74,7 @@ pub mod files {
     pub const USAGE_TXT: &str = "traffic/usage.txt";
     pub const SHARD_TXT: &str = "traffic/shard.txt";
     pub const USAGE_PNG: &str = "traffic/usage.png";
+    pub const EVIDENCE_PNG: &str = "traffic/evidence.png";
 }
 
 /// How per-frame labels are made from the footprints.
@@ -142,6 +148,22 @@ pub struct TrafficConfig {
     pub road_level_radius_m: f64,
     /// ... and how many of them it needs.
     pub road_level_min_cells: usize,
+    /// The carriageway region cue ([`Evidence::new`]): LiDAR ground without evidence that
+    /// is reached from a driven cell within this distance (metres, along the ground)
+    /// without climbing a curb is Road — Crossing within [`Self::crossing_region_m`] of
+    /// crossing evidence (0 = off).
+    pub road_region_m: f64,
+    /// Region cells this close to a cell of crossing evidence are Crossing (metres).
+    pub crossing_region_m: f64,
+    /// A crossing spans the carriageway: a line of crossing evidence (a walker's strip
+    /// across the road) is extended along itself, inside the region, up to this far past
+    /// its ends (metres; 0 = off) ...
+    pub crossing_span_m: f64,
+    /// ... as a band this wide to each side of the line (metres): half a crossing.
+    pub crossing_band_m: f64,
+    /// Largest height step between neighbouring ground cells of one carriageway region
+    /// (metres): a curb is a larger one.
+    pub curb_step_m: f64,
     /// Ground pixels farther than this from the camera (horizontal, metres) stay unknown.
     pub max_range_m: f64,
     /// Search radius for a known LiDAR ground cell around a pixel's hit (metres).
@@ -162,6 +184,11 @@ impl Default for TrafficConfig {
             road_level_m: 0.04,
             road_level_radius_m: 6.0,
             road_level_min_cells: 5,
+            road_region_m: 4.0,
+            crossing_region_m: 1.5,
+            crossing_span_m: 12.0,
+            crossing_band_m: 1.75,
+            curb_step_m: 0.05,
             max_range_m: 40.0,
             ground_search_m: 0.5,
             ground_iterations: 4,
@@ -726,6 +753,9 @@ pub struct Evidence {
     pub grown_cells: usize,
     /// Walker-only cells made Crossing by the carriageway cue.
     pub road_level_cells: usize,
+    /// Cells without evidence made Road, and Crossing, by the carriageway region cue.
+    pub road_region_cells: usize,
+    pub crossing_region_cells: usize,
 }
 
 impl Evidence {
@@ -737,6 +767,11 @@ impl Evidence {
     /// `road_level_m` above the median ground of the driven cells within
     /// [`TrafficConfig::road_level_radius_m`] is on the carriageway, below the curb — a
     /// walker there crosses the road: Crossing (its vehicle bit is set).
+    ///
+    /// With `ground` and [`TrafficConfig::road_region_m`] > 0, the carriageway region cue
+    /// runs last ([`carriageway_regions`]): the footprints cover a 2 m strip of each lane,
+    /// the curbs bound the whole carriageway, so ground without evidence that the driven
+    /// cells reach without climbing a curb is Road (Crossing near crossing evidence).
     pub fn new(
         grid: &UsageGrid,
         cfg: &TrafficConfig,
@@ -759,9 +794,7 @@ impl Evidence {
             })
             .filter(|(_, f)| *f != 0)
             .collect();
-        let walk = SourceFlags::EGO.0 | SourceFlags::PEDESTRIAN.0;
-        let drive = SourceFlags::VEHICLE.0;
-        let both = |f: u8| f & walk != 0 && f & drive != 0;
+        let both = |f: u8| f & WALK != 0 && f & DRIVE != 0;
         let mut seeds: Vec<(i32, i32)> = bits
             .iter()
             .filter(|(_, &f)| both(f))
@@ -780,7 +813,7 @@ impl Evidence {
                     }
                     let key = (x.saturating_add(dx), y.saturating_add(dy));
                     if let Some(f) = bits.get_mut(&key) {
-                        if *f & drive != 0 && *f & walk == 0 {
+                        if *f & DRIVE != 0 && *f & WALK == 0 {
                             *f |= SourceFlags::PEDESTRIAN.0;
                             grown += 1;
                         }
@@ -794,12 +827,38 @@ impl Evidence {
             }
             _ => 0,
         };
+        let (road_region_cells, crossing_region_cells) = match ground {
+            Some(g) if cfg.road_region_m > 0.0 && !ego_only => {
+                carriageway_regions(&mut bits, g, grid.cell_size_m, cfg)
+            }
+            _ => (0, 0),
+        };
         Evidence {
             cell_size_m: grid.cell_size_m,
             bits,
             grown_cells: grown,
             road_level_cells,
+            road_region_cells,
+            crossing_region_cells,
         }
+    }
+
+    /// One pixel per cell over `grid`'s extent (so it lies over `usage.png`), north up, in
+    /// the colour of the class the cell labels after every cue; no evidence black.
+    pub fn image(&self, grid: &UsageGrid) -> image::RgbImage {
+        let Some((x0, y0, x1, y1)) = grid.extent() else {
+            return image::RgbImage::new(1, 1);
+        };
+        let (w, h) = ((x1 - x0 + 1) as u32, (y1 - y0 + 1) as u32);
+        let mut img = image::RgbImage::new(w, h);
+        for (&(x, y), &f) in &self.bits {
+            let id = trackletmapper_core::footprint::resolve_train_id(f);
+            let inside = (x0..=x1).contains(&x) && (y0..=y1).contains(&y);
+            if let (true, Some(class)) = (inside, SurfaceClass::from_train_id(id)) {
+                img.put_pixel((x - x0) as u32, (y1 - y) as u32, image::Rgb(class.colour()));
+            }
+        }
+        img
     }
 
     /// The bits of the cell holding world point `(x, y)` (0: no evidence).
@@ -815,6 +874,82 @@ impl Evidence {
     }
 }
 
+const WALK: u8 = SourceFlags::EGO.0 | SourceFlags::PEDESTRIAN.0;
+const DRIVE: u8 = SourceFlags::VEHICLE.0;
+
+/// World centre of usage cell `(x, y)`.
+fn cell_centre((x, y): (i32, i32), cell_size_m: f64) -> (f64, f64) {
+    (
+        (f64::from(x) + 0.5) * cell_size_m,
+        (f64::from(y) + 0.5) * cell_size_m,
+    )
+}
+
+/// Tile -> (x, y, ground z) of its driven-only cells.
+type Tiles = HashMap<(i64, i64), Vec<(f64, f64, f64)>>;
+
+/// The LiDAR ground heights of the driven-only cells, binned into square tiles, so the
+/// road level around a point is a median over a few tiles.
+struct DrivenHeights {
+    tile_m: f64,
+    tiles: Tiles,
+}
+
+impl DrivenHeights {
+    fn new(
+        bits: &HashMap<(i32, i32), u8>,
+        ground: &GroundMap,
+        cell_size_m: f64,
+        tile_m: f64,
+    ) -> DrivenHeights {
+        let mut d = DrivenHeights {
+            tile_m: tile_m.max(cell_size_m),
+            tiles: HashMap::new(),
+        };
+        for (&k, &f) in bits {
+            if f & DRIVE != 0 && f & WALK == 0 {
+                let (x, y) = cell_centre(k, cell_size_m);
+                if let Some(z) = ground.height_at(x, y) {
+                    d.tiles.entry(d.tile(x, y)).or_default().push((x, y, z));
+                }
+            }
+        }
+        d
+    }
+
+    fn tile(&self, x: f64, y: f64) -> (i64, i64) {
+        (
+            (x / self.tile_m).floor() as i64,
+            (y / self.tile_m).floor() as i64,
+        )
+    }
+
+    /// Heights of the driven cells in the 3 × 3 tiles around `(x, y)` that `keep` accepts.
+    fn around(&self, x: f64, y: f64, keep: impl Fn(f64, f64) -> bool) -> Vec<f64> {
+        let (tx, ty) = self.tile(x, y);
+        let mut near = Vec::new();
+        for dy in -1..=1 {
+            for dx in -1..=1 {
+                if let Some(v) = self.tiles.get(&(tx + dx, ty + dy)) {
+                    near.extend(v.iter().filter(|p| keep(p.0, p.1)).map(|p| p.2));
+                }
+            }
+        }
+        near
+    }
+
+    /// The `q`-quantile (0 = lowest, 0.5 = median) of `heights` when there are at least
+    /// `min` of them.
+    fn quantile(mut heights: Vec<f64>, q: f64, min: usize) -> Option<f64> {
+        if heights.len() < min.max(1) {
+            return None;
+        }
+        heights.sort_by(f64::total_cmp);
+        let k = ((heights.len() as f64 * q.clamp(0.0, 1.0)) as usize).min(heights.len() - 1);
+        Some(heights[k])
+    }
+}
+
 /// The carriageway cue of [`Evidence::new`]; returns the cells it made Crossing.
 fn road_level_crossings(
     bits: &mut HashMap<(i32, i32), u8>,
@@ -822,67 +957,304 @@ fn road_level_crossings(
     cell_size_m: f64,
     cfg: &TrafficConfig,
 ) -> usize {
-    let walk = SourceFlags::EGO.0 | SourceFlags::PEDESTRIAN.0;
-    let drive = SourceFlags::VEHICLE.0;
-    let centre = |(x, y): (i32, i32)| {
-        (
-            (f64::from(x) + 0.5) * cell_size_m,
-            (f64::from(y) + 0.5) * cell_size_m,
-        )
-    };
-    // Ground heights of driven cells, binned into tiles of the search radius.
-    let tile_m = cfg.road_level_radius_m.max(cell_size_m);
-    let tile = |x: f64, y: f64| ((x / tile_m).floor() as i64, (y / tile_m).floor() as i64);
-    // Tile -> (x, y, ground z) of its driven cells.
-    type Tiles = HashMap<(i64, i64), Vec<(f64, f64, f64)>>;
-    let mut driven: Tiles = HashMap::new();
-    for (&k, &f) in bits.iter() {
-        if f & drive != 0 && f & walk == 0 {
-            let (x, y) = centre(k);
-            if let Some(z) = ground.height_at(x, y) {
-                driven.entry(tile(x, y)).or_default().push((x, y, z));
-            }
-        }
-    }
+    let driven = DrivenHeights::new(bits, ground, cell_size_m, cfg.road_level_radius_m);
     let mut walkers: Vec<(i32, i32)> = bits
         .iter()
-        .filter(|(_, &f)| f & walk != 0 && f & drive == 0)
+        .filter(|(_, &f)| f & WALK != 0 && f & DRIVE == 0)
         .map(|(&k, _)| k)
         .collect();
     walkers.sort_unstable();
     let r2 = cfg.road_level_radius_m * cfg.road_level_radius_m;
     let mut made = 0;
     for k in walkers {
-        let (x, y) = centre(k);
+        let (x, y) = cell_centre(k, cell_size_m);
         let Some(z) = ground.height_at(x, y) else {
             continue;
         };
-        let (tx, ty) = tile(x, y);
-        let mut near: Vec<f64> = Vec::new();
-        for dy in -1..=1 {
-            for dx in -1..=1 {
-                if let Some(v) = driven.get(&(tx + dx, ty + dy)) {
-                    near.extend(
-                        v.iter()
-                            .filter(|(vx, vy, _)| (vx - x).powi(2) + (vy - y).powi(2) <= r2)
-                            .map(|p| p.2),
-                    );
-                }
-            }
-        }
-        if near.len() < cfg.road_level_min_cells.max(1) {
+        let near = driven.around(x, y, |vx, vy| (vx - x).powi(2) + (vy - y).powi(2) <= r2);
+        let Some(road) = DrivenHeights::quantile(near, 0.5, cfg.road_level_min_cells) else {
             continue;
-        }
-        near.sort_by(f64::total_cmp);
-        let road = near[near.len() / 2];
+        };
         if z - road < cfg.road_level_m {
             if let Some(f) = bits.get_mut(&k) {
-                *f |= drive;
+                *f |= DRIVE;
                 made += 1;
             }
         }
     }
     made
+}
+
+/// The carriageway region cue of [`Evidence::new`]; returns the usage cells it made Road
+/// and Crossing.
+///
+/// It works on the cells of the LiDAR ground map, observed ones only (interpolation would
+/// smooth a curb into a ramp):
+/// 1. *Seeds*: cells holding a driven usage cell whose ground lies at road level —
+///    less than [`TrafficConfig::road_level_m`] above the lower quartile of the driven
+///    cells in the tiles around it (the road is the lowest surface there, and a quartile
+///    holds while up to three quarters of them are not road) — so a vehicle footprint that
+///    spills over the curb seeds nothing.
+/// 2. *Spread*: breadth first to 4-neighbours whose height differs by at most
+///    [`TrafficConfig::curb_step_m`], up to [`TrafficConfig::road_region_m`] from the
+///    nearest seed. Distances of a breadth-first search do not depend on the seeds' order.
+/// 3. *Curb edge*: a reached cell next to (8-neighbourhood) one higher by more than a curb
+///    step straddles the curb and is dropped.
+/// 4. Usage cells without evidence whose centres lie in what remains become Road, or
+///    Crossing within [`TrafficConfig::crossing_region_m`] of a cell of crossing evidence
+///    (walked and driven): a crossing band spans the carriageway.
+fn carriageway_regions(
+    bits: &mut HashMap<(i32, i32), u8>,
+    ground: &GroundMap,
+    cell_size_m: f64,
+    cfg: &TrafficConfig,
+) -> (usize, usize) {
+    let (w, h, g) = (ground.width, ground.height, ground.cell_size);
+    if w == 0 || h == 0 || !(g > 0.0) || ground.heights.len() != w * h {
+        return (0, 0);
+    }
+    let height = |i: usize| {
+        ground
+            .heights
+            .get(i)
+            .copied()
+            .filter(|z| z.is_finite() && ground.counts.get(i).is_some_and(|&c| c > 0))
+    };
+    let index = |x: f64, y: f64| ground.cell_of(x, y).map(|(c, r)| r * w + c);
+    let neighbours = |i: usize, diagonal: bool| {
+        let (c, r) = ((i % w) as i64, (i / w) as i64);
+        let steps: &[(i64, i64)] = if diagonal {
+            &[
+                (-1, -1),
+                (0, -1),
+                (1, -1),
+                (-1, 0),
+                (1, 0),
+                (-1, 1),
+                (0, 1),
+                (1, 1),
+            ]
+        } else {
+            &[(0, -1), (-1, 0), (1, 0), (0, 1)]
+        };
+        steps.iter().filter_map(move |&(dc, dr)| {
+            let (nc, nr) = (c + dc, r + dr);
+            (nc >= 0 && nr >= 0 && nc < w as i64 && nr < h as i64)
+                .then_some(nr as usize * w + nc as usize)
+        })
+    };
+    // 1. Seeds at road level, and the cells near crossing evidence.
+    let driven = DrivenHeights::new(bits, ground, cell_size_m, cfg.road_level_radius_m);
+    let mut level: HashMap<(i64, i64), Option<f64>> = HashMap::new();
+    let mut dist = vec![u32::MAX; w * h];
+    let mut queue = VecDeque::new();
+    let mut near_crossing = vec![false; w * h];
+    let mut crossing_seed = vec![false; w * h];
+    let grow = (cfg.crossing_region_m.max(0.0) / g).floor().min(1000.0) as i64;
+    let mut keys: Vec<((i32, i32), u8)> = bits.iter().map(|(&k, &f)| (k, f)).collect();
+    keys.sort_unstable();
+    for (k, f) in keys {
+        if f & DRIVE == 0 {
+            continue;
+        }
+        let (x, y) = cell_centre(k, cell_size_m);
+        let Some(i) = index(x, y) else {
+            continue;
+        };
+        if f & WALK != 0 {
+            crossing_seed[i] = true;
+            let (c, r) = ((i % w) as i64, (i / w) as i64);
+            for dr in -grow..=grow {
+                for dc in -grow..=grow {
+                    let (nc, nr) = (c + dc, r + dr);
+                    if dc * dc + dr * dr <= grow * grow
+                        && nc >= 0
+                        && nr >= 0
+                        && nc < w as i64
+                        && nr < h as i64
+                    {
+                        near_crossing[nr as usize * w + nc as usize] = true;
+                    }
+                }
+            }
+        }
+        let Some(z) = height(i) else {
+            continue;
+        };
+        let road = *level.entry(driven.tile(x, y)).or_insert_with(|| {
+            DrivenHeights::quantile(
+                driven.around(x, y, |_, _| true),
+                0.25,
+                cfg.road_level_min_cells,
+            )
+        });
+        if dist[i] != 0 && road.is_some_and(|road| z - road < cfg.road_level_m) {
+            dist[i] = 0;
+            queue.push_back(i);
+        }
+    }
+    // 2. Spread without climbing a curb.
+    let limit = (cfg.road_region_m / g).floor().min(f64::from(u32::MAX - 1)) as u32;
+    while let Some(i) = queue.pop_front() {
+        let (d, Some(z)) = (dist[i], height(i)) else {
+            continue;
+        };
+        if d >= limit {
+            continue;
+        }
+        for n in neighbours(i, false) {
+            if dist[n] == u32::MAX && height(n).is_some_and(|zn| (zn - z).abs() <= cfg.curb_step_m)
+            {
+                dist[n] = d + 1;
+                queue.push_back(n);
+            }
+        }
+    }
+    // 3. Drop the curb edge.
+    let region: Vec<bool> = (0..w * h)
+        .map(|i| {
+            height(i).filter(|_| dist[i] != u32::MAX).is_some_and(|z| {
+                !neighbours(i, true).any(|n| height(n).is_some_and(|zn| zn - z > cfg.curb_step_m))
+            })
+        })
+        .collect();
+    // 4. Crossing bands across the carriageway, then the usage cells without evidence.
+    if cfg.crossing_span_m > 0.0 {
+        span_crossings(&crossing_seed, &region, (w, h), g, cfg, &mut near_crossing);
+    }
+    let (mut road, mut crossing) = (0, 0);
+    let first = |v: f64| ((v - g / 2.0) / cell_size_m - 0.5).ceil();
+    for i in (0..w * h).filter(|&i| region[i]) {
+        let (cx, cy) = ground.cell_centre(i % w, i / w);
+        let (x0, y0, x1, y1) = (first(cx), first(cy), first(cx + g), first(cy + g));
+        if ![x0, y0, x1, y1]
+            .iter()
+            .all(|v| v.abs() < f64::from(i32::MAX / 2))
+        {
+            continue;
+        }
+        let flag = if near_crossing[i] {
+            DRIVE | SourceFlags::PEDESTRIAN.0
+        } else {
+            DRIVE
+        };
+        for uy in y0 as i32..y1 as i32 {
+            for ux in x0 as i32..x1 as i32 {
+                if let Entry::Vacant(e) = bits.entry((ux, uy)) {
+                    e.insert(flag);
+                    if near_crossing[i] {
+                        crossing += 1;
+                    } else {
+                        road += 1;
+                    }
+                }
+            }
+        }
+    }
+    (road, crossing)
+}
+
+/// Extends each line of crossing evidence along itself across the carriageway (step 4 of
+/// [`carriageway_regions`]): a walker tracked over part of a crossing leaves a strip that
+/// covers part of the band, and the band runs from curb to curb.
+///
+/// The seed cells (ground cells of crossing evidence) form 8-connected components; one
+/// whose cells spread like a line (principal axes' variance ratio ≥ 9, length ≥ 2 m) is
+/// marked, `crossing_band_m` to each side of its axis, from end to end and then outward
+/// past each end until the region stops (the curb) or `crossing_span_m` is reached.
+fn span_crossings(
+    seed: &[bool],
+    region: &[bool],
+    (w, h): (usize, usize),
+    g: f64,
+    cfg: &TrafficConfig,
+    near: &mut [bool],
+) {
+    let mut seen = vec![false; w * h];
+    let half = cfg.crossing_band_m.max(0.0) / g;
+    let reach = cfg.crossing_span_m / g;
+    let cell = |x: f64, y: f64| {
+        let (c, r) = (x.round(), y.round());
+        (c >= 0.0 && r >= 0.0 && c < w as f64 && r < h as f64)
+            .then_some(r as usize * w + c as usize)
+    };
+    for start in 0..w * h {
+        if !seed[start] || seen[start] {
+            continue;
+        }
+        // The component, breadth first.
+        let mut cells = vec![start];
+        seen[start] = true;
+        let mut k = 0;
+        while let Some(&i) = cells.get(k) {
+            k += 1;
+            let (c, r) = ((i % w) as i64, (i / w) as i64);
+            for (dc, dr) in [
+                (-1, -1),
+                (0, -1),
+                (1, -1),
+                (-1, 0),
+                (1, 0),
+                (-1, 1),
+                (0, 1),
+                (1, 1),
+            ] {
+                let (nc, nr) = (c + dc, r + dr);
+                if nc >= 0 && nr >= 0 && nc < w as i64 && nr < h as i64 {
+                    let n = nr as usize * w + nc as usize;
+                    if seed[n] && !seen[n] {
+                        seen[n] = true;
+                        cells.push(n);
+                    }
+                }
+            }
+        }
+        // Its principal axis.
+        let n = cells.len() as f64;
+        let pts = || cells.iter().map(|&i| ((i % w) as f64, (i / w) as f64));
+        let (mx, my) = pts().fold((0.0, 0.0), |a, p| (a.0 + p.0 / n, a.1 + p.1 / n));
+        let (sxx, sxy, syy) = pts().fold((0.0, 0.0, 0.0), |a, (x, y)| {
+            let (dx, dy) = (x - mx, y - my);
+            (a.0 + dx * dx / n, a.1 + dx * dy / n, a.2 + dy * dy / n)
+        });
+        let mean = (sxx + syy) / 2.0;
+        let root = (((sxx - syy) / 2.0).powi(2) + sxy * sxy).sqrt();
+        let (major, minor) = (mean + root, (mean - root).max(1e-9));
+        let theta = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+        let (ux, uy) = (theta.cos(), theta.sin());
+        let along = |(x, y): (f64, f64)| (x - mx) * ux + (y - my) * uy;
+        let t0 = pts().map(along).fold(f64::INFINITY, f64::min);
+        let t1 = pts().map(along).fold(f64::NEG_INFINITY, f64::max);
+        if major < 9.0 * minor || (t1 - t0) * g < 2.0 {
+            continue;
+        }
+        // March each offset line: end to end, then outward while in the region.
+        let at = |t: f64, o: f64| cell(mx + t * ux - o * uy, my + t * uy + o * ux);
+        let steps = (2.0 * half).ceil() as i64;
+        for s in -steps..=steps {
+            let o = s as f64 * 0.5;
+            if o.abs() > half {
+                continue;
+            }
+            let mut t = t0;
+            while t <= t1 {
+                if let Some(i) = at(t, o).filter(|&i| region[i]) {
+                    near[i] = true;
+                }
+                t += 0.5;
+            }
+            for (from, dir) in [(t0, -1.0), (t1, 1.0)] {
+                let mut d = 0.5;
+                while d <= reach {
+                    match at(from + dir * d, o).filter(|&i| region[i]) {
+                        Some(i) => near[i] = true,
+                        None => break,
+                    }
+                    d += 0.5;
+                }
+            }
+        }
+    }
 }
 
 /// Per-frame lookup of the area rule (module doc, step 3).
@@ -1122,23 +1494,9 @@ mod tests {
         );
     }
 
-    #[test]
-    fn crossings_grow_into_driven_cells_and_walkers_below_the_curb_cross() {
-        // A road along x (|y| < 4 m, ground 0), sidewalk above y = 4 m (ground 0.15 m).
-        let cfg = TrafficConfig::default();
-        let mut g = UsageGrid::new(0.2);
-        for lane in [-2.0, 2.0] {
-            g.add_track(Agent::Vehicle, 1.0, &straight(-20.0, lane, 20.0, lane, 0.0));
-        }
-        // The robot crosses the road at x = 0 and walks the sidewalk; a pedestrian crosses
-        // at x = 10 where no vehicle footprint reaches (between the lanes).
-        g.add_track(Agent::Ego, 0.3, &straight(0.0, -6.0, 0.0, 6.0, 0.0));
-        g.add_track(Agent::Ego, 0.3, &straight(0.0, 6.0, 15.0, 6.0, 10.0));
-        g.add_track(
-            Agent::Pedestrian,
-            0.25,
-            &straight(10.0, -0.5, 10.0, 0.5, 0.0),
-        );
+    /// LiDAR ground of 80 m × 40 m around the origin: a road along x (|y| < 4 m, ground 0)
+    /// between sidewalks 0.15 m higher.
+    fn road_between_sidewalks() -> GroundMap {
         let (w, h) = (200, 100);
         let mut ground = GroundMap {
             origin_x: -40.0,
@@ -1157,6 +1515,106 @@ mod tests {
                 }
             }
         }
+        ground
+    }
+
+    #[test]
+    fn carriageway_regions_fill_the_road_up_to_the_curb() {
+        let cfg = TrafficConfig::default();
+        let mut g = UsageGrid::new(0.2);
+        for lane in [-2.0, 2.0] {
+            g.add_track(Agent::Vehicle, 1.0, &straight(-20.0, lane, 20.0, lane, 0.0));
+        }
+        // A car tracked on the sidewalk (a tracking error), the robot crossing at x = 0 and
+        // a pedestrian tracked over the middle 3 m of a crossing at x = -5.
+        g.add_track(Agent::Vehicle, 1.0, &straight(-20.0, 5.5, -12.0, 5.5, 0.0));
+        g.add_track(Agent::Ego, 0.3, &straight(0.0, -6.0, 0.0, 6.0, 0.0));
+        g.add_track(
+            Agent::Pedestrian,
+            0.25,
+            &straight(-5.0, -1.5, -5.0, 1.5, 0.0),
+        );
+        let ground = road_between_sidewalks();
+        let class = |e: &Evidence, x: f64, y: f64| {
+            SurfaceClass::from_train_id(trackletmapper_core::footprint::resolve_train_id(
+                e.at(x, y),
+            ))
+        };
+        let off = Evidence::new(
+            &g,
+            &TrafficConfig {
+                road_region_m: 0.0,
+                ..cfg.clone()
+            },
+            false,
+            Some(&ground),
+        );
+        assert_eq!((off.road_region_cells, off.crossing_region_cells), (0, 0));
+        assert_eq!(off.at(10.05, 0.05), 0, "between the lanes: no footprint");
+        let e = Evidence::new(&g, &cfg, false, Some(&ground));
+        assert!(e.road_region_cells > 0 && e.crossing_region_cells > 0);
+        // Between the lanes and out to the curb: Road; next to the crossing: Crossing.
+        for y in [0.05, 3.3, -3.3] {
+            assert_eq!(class(&e, 10.05, y), Some(SurfaceClass::Road), "y = {y}");
+        }
+        assert_eq!(class(&e, 0.9, 0.05), Some(SurfaceClass::Crossing));
+        // The pedestrian's strip spans the carriageway, curb to curb, half a crossing to
+        // each side; without the span only its surroundings are Crossing (the growth into
+        // driven cells off, so only the span can reach the curb).
+        let no_grow = TrafficConfig {
+            crossing_grow_m: 0.0,
+            ..cfg.clone()
+        };
+        let span = Evidence::new(&g, &no_grow, false, Some(&ground));
+        for (x, y) in [(-5.05, 3.3), (-5.05, -3.3), (-4.05, 3.3), (-6.05, -3.3)] {
+            assert_eq!(
+                class(&span, x, y),
+                Some(SurfaceClass::Crossing),
+                "({x}, {y})"
+            );
+        }
+        assert_eq!(class(&span, -8.05, 3.3), Some(SurfaceClass::Road));
+        let no_span = Evidence::new(
+            &g,
+            &TrafficConfig {
+                crossing_span_m: 0.0,
+                ..no_grow
+            },
+            false,
+            Some(&ground),
+        );
+        assert_eq!(class(&no_span, -5.05, 3.3), Some(SurfaceClass::Road));
+        assert_eq!(class(&no_span, -5.05, 0.05), Some(SurfaceClass::Crossing));
+        // Not the cells straddling the curb, not the sidewalk, not around the car tracked
+        // on it, not farther than road_region_m from the traffic.
+        for (x, y) in [(10.05, 3.85), (10.05, 4.5), (-16.05, 6.9), (-21.5, 5.5)] {
+            assert_eq!(e.at(x, y), 0, "({x}, {y})");
+        }
+        assert_eq!(e.at(30.05, 0.05), 0);
+        assert_eq!(class(&e, 23.05, 0.05), Some(SurfaceClass::Road));
+        // Evidence wins: the robot's own cells and the footprints keep their classes.
+        assert_eq!(class(&e, 10.05, 2.05), Some(SurfaceClass::Road));
+        assert_eq!(off.at(0.05, 0.05), e.at(0.05, 0.05));
+    }
+
+    #[test]
+    fn crossings_grow_into_driven_cells_and_walkers_below_the_curb_cross() {
+        // A road along x (|y| < 4 m, ground 0), sidewalk above y = 4 m (ground 0.15 m).
+        let cfg = TrafficConfig::default();
+        let mut g = UsageGrid::new(0.2);
+        for lane in [-2.0, 2.0] {
+            g.add_track(Agent::Vehicle, 1.0, &straight(-20.0, lane, 20.0, lane, 0.0));
+        }
+        // The robot crosses the road at x = 0 and walks the sidewalk; a pedestrian crosses
+        // at x = 10 where no vehicle footprint reaches (between the lanes).
+        g.add_track(Agent::Ego, 0.3, &straight(0.0, -6.0, 0.0, 6.0, 0.0));
+        g.add_track(Agent::Ego, 0.3, &straight(0.0, 6.0, 15.0, 6.0, 10.0));
+        g.add_track(
+            Agent::Pedestrian,
+            0.25,
+            &straight(10.0, -0.5, 10.0, 0.5, 0.0),
+        );
+        let ground = road_between_sidewalks();
         let crossing = |e: &Evidence, x: f64, y: f64| {
             trackletmapper_core::footprint::resolve_train_id(e.at(x, y))
                 == SurfaceClass::Crossing.train_id()
