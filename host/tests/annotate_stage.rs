@@ -243,7 +243,12 @@ fn area_rule_reads_no_ground_truth_and_is_more_precise_than_the_paper_rule() {
                 rel.display()
             );
         }
-        for f in [files::USAGE_TXT, files::SHARD_TXT, files::USAGE_PNG] {
+        for f in [
+            files::USAGE_TXT,
+            files::SHARD_TXT,
+            files::USAGE_PNG,
+            files::EVIDENCE_PNG,
+        ] {
             assert!(a.contains_key(Path::new(f)), "{r}: {f} missing");
         }
         let usage = UsageGrid::parse(
