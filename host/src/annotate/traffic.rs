@@ -16,7 +16,10 @@
 //!    consecutive poses (corners offset along each pose's heading normal) are rasterized
 //!    into cells with the core's polygon rasterizer ([`fill_polygon_spans`]: a cell is inside
 //!    when its centre is). Vehicles whose track moves less than
-//!    [`TrafficConfig::min_vehicle_travel_m`] are parked, not traffic, and are skipped.
+//!    [`TrafficConfig::min_vehicle_travel_m`] are parked, not traffic: they count as
+//!    parked passes over a disc of the vehicle footprint's half-width around their median
+//!    position, vehicle evidence (a parking strip is carriageway: Road) only with
+//!    [`TrafficConfig::parked_vehicles`].
 //! 2. **Shards and merge.** Each run makes its own grid ([`run_shard`]); grids merge by
 //!    summing counts (saturating) and taking the min / max of times ([`UsageGrid::merge`]),
 //!    which is associative and commutative, and cells are kept sorted, so shards from any
@@ -134,6 +137,11 @@ pub struct TrafficConfig {
     /// Vehicle tracks whose points span less than this (bounding-box diagonal, metres)
     /// are parked cars, not traffic.
     pub min_vehicle_travel_m: f64,
+    /// The parked-vehicle cue: a parked car's ground is carriageway (a parking strip), so
+    /// its footprint is vehicle evidence: Road. Off by default: on the default world it
+    /// labels pavement Crossing (docs/BENCHMARKS.md "Carriageway regions"); the passes are
+    /// counted either way.
+    pub parked_vehicles: bool,
     /// Recordings annotated together must pass within this distance of one another (their
     /// usage extents, metres), else they are refused as recordings of different areas.
     pub max_area_gap_m: f64,
@@ -179,6 +187,7 @@ impl Default for TrafficConfig {
             min_walker_passes: 1,
             min_vehicle_passes: 1,
             min_vehicle_travel_m: 3.0,
+            parked_vehicles: false,
             max_area_gap_m: 100.0,
             crossing_grow_m: 1.5,
             road_level_m: 0.04,
@@ -205,6 +214,8 @@ pub struct CellUsage {
     pub pedestrian: u32,
     /// Passes of moving vehicle tracks.
     pub vehicle: u32,
+    /// Passes of parked vehicle tracks.
+    pub parked: u32,
     /// Earliest and latest time of a footprint over the cell (recording clock, seconds).
     pub first_s: f64,
     pub last_s: f64,
@@ -221,6 +232,7 @@ impl CellUsage {
         self.ego = self.ego.saturating_add(o.ego);
         self.pedestrian = self.pedestrian.saturating_add(o.pedestrian);
         self.vehicle = self.vehicle.saturating_add(o.vehicle);
+        self.parked = self.parked.saturating_add(o.parked);
         self.first_s = self.first_s.min(o.first_s);
         self.last_s = self.last_s.max(o.last_s);
     }
@@ -236,12 +248,16 @@ impl CellUsage {
                 f |= SourceFlags::PEDESTRIAN.0;
             }
         }
-        if self.vehicle >= cfg.min_vehicle_passes.max(1) {
+        let parked = if cfg.parked_vehicles { self.parked } else { 0 };
+        if self.vehicle.saturating_add(parked) >= cfg.min_vehicle_passes.max(1) {
             f |= SourceFlags::VEHICLE.0;
         }
         f
     }
 }
+
+/// First line of `usage.txt` (v2 added the parked column).
+const HEADER: &str = "# trackletmapper usage grid v2";
 
 /// Who passed a track: selects the counter of [`CellUsage`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -463,6 +479,7 @@ impl UsageGrid {
                     ego: one(Agent::Ego),
                     pedestrian: one(Agent::Pedestrian),
                     vehicle: one(Agent::Vehicle),
+                    parked: 0,
                     first_s,
                     last_s,
                 },
@@ -470,19 +487,79 @@ impl UsageGrid {
         }
     }
 
+    /// Adds one parked vehicle: one parked pass over every cell whose centre lies within
+    /// `radius_m` of the track's median position.
+    pub fn add_parked(&mut self, track: &Tracklet3d, radius_m: f64) {
+        let s = self.cell_size_m;
+        let median = |f: fn(&super::tracklets::TrackletPoint) -> f64| {
+            let mut v: Vec<f64> = track
+                .points
+                .iter()
+                .map(f)
+                .filter(|v| v.is_finite())
+                .collect();
+            v.sort_by(f64::total_cmp);
+            v.get(v.len() / 2).copied()
+        };
+        let (Some(x), Some(y)) = (median(|p| p.x), median(|p| p.y)) else {
+            return;
+        };
+        let limit = f64::from(i32::MAX / 2);
+        if !(s > 0.0 && radius_m > 0.0 && radius_m < 100.0)
+            || x.abs() / s > limit
+            || y.abs() / s > limit
+        {
+            return;
+        }
+        let first_s = track
+            .points
+            .iter()
+            .map(|p| p.t)
+            .fold(f64::INFINITY, f64::min);
+        let last_s = track
+            .points
+            .iter()
+            .map(|p| p.t)
+            .fold(f64::NEG_INFINITY, f64::max);
+        if !(first_s.is_finite() && last_s.is_finite()) {
+            return;
+        }
+        let r = (radius_m / s).ceil() as i32 + 1;
+        let (cx, cy) = ((x / s).floor() as i32, (y / s).floor() as i32);
+        for j in cy - r..=cy + r {
+            for i in cx - r..=cx + r {
+                let (px, py) = cell_centre((i, j), s);
+                if (px - x).hypot(py - y) <= radius_m {
+                    self.add_cell(
+                        i,
+                        j,
+                        CellUsage {
+                            ego: 0,
+                            pedestrian: 0,
+                            vehicle: 0,
+                            parked: 1,
+                            first_s,
+                            last_s,
+                        },
+                    );
+                }
+            }
+        }
+    }
+
     /// The text form (`docs/FORMAT.md` "Annotation"): a header, then one line per cell in
-    /// (y, x) order: `x y ego pedestrian vehicle first_s last_s`.
+    /// (y, x) order: `x y ego pedestrian vehicle parked first_s last_s`.
     pub fn to_text(&self) -> String {
         use std::fmt::Write;
         let mut s = format!(
-            "# trackletmapper usage grid v1\n# cell_size_m {}\n# x y ego pedestrian vehicle first_s last_s\n",
+            "{HEADER}\n# cell_size_m {}\n# x y ego pedestrian vehicle parked first_s last_s\n",
             self.cell_size_m
         );
         for ((x, y), u) in self.iter() {
             let _ = writeln!(
                 s,
-                "{x} {y} {} {} {} {} {}",
-                u.ego, u.pedestrian, u.vehicle, u.first_s, u.last_s
+                "{x} {y} {} {} {} {} {} {}",
+                u.ego, u.pedestrian, u.vehicle, u.parked, u.first_s, u.last_s
             );
         }
         s
@@ -494,8 +571,8 @@ impl UsageGrid {
         let bad =
             |n: usize, why: &str| AnnotateError::invalid(path, format!("line {}: {why}", n + 1));
         match lines.next() {
-            Some((_, "# trackletmapper usage grid v1")) => {}
-            _ => return Err(bad(0, "expected '# trackletmapper usage grid v1'")),
+            Some((_, HEADER)) => {}
+            _ => return Err(bad(0, &format!("expected '{HEADER}'"))),
         }
         let cell_size_m = match lines.next() {
             Some((n, l)) => l
@@ -511,10 +588,10 @@ impl UsageGrid {
                 continue;
             }
             let f: Vec<&str> = line.split_whitespace().collect();
-            if f.len() != 7 {
+            if f.len() != 8 {
                 return Err(bad(
                     n,
-                    "expected 7 fields: x y ego pedestrian vehicle first_s last_s",
+                    "expected 8 fields: x y ego pedestrian vehicle parked first_s last_s",
                 ));
             }
             let int = |i: usize, what: &str| {
@@ -551,8 +628,9 @@ impl UsageGrid {
                     ego: count(2, "ego")?,
                     pedestrian: count(3, "pedestrian")?,
                     vehicle: count(4, "vehicle")?,
-                    first_s: time(5, "first_s")?,
-                    last_s: time(6, "last_s")?,
+                    parked: count(5, "parked")?,
+                    first_s: time(6, "first_s")?,
+                    last_s: time(7, "last_s")?,
                 },
             );
         }
@@ -654,6 +732,9 @@ pub fn run_shard(
             let travel = span(|p| p.x).hypot(span(|p| p.y));
             if !(travel >= cfg.min_vehicle_travel_m) {
                 stats.parked_vehicle_tracks += 1;
+                if cfg.parked_vehicles {
+                    grid.add_parked(tr, half_width);
+                }
                 continue;
             }
             stats.vehicle_tracks += 1;
@@ -785,6 +866,7 @@ impl Evidence {
                     CellUsage {
                         pedestrian: 0,
                         vehicle: 0,
+                        parked: 0,
                         ..*u
                     }
                 } else {
@@ -1463,6 +1545,46 @@ mod tests {
             ..cfg
         };
         assert_eq!(both.flags(&strict), SourceFlags::PEDESTRIAN.0);
+    }
+
+    #[test]
+    fn parked_vehicles_mark_their_footprint_road_when_the_cue_is_on() {
+        use super::super::tracklets::TrackletPoint;
+        // A car standing at (3, 4) for 30 frames, its position jittering by 10 cm.
+        let points = (0..30)
+            .map(|k| TrackletPoint {
+                frame: k + 1,
+                t: f64::from(k) * 0.2,
+                x: 3.0 + 0.1 * (f64::from(k) * 1.3).sin(),
+                y: 4.0 + 0.1 * (f64::from(k) * 0.7).cos(),
+                z: 0.0,
+                yaw: 0.0,
+                depth_m: 8.0,
+                lidar_points: 40,
+            })
+            .collect();
+        let car = Tracklet3d {
+            id: 7,
+            class: MotClass::Car,
+            points,
+        };
+        let mut g = UsageGrid::new(0.2);
+        g.add_parked(&car, 1.0);
+        let cells = g.len();
+        // A disc of radius 1 m: about π m² of 0.04 m² cells, each counted once.
+        assert!((70..=90).contains(&cells), "{cells} cells");
+        let centre = g.at(3.05, 4.05).expect("the centre is covered");
+        assert_eq!((centre.parked, centre.vehicle, centre.first_s), (1, 0, 0.0));
+        assert!(g.at(4.3, 4.05).is_none() && g.at(3.05, 5.3).is_none());
+        let on = TrafficConfig {
+            parked_vehicles: true,
+            ..TrafficConfig::default()
+        };
+        assert_eq!(centre.flags(&on), SourceFlags::VEHICLE.0);
+        assert_eq!(centre.flags(&TrafficConfig::default()), 0, "the cue is off");
+        // The parked column round-trips through the text form.
+        let again = UsageGrid::parse(Path::new("usage.txt"), &g.to_text()).expect("parses");
+        assert_eq!(again, g);
     }
 
     #[test]
