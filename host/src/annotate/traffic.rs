@@ -1103,28 +1103,6 @@ fn carriageway_regions(
             .filter(|z| z.is_finite() && ground.counts.get(i).is_some_and(|&c| c > 0))
     };
     let index = |x: f64, y: f64| ground.cell_of(x, y).map(|(c, r)| r * w + c);
-    let neighbours = |i: usize, diagonal: bool| {
-        let (c, r) = ((i % w) as i64, (i / w) as i64);
-        let steps: &[(i64, i64)] = if diagonal {
-            &[
-                (-1, -1),
-                (0, -1),
-                (1, -1),
-                (-1, 0),
-                (1, 0),
-                (-1, 1),
-                (0, 1),
-                (1, 1),
-            ]
-        } else {
-            &[(0, -1), (-1, 0), (1, 0), (0, 1)]
-        };
-        steps.iter().filter_map(move |&(dc, dr)| {
-            let (nc, nr) = (c + dc, r + dr);
-            (nc >= 0 && nr >= 0 && nc < w as i64 && nr < h as i64)
-                .then_some(nr as usize * w + nc as usize)
-        })
-    };
     // 1. Seeds at road level, and the cells near crossing evidence.
     let driven = DrivenHeights::new(bits, ground, cell_size_m, cfg.road_level_radius_m);
     let mut level: HashMap<(i64, i64), Option<f64>> = HashMap::new();
@@ -1184,7 +1162,7 @@ fn carriageway_regions(
         if d >= limit {
             continue;
         }
-        for n in neighbours(i, false) {
+        for n in grid_neighbours(i, (w, h), &SIDES) {
             if dist[n] == u32::MAX && height(n).is_some_and(|zn| (zn - z).abs() <= cfg.curb_step_m)
             {
                 dist[n] = d + 1;
@@ -1196,7 +1174,8 @@ fn carriageway_regions(
     let region: Vec<bool> = (0..w * h)
         .map(|i| {
             height(i).filter(|_| dist[i] != u32::MAX).is_some_and(|z| {
-                !neighbours(i, true).any(|n| height(n).is_some_and(|zn| zn - z > cfg.curb_step_m))
+                !grid_neighbours(i, (w, h), &AROUND)
+                    .any(|n| height(n).is_some_and(|zn| zn - z > cfg.curb_step_m))
             })
         })
         .collect();
@@ -1236,6 +1215,33 @@ fn carriageway_regions(
     (road, crossing)
 }
 
+/// The 4- and the 8-neighbourhood of a grid cell, as (column, row) steps.
+const SIDES: [(i64, i64); 4] = [(0, -1), (-1, 0), (1, 0), (0, 1)];
+const AROUND: [(i64, i64); 8] = [
+    (-1, -1),
+    (0, -1),
+    (1, -1),
+    (-1, 0),
+    (1, 0),
+    (-1, 1),
+    (0, 1),
+    (1, 1),
+];
+
+/// The indices of the neighbours (`steps`) of cell `i` inside a row-major `w × h` grid.
+fn grid_neighbours(
+    i: usize,
+    (w, h): (usize, usize),
+    steps: &[(i64, i64)],
+) -> impl Iterator<Item = usize> + '_ {
+    let (c, r) = ((i % w.max(1)) as i64, (i / w.max(1)) as i64);
+    steps.iter().filter_map(move |&(dc, dr)| {
+        let (nc, nr) = (c + dc, r + dr);
+        (nc >= 0 && nr >= 0 && nc < w as i64 && nr < h as i64)
+            .then_some(nr as usize * w + nc as usize)
+    })
+}
+
 /// Extends each line of crossing evidence along itself across the carriageway (step 4 of
 /// [`carriageway_regions`]): a walker tracked over part of a crossing leaves a strip that
 /// covers part of the band, and the band runs from curb to curb.
@@ -1270,24 +1276,10 @@ fn span_crossings(
         let mut k = 0;
         while let Some(&i) = cells.get(k) {
             k += 1;
-            let (c, r) = ((i % w) as i64, (i / w) as i64);
-            for (dc, dr) in [
-                (-1, -1),
-                (0, -1),
-                (1, -1),
-                (-1, 0),
-                (1, 0),
-                (-1, 1),
-                (0, 1),
-                (1, 1),
-            ] {
-                let (nc, nr) = (c + dc, r + dr);
-                if nc >= 0 && nr >= 0 && nc < w as i64 && nr < h as i64 {
-                    let n = nr as usize * w + nc as usize;
-                    if seed[n] && !seen[n] {
-                        seen[n] = true;
-                        cells.push(n);
-                    }
+            for n in grid_neighbours(i, (w, h), &AROUND) {
+                if seed[n] && !seen[n] {
+                    seen[n] = true;
+                    cells.push(n);
                 }
             }
         }
