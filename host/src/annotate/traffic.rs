@@ -640,27 +640,7 @@ impl UsageGrid {
     /// One pixel per cell over the grid's extent, north up: walkers only Pedestrian
     /// colour, vehicles only Road colour, both Crossing colour, no evidence black.
     pub fn image(&self, cfg: &TrafficConfig) -> image::RgbImage {
-        let Some((x0, y0, x1, y1)) = self.extent() else {
-            return image::RgbImage::new(1, 1);
-        };
-        let (w, h) = ((x1 - x0 + 1) as u32, (y1 - y0 + 1) as u32);
-        let mut img = image::RgbImage::new(w, h);
-        for ((x, y), u) in self.iter() {
-            let f = u.flags(cfg);
-            let walk = f & (SourceFlags::EGO.0 | SourceFlags::PEDESTRIAN.0) != 0;
-            let drive = f & SourceFlags::VEHICLE.0 != 0;
-            let colour = match (walk, drive) {
-                (true, true) => SurfaceClass::Crossing.colour(),
-                (true, false) => SurfaceClass::Pedestrian.colour(),
-                (false, true) => SurfaceClass::Road.colour(),
-                (false, false) => continue,
-            };
-            let (px, py) = ((x - x0) as u32, (y1 - y) as u32);
-            if px < w && py < h {
-                img.put_pixel(px, py, image::Rgb(colour));
-            }
-        }
-        img
+        class_image(self.extent(), self.iter().map(|(k, u)| (k, u.flags(cfg))))
     }
 
     /// Writes `dir/traffic/usage.txt` and `usage.png` atomically.
@@ -669,6 +649,28 @@ impl UsageGrid {
         crate::recording::write_png(&dir.join(files::USAGE_PNG), &self.image(cfg))?;
         Ok(())
     }
+}
+
+/// One pixel per cell of the inclusive cell extent `(x0, y0, x1, y1)`, north up, in the
+/// colour of the class its source bits resolve to (the core's resolution); cells without
+/// a class, or outside the extent, stay black.
+fn class_image(
+    extent: Option<(i32, i32, i32, i32)>,
+    cells: impl Iterator<Item = ((i32, i32), u8)>,
+) -> image::RgbImage {
+    let Some((x0, y0, x1, y1)) = extent else {
+        return image::RgbImage::new(1, 1);
+    };
+    let (w, h) = ((x1 - x0 + 1) as u32, (y1 - y0 + 1) as u32);
+    let mut img = image::RgbImage::new(w, h);
+    for ((x, y), f) in cells {
+        let id = trackletmapper_core::footprint::resolve_train_id(f);
+        let inside = (x0..=x1).contains(&x) && (y0..=y1).contains(&y);
+        if let (true, Some(class)) = (inside, SurfaceClass::from_train_id(id)) {
+            img.put_pixel((x - x0) as u32, (y1 - y) as u32, image::Rgb(class.colour()));
+        }
+    }
+    img
 }
 
 /// What building a run's shard counted.
@@ -903,15 +905,21 @@ impl Evidence {
                 }
             }
         }
-        let road_level_cells = match ground {
-            Some(g) if cfg.road_level_m > 0.0 && !ego_only => {
-                road_level_crossings(&mut bits, g, grid.cell_size_m, cfg)
+        // Both ground cues read the driven-only cells' heights; the first turns walker-only
+        // cells into crossings only, so the driven-only set is the same for the second.
+        let ground = ground.filter(|_| !ego_only);
+        let driven = ground
+            .filter(|_| cfg.road_level_m > 0.0 || cfg.road_region_m > 0.0)
+            .map(|g| DrivenHeights::new(&bits, g, grid.cell_size_m, cfg.road_level_radius_m));
+        let road_level_cells = match (ground, &driven) {
+            (Some(g), Some(d)) if cfg.road_level_m > 0.0 => {
+                road_level_crossings(&mut bits, g, d, grid.cell_size_m, cfg)
             }
             _ => 0,
         };
-        let (road_region_cells, crossing_region_cells) = match ground {
-            Some(g) if cfg.road_region_m > 0.0 && !ego_only => {
-                carriageway_regions(&mut bits, g, grid.cell_size_m, cfg)
+        let (road_region_cells, crossing_region_cells) = match (ground, &driven) {
+            (Some(g), Some(d)) if cfg.road_region_m > 0.0 => {
+                carriageway_regions(&mut bits, g, d, grid.cell_size_m, cfg)
             }
             _ => (0, 0),
         };
@@ -928,19 +936,7 @@ impl Evidence {
     /// One pixel per cell over `grid`'s extent (so it lies over `usage.png`), north up, in
     /// the colour of the class the cell labels after every cue; no evidence black.
     pub fn image(&self, grid: &UsageGrid) -> image::RgbImage {
-        let Some((x0, y0, x1, y1)) = grid.extent() else {
-            return image::RgbImage::new(1, 1);
-        };
-        let (w, h) = ((x1 - x0 + 1) as u32, (y1 - y0 + 1) as u32);
-        let mut img = image::RgbImage::new(w, h);
-        for (&(x, y), &f) in &self.bits {
-            let id = trackletmapper_core::footprint::resolve_train_id(f);
-            let inside = (x0..=x1).contains(&x) && (y0..=y1).contains(&y);
-            if let (true, Some(class)) = (inside, SurfaceClass::from_train_id(id)) {
-                img.put_pixel((x - x0) as u32, (y1 - y) as u32, image::Rgb(class.colour()));
-            }
-        }
-        img
+        class_image(grid.extent(), self.bits.iter().map(|(&k, &f)| (k, f)))
     }
 
     /// The bits of the cell holding world point `(x, y)` (0: no evidence).
@@ -1036,10 +1032,10 @@ impl DrivenHeights {
 fn road_level_crossings(
     bits: &mut HashMap<(i32, i32), u8>,
     ground: &GroundMap,
+    driven: &DrivenHeights,
     cell_size_m: f64,
     cfg: &TrafficConfig,
 ) -> usize {
-    let driven = DrivenHeights::new(bits, ground, cell_size_m, cfg.road_level_radius_m);
     let mut walkers: Vec<(i32, i32)> = bits
         .iter()
         .filter(|(_, &f)| f & WALK != 0 && f & DRIVE == 0)
@@ -1088,6 +1084,7 @@ fn road_level_crossings(
 fn carriageway_regions(
     bits: &mut HashMap<(i32, i32), u8>,
     ground: &GroundMap,
+    driven: &DrivenHeights,
     cell_size_m: f64,
     cfg: &TrafficConfig,
 ) -> (usize, usize) {
@@ -1104,7 +1101,6 @@ fn carriageway_regions(
     };
     let index = |x: f64, y: f64| ground.cell_of(x, y).map(|(c, r)| r * w + c);
     // 1. Seeds at road level, and the cells near crossing evidence.
-    let driven = DrivenHeights::new(bits, ground, cell_size_m, cfg.road_level_radius_m);
     let mut level: HashMap<(i64, i64), Option<f64>> = HashMap::new();
     let mut dist = vec![u32::MAX; w * h];
     let mut queue = VecDeque::new();
