@@ -21,6 +21,8 @@ CM4_TARGET="$(realpath -m "${CARGO_TARGET_DIR:-target}")/cortex_m4"
 (cd firmware_sim/cortex_m4 && cargo fmt --check && \
   cargo clippy --release --quiet --target-dir "$CM4_TARGET" -- -D warnings && \
   cargo build --release --quiet --target-dir "$CM4_TARGET")
+step "scripts (bench_train.py)"
+"$TRACKLETMAPPER_PYTHON" -m unittest scripts/test_bench_train.py
 step "tests (workspace)"
 cargo test --workspace "${FEATURES[@]}" --quiet
 step "fuzz targets build and lint on stable (fuzz/ is its own workspace; smoke runs in tests/fuzz_smoke.rs)"
