@@ -6,7 +6,9 @@
 use burn::module::Module;
 use burn::tensor::{Device, Tensor, TensorData};
 
-use trackletmapper::segment::config::{AugmentConfig, ModelConfig, SplitMix64, TrainConfig};
+use trackletmapper::segment::config::{
+    AugmentConfig, ModelConfig, SplitMix64, TrainConfig, Upsampling,
+};
 use trackletmapper::segment::dataset::Sample;
 use trackletmapper::segment::export::export_onnx;
 use trackletmapper::segment::runtime::OnnxSegmenter;
@@ -83,6 +85,7 @@ fn small_config() -> TrainConfig {
             aspp_channels: 16,
             skip_channels: 8,
             decoder_channels: 16,
+            ..ModelConfig::default()
         },
         augment: AugmentConfig::default(),
         ..TrainConfig::default()
@@ -288,10 +291,18 @@ fn same_seed_same_model_and_resume_equals_uninterrupted() {
 
 #[test]
 fn exported_onnx_equals_burn_forward_on_held_out_inputs() {
+    for upsampling in [Upsampling::HalfPixel, Upsampling::AlignCorners] {
+        export_equals_burn_forward(upsampling);
+    }
+}
+
+/// ONNX Resize must map coordinates as burn's interpolate did in training, in either mode.
+fn export_equals_burn_forward(upsampling: Upsampling) {
     let _serial = serial();
     let data = toy_samples(8, 3);
     let mut cfg = small_config();
     cfg.epochs = 1;
+    cfg.model.upsampling = upsampling;
     let trained = train(&TrainRun::new(&data, &[], &cfg, &quiet())).expect("train");
     let dir = tempfile::tempdir().expect("tempdir");
     let path = dir.path().join("m.onnx");
@@ -318,7 +329,7 @@ fn exported_onnx_equals_burn_forward_on_held_out_inputs() {
         .zip(&want)
         .map(|(a, b)| (a - b).abs())
         .fold(0f32, f32::max);
-    assert!(max <= 1e-4, "max |onnx - burn| = {max}");
+    assert!(max <= 1e-4, "{upsampling}: max |onnx - burn| = {max}");
     assert!(
         want.iter().any(|v| v.abs() > 0.05),
         "outputs are not trivially zero"

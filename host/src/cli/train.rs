@@ -5,7 +5,9 @@ use std::path::PathBuf;
 
 use clap::Args;
 
-use trackletmapper::segment::config::{AugmentConfig, ClassWeights, LrSchedule, TrainConfig};
+use trackletmapper::segment::config::{
+    AugmentConfig, ClassWeights, LrSchedule, ModelConfig, TrainConfig, Upsampling,
+};
 
 use super::common::CommonArgs;
 
@@ -60,6 +62,10 @@ pub struct TrainArgs {
     /// Atrous residual blocks at stride 8.
     #[arg(long, default_value_t = 2)]
     pub depth: usize,
+    /// Bilinear upsampling's coordinate mapping: half-pixel (pixel centres line up) or
+    /// align-corners (every model before session 17).
+    #[arg(long, default_value_t = ModelConfig::default().upsampling)]
+    pub upsampling: Upsampling,
     /// Use every n-th camera frame.
     #[arg(long, default_value_t = 1)]
     pub stride: usize,
@@ -265,6 +271,7 @@ mod imp {
             model: ModelConfig {
                 width: args.width,
                 depth: args.depth,
+                upsampling: args.upsampling,
                 ..ModelConfig::default()
             },
             ..TrainConfig::default()

@@ -17,6 +17,10 @@ pub struct ModelConfig {
     /// Channels of the 1×1 projection of the stride-4 skip features.
     pub skip_channels: usize,
     pub decoder_channels: usize,
+    /// How every bilinear upsampling maps output pixels to input pixels. Files written before
+    /// this field existed upsampled with aligned corners.
+    #[serde(default = "Upsampling::aligned_corners")]
+    pub upsampling: Upsampling,
 }
 
 impl Default for ModelConfig {
@@ -28,7 +32,53 @@ impl Default for ModelConfig {
             aspp_channels: 48,
             skip_channels: 16,
             decoder_channels: 48,
+            upsampling: Upsampling::HalfPixel,
         }
+    }
+}
+
+/// The coordinate mapping of bilinear upsampling (ONNX Resize's
+/// `coordinate_transformation_mode`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Upsampling {
+    /// Output pixel centres sit where they sit in the input image: `x_in = (x_out + ½)/s − ½`
+    /// (PyTorch's `align_corners=False`, DeepLabv3+'s own). A feature stays over the pixels
+    /// it was computed from.
+    HalfPixel,
+    /// The corner pixels of input and output coincide: `x_in = x_out · (n_in − 1)/(n_out − 1)`.
+    /// At stride 8 → 1 this shifts features by up to 7 px towards the bottom-right, by an
+    /// amount that depends on the position, which no convolution can undo. burn's default,
+    /// and every model trained before session 17.
+    AlignCorners,
+}
+
+impl Upsampling {
+    /// The mapping of files written before [`ModelConfig::upsampling`] existed.
+    pub fn aligned_corners() -> Self {
+        Upsampling::AlignCorners
+    }
+}
+
+impl std::str::FromStr for Upsampling {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "half-pixel" => Ok(Upsampling::HalfPixel),
+            "align-corners" => Ok(Upsampling::AlignCorners),
+            other => Err(format!(
+                "expected half-pixel or align-corners, found {other:?}"
+            )),
+        }
+    }
+}
+
+impl std::fmt::Display for Upsampling {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Upsampling::HalfPixel => "half-pixel",
+            Upsampling::AlignCorners => "align-corners",
+        })
     }
 }
 
@@ -342,6 +392,22 @@ impl SplitMix64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_model_config_from_before_the_upsampling_field_reads_as_aligned_corners() {
+        let old = r#"{"width":16,"depth":2,"aspp_rates":[3,6],"aspp_channels":48,
+                      "skip_channels":16,"decoder_channels":48}"#;
+        let config: ModelConfig = serde_json::from_str(old).expect("old config");
+        assert_eq!(config.upsampling, Upsampling::AlignCorners);
+        let round_trip: ModelConfig =
+            serde_json::from_str(&serde_json::to_string(&ModelConfig::default()).expect("json"))
+                .expect("new config");
+        assert_eq!(round_trip, ModelConfig::default());
+        for mode in [Upsampling::HalfPixel, Upsampling::AlignCorners] {
+            assert_eq!(mode.to_string().parse::<Upsampling>(), Ok(mode));
+        }
+        assert!("bicubic".parse::<Upsampling>().is_err());
+    }
 
     #[test]
     fn median_frequency_weights_match_numpy() {

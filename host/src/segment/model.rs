@@ -11,6 +11,10 @@
 //!  ↑4 bilinear to H×W logits (train-id order)
 //! ```
 //!
+//! Every upsampling is bilinear with half-pixel centres ([`Upsampling::HalfPixel`]): aligned
+//! corners, burn's default and every model's before session 17, shift the stride-8 features
+//! by up to 7 px towards the bottom-right (the sidecar says which a model uses).
+//!
 //! Every conv is followed by batch norm and ReLU except the classifier and the image-pooling
 //! branch (one pixel per image: batch statistics there would be degenerate). Every
 //! operation is one that `burn-onnx`'s exporter lowers (Conv, BatchNormalization, Relu,
@@ -28,7 +32,7 @@ use burn::tensor::module::{adaptive_avg_pool2d, interpolate};
 use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
 use burn::tensor::{Device, Tensor};
 
-use super::config::ModelConfig;
+use super::config::{ModelConfig, Upsampling};
 
 /// conv → batch norm → ReLU.
 #[derive(Module, Debug)]
@@ -110,12 +114,17 @@ pub struct SurfaceNet {
     dec1: ConvBnRelu,
     dec2: ConvBnRelu,
     classifier: Conv2d,
+    /// Not a parameter: how [`bilinear`] maps coordinates (recorded in the sidecar).
+    #[module(skip)]
+    upsampling: Upsampling,
 }
 
-fn bilinear(x: Tensor<4>, size: [usize; 2]) -> Tensor<4> {
+fn bilinear(x: Tensor<4>, size: [usize; 2], upsampling: Upsampling) -> Tensor<4> {
     interpolate(
         x,
-        InterpolateOptions::new(InterpolateMode::Bilinear).with_output_size(size),
+        InterpolateOptions::new(InterpolateMode::Bilinear)
+            .with_align_corners(upsampling == Upsampling::AlignCorners)
+            .with_output_size(size),
     )
 }
 
@@ -166,6 +175,7 @@ impl SurfaceNet {
                 [1, 1],
             )
             .init(device),
+            upsampling: config.upsampling,
         }
     }
 
@@ -182,12 +192,12 @@ impl SurfaceNet {
         let [_, _, fh, fw] = f.dims();
         let mut branches: Vec<Tensor<4>> = self.aspp.iter().map(|b| b.forward(f.clone())).collect();
         let pooled = relu(self.aspp_pool.forward(adaptive_avg_pool2d(f, [1, 1])));
-        branches.push(bilinear(pooled, [fh, fw]));
+        branches.push(bilinear(pooled, [fh, fw], self.upsampling));
         let f = self.aspp_project.forward(Tensor::cat(branches, 1));
-        let up = bilinear(f, [lh, lw]);
+        let up = bilinear(f, [lh, lw], self.upsampling);
         let d = Tensor::cat(vec![up, self.skip.forward(low)], 1);
         let d = self.dec2.forward(self.dec1.forward(d));
-        bilinear(self.classifier.forward(d), [h, w])
+        bilinear(self.classifier.forward(d), [h, w], self.upsampling)
     }
 }
 
