@@ -218,55 +218,6 @@ fn overlapped_and_pooled_training_equal_sequential() {
     }
 }
 
-/// One toy frame, normalised, to compare models' outputs on.
-fn probe_input() -> Vec<f32> {
-    toy_samples(1, 5)
-        .iter()
-        .flat_map(|s| {
-            let mut v = vec![0f32; 3 * W * H];
-            Normalisation::default().to_chw(&s.rgb, W, H, &mut v);
-            v
-        })
-        .collect()
-}
-
-#[test]
-fn with_a_weight_average_the_export_is_the_average_and_resume_equals_uninterrupted() {
-    let _serial = serial();
-    let data = toy_samples(8, 2);
-    let cfg = TrainConfig {
-        weight_average: 0.9,
-        ..small_config()
-    };
-    let x = probe_input();
-    let whole = train(&TrainRun::new(&data, &[], &cfg, &quiet())).expect("train");
-    let last_step = train(&TrainRun::new(&data, &[], &small_config(), &quiet())).expect("train");
-    let y = burn_forward(&whole.model, &x, 1);
-    assert_ne!(
-        y,
-        burn_forward(&last_step.model, &x, 1),
-        "the exported model is the average, not the last step's weights"
-    );
-
-    let dir = tempfile::tempdir().expect("tempdir");
-    let ckpt = dir.path().join("ckpt");
-    let one_epoch = TrainConfig {
-        epochs: 1,
-        ..cfg.clone()
-    };
-    train(&TrainRun::new(&data, &[], &one_epoch, &quiet()).with_checkpoint(&ckpt, false))
-        .expect("epoch 1");
-    assert!(ckpt.join("average-001.bpk").is_file());
-    let resumed = train(&TrainRun::new(&data, &[], &cfg, &quiet()).with_checkpoint(&ckpt, true))
-        .expect("resume");
-    assert!(ckpt.join("average-002.bpk").is_file() && !ckpt.join("average-001.bpk").exists());
-    assert_eq!(
-        burn_forward(&resumed.model, &x, 1),
-        y,
-        "the resumed average must equal the uninterrupted run's"
-    );
-}
-
 #[test]
 fn same_seed_same_model_and_resume_equals_uninterrupted() {
     let _serial = serial();
@@ -274,7 +225,14 @@ fn same_seed_same_model_and_resume_equals_uninterrupted() {
     let cfg = small_config();
     let a = train(&TrainRun::new(&data, &[], &cfg, &quiet())).expect("train a");
     let b = train(&TrainRun::new(&data, &[], &cfg, &quiet())).expect("train b");
-    let x = probe_input();
+    let x: Vec<f32> = toy_samples(1, 5)
+        .iter()
+        .flat_map(|s| {
+            let mut v = vec![0f32; 3 * W * H];
+            Normalisation::default().to_chw(&s.rgb, W, H, &mut v);
+            v
+        })
+        .collect();
     let ya = burn_forward(&a.model, &x, 1);
     assert_eq!(
         ya,

@@ -56,10 +56,6 @@ pub struct TrainArgs {
     /// over its own share of the labelled pixels).
     #[arg(long, default_value_t = ClassWeights::Fixed(TrainConfig::default().class_weights))]
     pub class_weights: ClassWeights,
-    /// Export (and validate) a moving average of the weights with this decay per step
-    /// (e.g. 0.998; 0 = the last step's weights).
-    #[arg(long, default_value_t = TrainConfig::default().weight_average)]
-    pub weight_average: f64,
     /// Model base width (channels at stride 2).
     #[arg(long, default_value_t = 16)]
     pub width: usize,
@@ -263,12 +259,6 @@ mod imp {
                 noise: args.noise,
             }
         };
-        if !(0.0..1.0).contains(&args.weight_average) {
-            bail!(
-                "--weight-average: expected a decay in [0, 1) (0 = none), found {}",
-                args.weight_average
-            );
-        }
         let mut cfg = TrainConfig {
             epochs: args.epochs,
             batch_size: args.batch_size,
@@ -277,7 +267,6 @@ mod imp {
             seed: args.seed,
             learning_rate: args.lr,
             lr_schedule: args.lr_schedule,
-            weight_average: args.weight_average,
             augment,
             model: ModelConfig {
                 width: args.width,

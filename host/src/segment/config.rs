@@ -184,11 +184,6 @@ pub struct TrainConfig {
     /// were trained with the paper's exponential decay.
     #[serde(default)]
     pub lr_schedule: LrSchedule,
-    /// Decay of the moving average of the weights that is validated and exported
-    /// (`segment::average`); 0 = none, the last step's weights. Files written before this
-    /// field existed had none.
-    #[serde(default)]
-    pub weight_average: f64,
     /// Training resolution `[height, width]` (the exported model's input size).
     pub input_size: [usize; 2],
     pub seed: u64,
@@ -209,7 +204,6 @@ impl Default for TrainConfig {
             beta2: 0.999,
             lr_decay: 0.9,
             lr_schedule: LrSchedule::Exponential,
-            weight_average: 0.0,
             input_size: [120, 160],
             seed: 7,
             class_weights: [0.2, 1.0, 1.0, 5.0],

@@ -17,8 +17,6 @@
 //!   Pedestrian 1, Crossing 5, Unknown ignored), Adam (1e-3, β = (0.9, 0.999)),
 //!   exponential decay 0.9 per epoch (or cosine annealing), checkpoints + resume, per-epoch
 //!   validation mIoU, and ONNX export with a JSON sidecar ([`ModelSidecar`]).
-//! * [`average`] (feature `train`) — the moving average of the weights that training can
-//!   validate and export instead of the last step's.
 //! * [`runtime`] — ONNX Runtime library discovery and a checked session wrapper.
 //! * [`infer`] — the `segment` stage: batched inference over a recording, rayon pre- and
 //!   post-processing, probabilities as RGBA PNGs (one u8 channel per class) and colour
@@ -40,8 +38,6 @@ use std::path::PathBuf;
 use serde::{Deserialize, Serialize};
 
 pub mod augment;
-#[cfg(feature = "train")]
-pub mod average;
 pub mod baseline;
 pub mod config;
 pub mod dataset;

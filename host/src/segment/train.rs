@@ -11,11 +11,8 @@
 //! Deterministic: the device is seeded, the per-epoch shuffle and every augmentation draw
 //! from [`SplitMix64`] streams derived from (seed, epoch, sample).
 //!
-//! Weight average ([`TrainConfig::weight_average`] > 0, see [`super::average`]): updated
-//! after every step; it is what is validated and exported.
-//!
 //! Checkpoints: after every completed epoch `e`, `CKPT/model-e.bpk` and `CKPT/optim-e.bpk`
-//! (burnpack), and `CKPT/average-e.bpk` with a weight average; once `e`'s validation is in (it runs beside the next epoch's steps),
+//! (burnpack); once `e`'s validation is in (it runs beside the next epoch's steps),
 //! `CKPT/state.json` naming `e`. Each file is atomic and the state is written last, so an
 //! interrupted run never pairs weights and state of different epochs. `resume` restarts
 //! after the last epoch `state.json` names (an interruption costs at most two epochs) and
@@ -43,7 +40,6 @@ use serde::{Deserialize, Serialize};
 use trackletmapper_core::classes::NUM_CLASSES;
 
 use super::augment::augment;
-use super::average::WeightAverage;
 use super::config::{SplitMix64, TrainConfig};
 use super::dataset::Sample;
 use super::metrics::{Confusion, MetricsReport};
@@ -318,7 +314,6 @@ fn train_inner(run: &TrainRun, execution: &Execution) -> Result<Trained, Segment
         steps_done: 0,
         history: Vec::new(),
     };
-    let mut average = (cfg.weight_average > 0.0).then(|| WeightAverage::new(cfg.weight_average));
     if let (Some(dir), true) = (checkpoint, resume) {
         let state_path = dir.join("state.json");
         if state_path.is_file() {
@@ -340,19 +335,17 @@ fn train_inner(run: &TrainRun, execution: &Execution) -> Result<Trained, Segment
                 ));
             }
             let mpath = dir.join(format!("model-{:03}.bpk", saved.epochs_done));
-            model = load_module(model, &mpath)?;
+            let bytes = std::fs::read(&mpath).map_err(|e| ckpt_err(&mpath, e))?;
+            let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(bytes))
+                .map_err(|e| ckpt_err(&mpath, e))?;
+            model = model
+                .try_load_record(record)
+                .map_err(|e| ckpt_err(&mpath, format!("{e:?}")))?;
             let opath = dir.join(format!("optim-{:03}.bpk", saved.epochs_done));
             let bytes = std::fs::read(&opath).map_err(|e| ckpt_err(&opath, e))?;
             optim = optim
                 .from_bytes(Bytes::from_bytes_vec(bytes))
                 .map_err(|e| ckpt_err(&opath, e))?;
-            if average.is_some() {
-                let apath = dir.join(format!("average-{:03}.bpk", saved.epochs_done));
-                // Loaded into a copy of the weights, so that the average's parameters are
-                // the weights' (the blend pairs them by id).
-                let loaded = load_module(model.valid(), &apath)?;
-                average = Some(WeightAverage::resumed(cfg.weight_average, loaded));
-            }
             state = CheckpointState {
                 config: cfg.clone(),
                 ..saved
@@ -396,8 +389,7 @@ fn train_inner(run: &TrainRun, execution: &Execution) -> Result<Trained, Segment
             progress,
         };
         let optim_ref = &mut optim;
-        let average_ref = &mut average;
-        let steps = move || epoch_run.run(model, optim_ref, average_ref);
+        let steps = move || epoch_run.run(model, optim_ref);
         // The validation only reads the previous epoch's weights, so running it beside the
         // steps changes no number; the steps stay on this thread (the critical path).
         let (outcome, validation) = if execution.overlap {
@@ -426,11 +418,11 @@ fn train_inner(run: &TrainRun, execution: &Execution) -> Result<Trained, Segment
         if let (Some(dir), true) = (checkpoint, finished) {
             // The weights now; state.json, which makes the checkpoint count, once the
             // validation is in.
-            save_weights(dir, epoch + 1, &model, &optim, average.as_ref())?;
+            save_weights(dir, epoch + 1, &model, &optim)?;
         }
         pending = Some(PendingEpoch {
             record,
-            model: validated(&model, average.as_ref()),
+            model: model.valid(),
             steps_done,
             finished,
             profile: done.profile,
@@ -445,7 +437,7 @@ fn train_inner(run: &TrainRun, execution: &Execution) -> Result<Trained, Segment
         commit(p, validation, &mut state, checkpoint, profile, progress)?;
     }
     Ok(Trained {
-        model: validated(&model, average.as_ref()),
+        model: model.valid(),
         history: state.history,
         steps: state.steps_done,
         train_seconds,
@@ -453,29 +445,11 @@ fn train_inner(run: &TrainRun, execution: &Execution) -> Result<Trained, Segment
     })
 }
 
-/// The weights training validates and exports: the average when there is one.
-fn validated(model: &SurfaceNet, average: Option<&WeightAverage>) -> SurfaceNet {
-    match average.and_then(WeightAverage::model) {
-        Some(average) => average.clone(),
-        None => model.valid(),
-    }
-}
-
-/// `model` with the weights of the burnpack file `path`.
-fn load_module(model: SurfaceNet, path: &Path) -> Result<SurfaceNet, SegmentError> {
-    let bytes = std::fs::read(path).map_err(|e| ckpt_err(path, e))?;
-    let record =
-        ModuleRecord::from_bytes(Bytes::from_bytes_vec(bytes)).map_err(|e| ckpt_err(path, e))?;
-    model
-        .try_load_record(record)
-        .map_err(|e| ckpt_err(path, format!("{e:?}")))
-}
-
 /// A finished epoch whose validation has not run yet.
 struct PendingEpoch {
     /// The epoch's record, without its validation.
     record: EpochRecord,
-    /// The weights at the end of the epoch (validation mode; the average if there is one).
+    /// The weights at the end of the epoch (validation mode).
     model: SurfaceNet,
     steps_done: usize,
     /// Whether the epoch ran all its steps (a `max_steps` run stops inside one).
@@ -550,7 +524,6 @@ impl EpochRun<'_> {
         self,
         mut model: SurfaceNet,
         optim: &mut burn::optim::ModuleOptimizer,
-        average: &mut Option<WeightAverage>,
     ) -> Result<(SurfaceNet, EpochSteps), SegmentError> {
         let EpochRun {
             train,
@@ -645,9 +618,6 @@ impl EpochRun<'_> {
                 let t0 = Instant::now();
                 let lr = cfg.learning_rate_at(epoch, step, total_steps);
                 model = optim.step(lr, model, grads);
-                if let Some(average) = average.as_mut() {
-                    average.update(&model, step);
-                }
                 done.profile.optim += t0.elapsed().as_secs_f64();
                 done.loss_sum += loss_value as f64;
                 done.steps += 1;
@@ -696,27 +666,21 @@ impl StepProfile {
     }
 }
 
-/// The first half of a checkpoint: the weights, optimiser state and weight average after
-/// `epochs_done` epochs. They count once [`save_state`] names the epoch.
+/// The first half of a checkpoint: the weights and optimiser state after `epochs_done`
+/// epochs. They count once [`save_state`] names the epoch.
 fn save_weights(
     dir: &Path,
     epochs_done: usize,
     model: &SurfaceNet,
     optim: &burn::optim::ModuleOptimizer,
-    average: Option<&WeightAverage>,
 ) -> Result<(), SegmentError> {
-    let mut modules = vec![("model", model.valid())];
-    if let Some(average) = average.and_then(WeightAverage::model) {
-        modules.push(("average", average.clone()));
-    }
-    for (name, module) in modules {
-        let path: PathBuf = dir.join(format!("{name}-{epochs_done:03}.bpk"));
-        let bytes = module
-            .into_record()
-            .into_bytes()
-            .map_err(|e| ckpt_err(&path, e))?;
-        crate::fsutil::write_bytes_atomic(&path, &bytes)?;
-    }
+    let mpath: PathBuf = dir.join(format!("model-{epochs_done:03}.bpk"));
+    let bytes = model
+        .valid()
+        .into_record()
+        .into_bytes()
+        .map_err(|e| ckpt_err(&mpath, e))?;
+    crate::fsutil::write_bytes_atomic(&mpath, &bytes)?;
     let opath = dir.join(format!("optim-{epochs_done:03}.bpk"));
     let bytes = optim.into_bytes().map_err(|e| ckpt_err(&opath, e))?;
     crate::fsutil::write_bytes_atomic(&opath, &bytes)?;
@@ -733,7 +697,6 @@ fn save_state(dir: &Path, state: &CheckpointState) -> Result<(), SegmentError> {
         for name in [
             format!("model-{prev:03}.bpk"),
             format!("optim-{prev:03}.bpk"),
-            format!("average-{prev:03}.bpk"),
         ] {
             let _ = std::fs::remove_file(dir.join(name));
         }
