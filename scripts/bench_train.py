@@ -152,7 +152,8 @@ def markdown(rows: list[dict], summary: dict) -> str:
     lines.append("| mean ± sd | " + " | ".join(cells(lambda g, c: mean(summary[g][c])) + tail) + " |")
     for g in groups:
         s = summary[g]["miou"]
-        lines.append(f"\n{g} mIoU over {len(rows)} seeds: {s['mean']:.1f} ± {s['std']:.1f} "
+        seeds = f"{len(rows)} seed{'s' if len(rows) > 1 else ''}"
+        lines.append(f"\n{g} mIoU over {seeds}: {s['mean']:.1f} ± {s['std']:.1f} "
                      f"(range {s['min']:.1f}–{s['max']:.1f})")
     return "\n".join(lines) + "\n"
 
