@@ -22,13 +22,14 @@ pub struct ImportArgs {
 enum Source {
     /// A KITTI raw drive (…/2011_09_26/2011_09_26_drive_0001_sync; calibration from its parent).
     Kitti(KittiArgs),
-    /// A ROS 2 bag with MCAP storage (rosbag2 directory or .mcap file).
+    /// A robot's bag: rosbag2 (MCAP or SQLite storage, zstd-compressed or not) or ROS 1 (.bag).
     Bag(BagArgs),
 }
 
 #[derive(Debug, Args)]
 pub struct BagArgs {
-    /// The bag: a rosbag2 directory (metadata.yaml + *.mcap) or one .mcap file.
+    /// The bag: a rosbag2 directory (metadata.yaml + *.mcap or *.db3, plain or *.zstd), one
+    /// .mcap / .db3 / .db3.zstd file, or a ROS 1 .bag (plain, bz2 or lz4 chunks).
     pub bag: PathBuf,
     /// Output recording directory (written atomically). Not needed with --list.
     #[arg(long, required_unless_present = "list")]

@@ -6,8 +6,9 @@
 //!
 //! * [`kitti`] — a KITTI raw drive through the existing readers ([`crate::kitti`]), optionally
 //!   with KITTI tracking labels as the detections.
-//! * [`bag`] — a rosbag2 with MCAP storage, decoded with hand-written CDR readers for the
-//!   handful of message types a robot records (images, camera info, point clouds, tf, poses).
+//! * [`bag`] — a rosbag2 (MCAP or SQLite storage, zstd-compressed or not) or a ROS 1 bag,
+//!   decoded with hand-written CDR / ROS 1 readers for the handful of message types a robot
+//!   records (images, camera info, point clouds, tf, poses).
 //!
 //! Both write into a temporary directory beside the output and rename it into place only
 //! when everything was written ([`write_recording_dir`]), so an interrupted or failed import

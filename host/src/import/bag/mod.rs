@@ -1,9 +1,10 @@
-//! `import bag`: a ROS 2 bag with MCAP storage → our recording format.
+//! `import bag`: a robot's bag → our recording format, without ROS.
 //!
-//! The bag is a rosbag2 directory (`metadata.yaml` + `*.mcap`) or one `.mcap` file, read
-//! with the `mcap` crate (chunks may be zstd- or lz4-compressed); messages must be CDR
-//! and are decoded by [`cdr`] (hand-written: five message families do not justify an IDL
-//! compiler). What is taken from where:
+//! Storages ([`storage`]): a rosbag2 directory (`metadata.yaml` + `*.mcap` or `*.db3`,
+//! plain or zstd-compressed per file or per message), one `.mcap` or `.db3` file, or a
+//! ROS 1 `.bag` (chunks plain, bz2 or lz4). Messages are CDR (ROS 2) or ROS 1 serialised and
+//! are decoded by [`decode`] (hand-written: seven message types in two packed layouts do
+//! not justify an IDL compiler). What is taken from where:
 //!
 //! * camera: `sensor_msgs/Image` (rgb8, bgr8, mono8; row padding honoured) or
 //!   `sensor_msgs/CompressedImage` (JPEG / PNG), intrinsics from the first
@@ -17,27 +18,24 @@
 //!   convention, REP-103 / REP-105) and `base_from_lidar` from the tf tree: `/tf_static`,
 //!   or the first `/tf` message of an edge for bags that publish sensor frames there.
 //!
-//! All times are seconds since the first pose stamp (the epoch value goes to `meta.toml`)
-//! so that six decimals keep microseconds. Topics and the base frame have defaults chosen
-//! from the bag ([`choose_defaults`], printed by `--list`). Errors name the topic, the
-//! message index on that topic and the field.
+//! All times are seconds since the first pose stamp (the epoch value goes to `meta.toml`),
+//! computed from integer nanoseconds so that no precision is lost to the epoch's size.
+//! Topics and the base frame have defaults chosen from the bag ([`choose_defaults`],
+//! printed by `--list`). Errors name the topic, the message index on that topic and the
+//! field.
 
-pub mod cdr;
+pub mod decode;
+pub mod storage;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use nalgebra::Isometry3;
 
+use self::decode::{MessageReader, Serialization};
+use self::storage::{RawMessage, StorageFormat};
 use super::{write_recording_dir, ImportError, ImportSummary, Result};
 use crate::recording::{Calibration, CameraIntrinsics, LidarPoint, PoseTrack, StampedPose};
-
-/// One message as read from the bag.
-struct BagMessage {
-    topic: String,
-    log_time: u64,
-    data: Vec<u8>,
-}
 
 /// What the bag holds, per topic.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
@@ -52,80 +50,28 @@ pub struct TopicInfo {
 /// A bag read into memory: topics and their messages in log-time order.
 pub struct Bag {
     pub path: PathBuf,
+    pub format: StorageFormat,
     pub topics: Vec<TopicInfo>,
-    messages: Vec<BagMessage>,
+    messages: Vec<RawMessage>,
 }
 
-fn normalise_type(name: &str) -> String {
+/// `pkg/Type` (ROS 1, ROS 2 short form) → `pkg/msg/Type`.
+pub(crate) fn normalise_type(name: &str) -> String {
     match name.split('/').collect::<Vec<_>>().as_slice() {
         [pkg, ty] => format!("{pkg}/msg/{ty}"),
         _ => name.to_string(),
     }
 }
 
-fn mcap_files(path: &Path) -> Result<Vec<PathBuf>> {
-    if path.is_file() {
-        return Ok(vec![path.to_path_buf()]);
-    }
-    let entries = std::fs::read_dir(path).map_err(|e| crate::fsutil::PathError::new(path, e))?;
-    let mut files: Vec<PathBuf> = entries
-        .filter_map(std::result::Result::ok)
-        .map(|e| e.path())
-        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
-        .collect();
-    files.sort();
-    if files.is_empty() {
-        return Err(ImportError::input(
-            path.display().to_string(),
-            "expected a rosbag2 directory with .mcap files (MCAP storage) or an .mcap file; a .db3 (SQLite) bag can be converted with `ros2 bag convert`",
-        ));
-    }
-    Ok(files)
-}
-
 impl Bag {
+    /// Reads the bag at `path` (a rosbag2 directory or a `.mcap`, `.db3` or `.bag` file).
     pub fn open(path: &Path) -> Result<Bag> {
-        let mut messages = Vec::new();
-        let mut topics: BTreeMap<String, TopicInfo> = BTreeMap::new();
-        for file in mcap_files(path)? {
-            let bytes =
-                std::fs::read(&file).map_err(|e| crate::fsutil::PathError::new(&file, e))?;
-            let stream = mcap::MessageStream::new(&bytes).map_err(|e| {
-                ImportError::input(
-                    file.display().to_string(),
-                    format!("not a readable MCAP file: {e}"),
-                )
-            })?;
-            for (n, m) in stream.enumerate() {
-                let m = m.map_err(|e| {
-                    ImportError::input(
-                        file.display().to_string(),
-                        format!("truncated or corrupt MCAP after {n} messages: {e}"),
-                    )
-                })?;
-                let ch = &m.channel;
-                let info = topics.entry(ch.topic.clone()).or_insert_with(|| TopicInfo {
-                    topic: ch.topic.clone(),
-                    msgtype: ch
-                        .schema
-                        .as_ref()
-                        .map_or_else(|| "(no schema)".to_string(), |s| normalise_type(&s.name)),
-                    encoding: ch.message_encoding.clone(),
-                    count: 0,
-                });
-                info.count += 1;
-                messages.push(BagMessage {
-                    topic: ch.topic.clone(),
-                    log_time: m.log_time,
-                    data: m.data.into_owned(),
-                });
-            }
-        }
-        messages.sort_by_key(|m| m.log_time);
+        let read = storage::read(path)?;
         Ok(Bag {
             path: path.to_path_buf(),
-            topics: topics.into_values().collect(),
-            messages,
+            format: read.format,
+            topics: read.topics,
+            messages: read.messages,
         })
     }
 
@@ -148,13 +94,13 @@ impl Bag {
             })
     }
 
-    /// The messages of `topic` (which must have one of `types` and CDR encoding), each
-    /// decoded by `decode`; errors name the topic, the message index and the field.
+    /// The messages of `topic` (which must have one of `types`, CDR or ROS 1 serialised),
+    /// each decoded by `decode`; errors name the topic, the message index and the field.
     fn decode<T>(
         &self,
         topic: &str,
         types: &[&str],
-        mut decode: impl FnMut(&mut cdr::Cdr) -> std::result::Result<T, String>,
+        mut decode: impl FnMut(&mut MessageReader) -> std::result::Result<T, String>,
     ) -> Result<Vec<T>> {
         let info = self.topic(topic)?;
         let loc = |i: Option<usize>| match i {
@@ -167,18 +113,21 @@ impl Bag {
                 format!("expected {}, found {}", types.join(" or "), info.msgtype),
             ));
         }
-        if info.encoding != "cdr" {
-            return Err(ImportError::input(
+        let serialization = Serialization::from_name(&info.encoding).ok_or_else(|| {
+            ImportError::input(
                 loc(None),
-                format!("expected CDR message encoding, found {:?}", info.encoding),
-            ));
-        }
+                format!(
+                    "expected CDR or ROS 1 message encoding, found {:?}",
+                    info.encoding
+                ),
+            )
+        })?;
         self.messages
             .iter()
             .filter(|m| m.topic == topic)
             .enumerate()
             .map(|(i, m)| {
-                let mut c = cdr::Cdr::new(&m.data)
+                let mut c = MessageReader::new(&m.data, serialization)
                     .map_err(|e| ImportError::input(loc(Some(i)), e.to_string()))?;
                 decode(&mut c).map_err(|e| ImportError::input(loc(Some(i)), e))
             })
@@ -256,7 +205,7 @@ pub fn choose_defaults(bag: &Bag, opts: &BagImportOptions) -> Result<BagChoices>
         None => match &pose_topic {
             Some(t) if bag.topic(t).is_ok_and(|i| i.msgtype == ODOMETRY) => bag
                 .decode(t, &[ODOMETRY], |c| {
-                    cdr::odometry(c).map_err(|e| e.to_string())
+                    decode::odometry(c).map_err(|e| e.to_string())
                 })?
                 .first()
                 .map_or_else(|| "base_link".to_string(), |(_, child, _)| child.clone()),
@@ -286,7 +235,7 @@ impl TfTree {
                 continue;
             }
             for list in bag.decode(topic, &[TF], |c| {
-                cdr::tf_message(c).map_err(|e| e.to_string())
+                decode::tf_message(c).map_err(|e| e.to_string())
             })? {
                 for t in list {
                     let known = edges.contains_key(&t.child_frame_id);
@@ -340,7 +289,7 @@ impl TfTree {
 }
 
 /// Converts one `sensor_msgs/Image` to RGB8.
-fn image_to_rgb(img: &cdr::Image) -> std::result::Result<image::RgbImage, String> {
+fn image_to_rgb(img: &decode::Image) -> std::result::Result<image::RgbImage, String> {
     let (w, h) = (img.width as usize, img.height as usize);
     let channels = match img.encoding.as_str() {
         "rgb8" | "bgr8" => 3,
@@ -378,12 +327,12 @@ fn image_to_rgb(img: &cdr::Image) -> std::result::Result<image::RgbImage, String
 }
 
 /// Decodes one `sensor_msgs/PointCloud2` into LiDAR points (non-finite points dropped).
-fn cloud_points(c: &cdr::PointCloud2) -> std::result::Result<Vec<LidarPoint>, String> {
+fn cloud_points(c: &decode::PointCloud2) -> std::result::Result<Vec<LidarPoint>, String> {
     let field = |name: &str| c.fields.iter().find(|f| f.name == name);
     let mut offsets = [0usize; 4];
     for (k, name) in ["x", "y", "z", "intensity"].iter().enumerate() {
         match field(name) {
-            Some(f) if f.datatype == cdr::FLOAT32 && f.count <= 1 => offsets[k] = f.offset as usize,
+            Some(f) if f.datatype == decode::FLOAT32 && f.count <= 1 => offsets[k] = f.offset as usize,
             Some(f) => {
                 return Err(format!(
                     "field fields[{name}]: expected one float32 (datatype 7), found datatype {} count {}",
@@ -453,21 +402,31 @@ fn cloud_points(c: &cdr::PointCloud2) -> std::result::Result<Vec<LidarPoint>, St
 }
 
 /// Sorts stamped items and checks the stamps strictly increase.
-fn by_stamp<T>(bag: &Bag, topic: &str, mut items: Vec<(f64, T)>) -> Result<Vec<(f64, T)>> {
-    items.sort_by(|a, b| a.0.total_cmp(&b.0));
-    if let Some(i) = items
-        .windows(2)
-        .position(|w| w[1].0.partial_cmp(&w[0].0) != Some(std::cmp::Ordering::Greater))
-    {
+fn by_stamp<T>(bag: &Bag, topic: &str, mut items: Vec<(i64, T)>) -> Result<Vec<(i64, T)>> {
+    items.sort_by_key(|a| a.0);
+    if let Some(i) = items.windows(2).position(|w| w[1].0 <= w[0].0) {
         return Err(ImportError::input(
             format!("{}: topic {topic}", bag.path.display()),
             format!(
-                "two messages share the header stamp {:.9} (sorted position {i})",
-                items[i].0
+                "two messages share the header stamp {} (sorted position {i})",
+                epoch_seconds(items[i].0)
             ),
         ));
     }
     Ok(items)
+}
+
+/// Nanoseconds since the epoch as exact decimal seconds.
+fn epoch_seconds(ns: i64) -> String {
+    let sign = if ns < 0 { "-" } else { "" };
+    let abs = ns.unsigned_abs();
+    format!("{sign}{}.{:09}", abs / 1_000_000_000, abs % 1_000_000_000)
+}
+
+/// Seconds from `t0_ns` to `ns`, exact to the nanosecond for any recording shorter than
+/// about 100 days (the f64 mantissa).
+fn seconds_since(t0_ns: i64, ns: i64) -> f64 {
+    (ns - t0_ns) as f64 * 1e-9
 }
 
 fn need(bag: &Bag, what: &str, topic: Option<String>, flag: &str) -> Result<String> {
@@ -506,16 +465,16 @@ pub fn import_bag(
 
     // Poses: world_from_base, composing the child frame's offset if the child is not the base.
     let pose_type = bag.topic(&pose_topic)?.msgtype.clone();
-    let raw_poses: Vec<(f64, String, Isometry3<f64>)> = if pose_type == ODOMETRY {
+    let raw_poses: Vec<(i64, String, Isometry3<f64>)> = if pose_type == ODOMETRY {
         bag.decode(&pose_topic, &[ODOMETRY], |c| {
-            cdr::odometry(c)
-                .map(|(h, child, p)| (h.stamp, child, p))
+            decode::odometry(c)
+                .map(|(h, child, p)| (h.stamp_ns, child, p))
                 .map_err(|e| e.to_string())
         })?
     } else {
         bag.decode(&pose_topic, &[POSE_STAMPED], |c| {
-            cdr::pose_stamped(c)
-                .map(|(h, p)| (h.stamp, base.clone(), p))
+            decode::pose_stamped(c)
+                .map(|(h, p)| (h.stamp_ns, base.clone(), p))
                 .map_err(|e| e.to_string())
         })?
     };
@@ -540,14 +499,17 @@ pub fn import_bag(
     let poses = PoseTrack::new(
         stamped
             .iter()
-            .map(|&(t, pose)| StampedPose { t: t - t0, pose })
+            .map(|&(t, pose)| StampedPose {
+                t: seconds_since(t0, t),
+                pose,
+            })
             .collect(),
     )
     .map_err(|e| ImportError::input(format!("{}: topic {pose_topic}", bag.path.display()), e))?;
 
     // Camera intrinsics.
     let infos = bag.decode(&info_topic, &[CAMERA_INFO], |c| {
-        cdr::camera_info(c).map_err(|e| e.to_string())
+        decode::camera_info(c).map_err(|e| e.to_string())
     })?;
     let info = infos.first().ok_or_else(|| {
         ImportError::input(
@@ -581,18 +543,18 @@ pub fn import_bag(
 
     // Images.
     let image_type = bag.topic(&image_topic)?.msgtype.clone();
-    let images: Vec<(f64, String, image::RgbImage)> = if image_type == IMAGE {
+    let images: Vec<(i64, String, image::RgbImage)> = if image_type == IMAGE {
         bag.decode(&image_topic, &[IMAGE], |c| {
-            let img = cdr::image(c).map_err(|e| e.to_string())?;
+            let img = decode::image(c).map_err(|e| e.to_string())?;
             Ok((
-                img.header.stamp,
+                img.header.stamp_ns,
                 img.header.frame_id.clone(),
                 image_to_rgb(&img)?,
             ))
         })?
     } else {
         bag.decode(&image_topic, &[COMPRESSED], |c| {
-            let img = cdr::compressed_image(c).map_err(|e| e.to_string())?;
+            let img = decode::compressed_image(c).map_err(|e| e.to_string())?;
             let decoded = image::load_from_memory(img.data).map_err(|e| {
                 format!(
                     "field data: expected a JPEG or PNG image (format {:?}): {e}",
@@ -600,7 +562,7 @@ pub fn import_bag(
                 )
             })?;
             Ok((
-                img.header.stamp,
+                img.header.stamp_ns,
                 img.header.frame_id.clone(),
                 decoded.to_rgb8(),
             ))
@@ -632,9 +594,9 @@ pub fn import_bag(
 
     // Clouds.
     let clouds = bag.decode(&cloud_topic, &[CLOUD], |c| {
-        let cloud = cdr::point_cloud2(c).map_err(|e| e.to_string())?;
+        let cloud = decode::point_cloud2(c).map_err(|e| e.to_string())?;
         Ok((
-            cloud.header.stamp,
+            cloud.header.stamp_ns,
             cloud.header.frame_id.clone(),
             cloud_points(&cloud)?,
         ))
@@ -652,8 +614,8 @@ pub fn import_bag(
     };
     let mut camera = camera;
     if images.len() >= 2 {
-        let span = images.last().map_or(0.0, |l| l.0) - images.first().map_or(0.0, |f| f.0);
-        camera.rate_hz = (images.len() - 1) as f64 / span.max(1e-9);
+        let span_ns = images.last().map_or(0, |l| l.0) - images.first().map_or(0, |f| f.0);
+        camera.rate_hz = (images.len() - 1) as f64 * 1e9 / span_ns.max(1) as f64;
     }
     let calibration = Calibration {
         camera,
@@ -662,8 +624,8 @@ pub fn import_bag(
         robot_base_width_m: opts.base_width_m.unwrap_or(0.6),
         lidar: None,
     };
-    let camera_times: Vec<f64> = images.iter().map(|i| i.0 - t0).collect();
-    let lidar_times: Vec<f64> = clouds.iter().map(|c| c.0 - t0).collect();
+    let camera_times: Vec<f64> = images.iter().map(|i| seconds_since(t0, i.0)).collect();
+    let lidar_times: Vec<f64> = clouds.iter().map(|c| seconds_since(t0, c.0)).collect();
     bar.set_length((images.len() + clouds.len()) as u64);
     write_recording_dir(out, opts.force, |w| {
         w.calibration(&calibration)?;
@@ -679,8 +641,10 @@ pub fn import_bag(
             bar.inc(1);
         }
         let meta = format!(
-            "source = \"rosbag2-mcap\"\nbag = {:?}\nepoch_t0 = {t0:.9}\nimage_topic = {image_topic:?}\ncamera_info_topic = {info_topic:?}\ncloud_topic = {cloud_topic:?}\npose_topic = {pose_topic:?}\nbase_frame = {base:?}\ncamera_frame = {camera_frame:?}\nlidar_frame = {lidar_frame:?}\ngenerator = \"trackletmapper import bag {}\"\n",
+            "source = {:?}\nbag = {:?}\nepoch_t0 = {}\nimage_topic = {image_topic:?}\ncamera_info_topic = {info_topic:?}\ncloud_topic = {cloud_topic:?}\npose_topic = {pose_topic:?}\nbase_frame = {base:?}\ncamera_frame = {camera_frame:?}\nlidar_frame = {lidar_frame:?}\ngenerator = \"trackletmapper import bag {}\"\n",
+            bag.format.name(),
             bag.path.display().to_string(),
+            epoch_seconds(t0),
             env!("CARGO_PKG_VERSION")
         );
         crate::fsutil::write_bytes_atomic(&w.root.join("meta.toml"), meta.as_bytes())?;

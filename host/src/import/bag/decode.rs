@@ -1,43 +1,86 @@
-//! Hand-written CDR (XCDR1, as ROS 2's rmw writes it) decoding of the message types a robot
-//! bag needs. A CDR message starts with a 4-byte encapsulation header (`00 01` little-,
-//! `00 00` big-endian); primitives are aligned to their size relative to the byte after
-//! that header; strings are a u32 length (with the NUL) and bytes; sequences a u32 count.
-//! Every read names the field it reads, so a truncated or foreign message fails with
+//! Hand-written decoding of the message types a robot bag needs, in both serialisations
+//! a bag may hold:
+//!
+//! * **CDR** (XCDR1, as ROS 2's rmw writes it): a 4-byte encapsulation header (`00 01`
+//!   little-, `00 00` big-endian), then primitives aligned to their size relative to the
+//!   byte after that header; strings are a u32 length (with the NUL) and bytes.
+//! * **ROS 1** serialisation: little-endian, packed (no alignment, no header); strings are
+//!   a u32 length and bytes without a NUL; `std_msgs/Header` starts with a `uint32 seq`
+//!   and times are two u32 (sec, nsec).
+//!
+//! Both share sequences as a u32 count, and the message layouts below are the same field
+//! order in ROS 1 and ROS 2 (CameraInfo's `D`/`K` are ROS 2's `d`/`k`). Every read names
+//! the field it reads, so a truncated or foreign message fails with
 //! "field fields\[1\].offset: needs 4 bytes at offset 96, message has 98".
 
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 
 /// A decoding failure: the field and what went wrong.
 #[derive(Debug, Clone, PartialEq)]
-pub struct CdrError {
+pub struct DecodeError {
     pub field: String,
     pub reason: String,
 }
 
-impl std::fmt::Display for CdrError {
+impl std::fmt::Display for DecodeError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(f, "field {}: {}", self.field, self.reason)
     }
 }
 
-pub type Result<T> = std::result::Result<T, CdrError>;
+pub type Result<T> = std::result::Result<T, DecodeError>;
 
-fn err(field: &str, reason: impl Into<String>) -> CdrError {
-    CdrError {
+fn err(field: &str, reason: impl Into<String>) -> DecodeError {
+    DecodeError {
         field: field.to_string(),
         reason: reason.into(),
     }
 }
 
-/// A cursor over one CDR message body.
-pub struct Cdr<'a> {
+/// How a topic's messages are serialised.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Serialization {
+    Cdr,
+    Ros1,
+}
+
+impl Serialization {
+    /// From a bag's encoding name (`cdr` in rosbag2 and MCAP, `ros1` in MCAP and ROS 1 bags).
+    pub fn from_name(name: &str) -> Option<Serialization> {
+        match name {
+            "cdr" => Some(Serialization::Cdr),
+            "ros1" => Some(Serialization::Ros1),
+            _ => None,
+        }
+    }
+}
+
+/// A cursor over one message body.
+pub struct MessageReader<'a> {
     body: &'a [u8],
     pos: usize,
     little_endian: bool,
+    /// CDR aligns primitives to their size; ROS 1 packs them.
+    aligned: bool,
+    /// Offset of `body` in the message, for error messages (the CDR header's 4 bytes).
+    header_len: usize,
 }
 
-impl<'a> Cdr<'a> {
-    pub fn new(data: &'a [u8]) -> Result<Cdr<'a>> {
+impl<'a> MessageReader<'a> {
+    pub fn new(data: &'a [u8], serialization: Serialization) -> Result<MessageReader<'a>> {
+        match serialization {
+            Serialization::Cdr => MessageReader::cdr(data),
+            Serialization::Ros1 => Ok(MessageReader {
+                body: data,
+                pos: 0,
+                little_endian: true,
+                aligned: false,
+                header_len: 0,
+            }),
+        }
+    }
+
+    fn cdr(data: &'a [u8]) -> Result<MessageReader<'a>> {
         let (little_endian, body) = match data {
             [0, 1, _, _, body @ ..] => (true, body),
             [0, 0, _, _, body @ ..] => (false, body),
@@ -57,26 +100,34 @@ impl<'a> Cdr<'a> {
                 ))
             }
         };
-        Ok(Cdr {
+        Ok(MessageReader {
             body,
             pos: 0,
             little_endian,
+            aligned: true,
+            header_len: 4,
         })
     }
 
-    pub fn little_endian(&self) -> bool {
-        self.little_endian
+    pub fn serialization(&self) -> Serialization {
+        if self.aligned {
+            Serialization::Cdr
+        } else {
+            Serialization::Ros1
+        }
     }
 
     fn take<const N: usize>(&mut self, field: &str) -> Result<[u8; N]> {
-        self.pos = self.pos.div_ceil(N) * N;
+        if self.aligned {
+            self.pos = self.pos.div_ceil(N) * N;
+        }
         let bytes = self.body.get(self.pos..self.pos + N).ok_or_else(|| {
             err(
                 field,
                 format!(
                     "needs {N} bytes at offset {}, message has {}",
-                    self.pos + 4,
-                    self.body.len() + 4
+                    self.pos + self.header_len,
+                    self.body.len() + self.header_len
                 ),
             )
         })?;
@@ -101,6 +152,9 @@ impl<'a> Cdr<'a> {
     pub fn i32(&mut self, field: &str) -> Result<i32> {
         Ok(i32::from_le_bytes(self.take::<4>(field)?))
     }
+    pub fn f32(&mut self, field: &str) -> Result<f32> {
+        Ok(f32::from_le_bytes(self.take::<4>(field)?))
+    }
     pub fn f64(&mut self, field: &str) -> Result<f64> {
         Ok(f64::from_le_bytes(self.take::<8>(field)?))
     }
@@ -113,7 +167,7 @@ impl<'a> Cdr<'a> {
                 field,
                 format!(
                     "declares {n} bytes at offset {}, message has {} left",
-                    self.pos + 4,
+                    self.pos + self.header_len,
                     self.body.len().saturating_sub(self.pos)
                 ),
             )
@@ -163,23 +217,31 @@ impl<'a> Cdr<'a> {
 /// `std_msgs/Header`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Header {
-    /// Seconds since the epoch.
-    pub stamp: f64,
+    /// Nanoseconds since the epoch: integer, so that differences of stamps are exact.
+    pub stamp_ns: i64,
     pub frame_id: String,
 }
 
-pub fn header(c: &mut Cdr, field: &str) -> Result<Header> {
-    let sec = c.i32(&format!("{field}.stamp.sec"))?;
-    let nanosec = c.u32(&format!("{field}.stamp.nanosec"))?;
+pub fn header(c: &mut MessageReader, field: &str) -> Result<Header> {
+    let stamp_ns = match c.serialization() {
+        Serialization::Cdr => {
+            let sec = c.i32(&format!("{field}.stamp.sec"))?;
+            let nanosec = c.u32(&format!("{field}.stamp.nanosec"))?;
+            i64::from(sec) * 1_000_000_000 + i64::from(nanosec)
+        }
+        Serialization::Ros1 => {
+            c.u32(&format!("{field}.seq"))?;
+            let sec = c.u32(&format!("{field}.stamp.secs"))?;
+            let nsec = c.u32(&format!("{field}.stamp.nsecs"))?;
+            i64::from(sec) * 1_000_000_000 + i64::from(nsec)
+        }
+    };
     let frame_id = c.string(&format!("{field}.frame_id"))?;
-    Ok(Header {
-        stamp: sec as f64 + nanosec as f64 * 1e-9,
-        frame_id,
-    })
+    Ok(Header { stamp_ns, frame_id })
 }
 
 /// `geometry_msgs/Point`/`Vector3` then `Quaternion` (x, y, z, w), as an isometry.
-pub fn pose(c: &mut Cdr, field: &str) -> Result<Isometry3<f64>> {
+pub fn pose(c: &mut MessageReader, field: &str) -> Result<Isometry3<f64>> {
     let t = c.f64_array::<3>(&format!("{field}.position"))?;
     let [x, y, z, w] = c.f64_array::<4>(&format!("{field}.orientation"))?;
     let norm = (x * x + y * y + z * z + w * w).sqrt();
@@ -207,7 +269,7 @@ pub struct Image<'a> {
 
 // The decoders below read the fields in message order as struct fields, which Rust
 // evaluates in the order written.
-pub fn image<'a>(c: &mut Cdr<'a>) -> Result<Image<'a>> {
+pub fn image<'a>(c: &mut MessageReader<'a>) -> Result<Image<'a>> {
     Ok(Image {
         header: header(c, "header")?,
         height: c.u32("height")?,
@@ -229,7 +291,7 @@ pub struct CompressedImage<'a> {
     pub data: &'a [u8],
 }
 
-pub fn compressed_image<'a>(c: &mut Cdr<'a>) -> Result<CompressedImage<'a>> {
+pub fn compressed_image<'a>(c: &mut MessageReader<'a>) -> Result<CompressedImage<'a>> {
     Ok(CompressedImage {
         header: header(c, "header")?,
         format: c.string("format")?,
@@ -248,7 +310,7 @@ pub struct CameraInfo {
     pub k: [f64; 9],
 }
 
-pub fn camera_info(c: &mut Cdr) -> Result<CameraInfo> {
+pub fn camera_info(c: &mut MessageReader) -> Result<CameraInfo> {
     Ok(CameraInfo {
         header: header(c, "header")?,
         height: c.u32("height")?,
@@ -283,7 +345,7 @@ pub struct PointCloud2<'a> {
     pub data: &'a [u8],
 }
 
-pub fn point_cloud2<'a>(c: &mut Cdr<'a>) -> Result<PointCloud2<'a>> {
+pub fn point_cloud2<'a>(c: &mut MessageReader<'a>) -> Result<PointCloud2<'a>> {
     let header = header(c, "header")?;
     let height = c.u32("height")?;
     let width = c.u32("width")?;
@@ -322,7 +384,7 @@ pub struct Transform {
 }
 
 /// `tf2_msgs/TFMessage`.
-pub fn tf_message(c: &mut Cdr) -> Result<Vec<Transform>> {
+pub fn tf_message(c: &mut MessageReader) -> Result<Vec<Transform>> {
     let n = c.count("transforms", 40)?;
     (0..n)
         .map(|i| {
@@ -337,7 +399,7 @@ pub fn tf_message(c: &mut Cdr) -> Result<Vec<Transform>> {
 }
 
 /// `nav_msgs/Odometry` (pose only): header, child frame, `header.frame_id ← child` pose.
-pub fn odometry(c: &mut Cdr) -> Result<(Header, String, Isometry3<f64>)> {
+pub fn odometry(c: &mut MessageReader) -> Result<(Header, String, Isometry3<f64>)> {
     let header = header(c, "header")?;
     let child = c.string("child_frame_id")?;
     let pose = pose(c, "pose.pose")?;
@@ -345,7 +407,7 @@ pub fn odometry(c: &mut Cdr) -> Result<(Header, String, Isometry3<f64>)> {
 }
 
 /// `geometry_msgs/PoseStamped`.
-pub fn pose_stamped(c: &mut Cdr) -> Result<(Header, Isometry3<f64>)> {
+pub fn pose_stamped(c: &mut MessageReader) -> Result<(Header, Isometry3<f64>)> {
     let header = header(c, "header")?;
     let pose = pose(c, "pose")?;
     Ok((header, pose))
