@@ -241,6 +241,41 @@ fn map_server_reading_follows_nav2() {
     }
 }
 
+/// nav2's own test map (`nav2_map_server/test/testmap.*`, and a JPEG of it written by
+/// OpenCV: `scripts/reference/nav2_testmap_fixtures.py`) reads to nav2's expected
+/// OccupancyGrid (`test_constants.cpp`) from every image format; nav2's `testmap.yaml`
+/// itself, with its yaw of 1 rad, is refused with the reason.
+#[test]
+fn nav2_testmap_loads_in_every_image_format() {
+    let dir = fixtures().join("map_server/nav2");
+    let expected = json(&dir.join("expected.json"));
+    let cells: Vec<i8> = expected["occupancy"]
+        .as_array()
+        .expect("occupancy")
+        .iter()
+        .map(|v| v.as_i64().expect("cell") as i8)
+        .collect();
+    for ext in ["png", "bmp", "pgm", "jpg"] {
+        let yaml = dir.join(format!("testmap_{ext}.yaml"));
+        let m = read_map_server(&yaml, PixelMeaning::Auto).unwrap_or_else(|e| panic!("{ext}: {e}"));
+        assert_eq!((m.width, m.height), (10, 10), "{ext}");
+        assert_eq!(m.yaml.resolution, 0.1, "{ext}");
+        assert_eq!(&m.yaml.origin[..2], &[2.0, 3.0], "{ext}");
+        assert_eq!(
+            m.occupancy.as_deref(),
+            Some(&cells[..]),
+            "{ext}: nav2's cells"
+        );
+    }
+    let e = read_map_server(&dir.join("testmap.yaml"), PixelMeaning::Auto)
+        .expect_err("yaw 1")
+        .to_string();
+    assert!(
+        e.contains("testmap.yaml") && e.contains("yaw 1 rad is not supported"),
+        "{e}"
+    );
+}
+
 fn error_of(yaml: &str) -> String {
     let p = fixtures().join("map_server/bad").join(yaml);
     read_map_server(&p, PixelMeaning::Auto)

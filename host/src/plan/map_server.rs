@@ -1,4 +1,4 @@
-//! # Reading ROS `map_server` maps (YAML + PGM/PNG) exactly as nav2 does
+//! # Reading ROS `map_server` maps (YAML + PGM/PNG/BMP/JPEG) exactly as nav2 does
 //!
 //! The conversion follows `nav2_map_server/src/map_io.cpp` (`loadMapYaml`,
 //! `loadMapFromFile`) for the image → `nav_msgs/OccupancyGrid` step and
@@ -35,13 +35,19 @@
 //! error, unknown keys are ignored (nav2 ignores them too). Required keys, as in nav2:
 //! `image`, `resolution`, `origin`, `negate`, `occupied_thresh`, `free_thresh`; `mode`
 //! defaults to `trinary`. Beyond nav2 we refuse what would silently give a wrong map:
-//! a yaw ≠ 0 (a rotated grid; the planner works on axis-aligned cells), a non-finite
+//! a yaw ≠ 0 (a rotated grid: the planner works on axis-aligned cells, and nav2's own
+//! static costmap layer ignores the yaw — it reads only `origin.position` — so taking it
+//! as 0 would silently misplace every cell; rotating would resample them), a non-finite
 //! origin or resolution, thresholds outside `0 ≤ free ≤ occupied ≤ 1`.
 //!
-//! Images: PGM `P5` (binary) and `P2` (ASCII) with maxval 255; PNG (through the `image`
-//! crate) 8-bit grey, grey + alpha, RGB or RGBA. 16-bit images and other maxvals are
-//! refused (nav2's ImageMagick would rescale them; we would rather say so). Every error
-//! names the file and the field.
+//! Images, recognised by their first bytes: PGM `P5` (binary) and `P2` (ASCII) with maxval
+//! 255; PNG, BMP and JPEG (through the `image` crate) 8-bit grey, grey + alpha, RGB or
+//! RGBA — the formats nav2's maps come in (nav2 reads whatever GraphicsMagick decodes; its
+//! own test map ships as PNG, BMP and PGM, and all three read to its expected cells). A
+//! JPEG is lossy: its decoders differ by a grey level or two, which only matters for a
+//! pixel within that distance of a threshold. 16-bit images and other maxvals are refused
+//! (nav2's GraphicsMagick would rescale them; we would rather say so). Every error names
+//! the file and the field.
 
 use std::path::{Path, PathBuf};
 
@@ -300,8 +306,8 @@ pub fn read_yaml(path: &Path) -> Result<MapYaml, PlanError> {
             path,
             "origin",
             format!(
-                "yaw {} rad is not supported: the planner needs an axis-aligned grid (yaw 0); \
-                 rotate the image instead",
+                "yaw {} rad is not supported: the planner needs an axis-aligned grid (yaw 0; \
+                 nav2's costmap ignores the yaw too); rotate the image instead",
                 origin[2]
             ),
         ));
@@ -508,7 +514,7 @@ pub fn read_image(path: &Path) -> Result<MapImage, PlanError> {
         bad(
             path,
             "image",
-            format!("cannot decode (PGM or PNG expected): {e}"),
+            format!("cannot decode (PGM, PNG, BMP or JPEG expected): {e}"),
         )
     })?;
     let (width, height) = (img.width() as usize, img.height() as usize);
