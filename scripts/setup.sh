@@ -37,7 +37,7 @@ if [ ! -x "$VENV/bin/python" ]; then
   log "creating $VENV"
   python3 -m venv "$VENV"
 fi
-if ! "$VENV/bin/python" -c 'import cv2, scipy, numpy, trimesh, embreex, onnxruntime, onnx, motmetrics, trackeval, trackers' >/dev/null 2>&1; then
+if ! "$VENV/bin/python" -c 'import cv2, scipy, numpy, trimesh, embreex, onnxruntime, onnx, motmetrics, trackeval, trackers, mcap, foxglove_schemas_protobuf' >/dev/null 2>&1; then
   log "installing Python references into $VENV"
   "$VENV/bin/python" -m pip install -q -r scripts/requirements-ref.txt
 fi

@@ -14,6 +14,7 @@ pub mod coproc;
 pub mod demo;
 pub mod detect;
 pub mod eval;
+pub mod export;
 pub mod fsutil;
 pub mod import;
 pub mod kitti;

@@ -7,7 +7,7 @@ use std::process::{Command, Output};
 const BIN: &str = env!("CARGO_BIN_EXE_trackletmapper");
 
 /// The stage subcommands in pipeline order (DESIGN.md §5a), then the helper.
-const STAGES: [&str; 13] = [
+const STAGES: [&str; 14] = [
     "synth",
     "import",
     "detect",
@@ -19,6 +19,7 @@ const STAGES: [&str; 13] = [
     "segment",
     "eval",
     "plan",
+    "export",
     "coproc",
     "demo",
 ];
@@ -67,11 +68,12 @@ fn help_lists_the_stages_in_pipeline_order_one_line_each() {
 fn every_stage_takes_threads_and_quiet() {
     let mut commands: Vec<Vec<&str>> = STAGES
         .iter()
-        .filter(|s| **s != "import")
+        .filter(|s| **s != "import" && **s != "export")
         .map(|s| vec![*s])
         .collect();
     commands.push(vec!["import", "kitti"]);
     commands.push(vec!["import", "bag"]);
+    commands.push(vec!["export", "mcap"]);
     for cmd in commands {
         let mut args = cmd.clone();
         args.push("--help");

@@ -14,6 +14,7 @@ mod coproc;
 mod demo;
 mod detect;
 mod eval;
+mod export;
 mod import;
 mod map;
 mod plan;
@@ -60,6 +61,8 @@ enum Command {
     Eval(eval::EvalArgs),
     /// Plan routes on a map (pipeline map or ROS map_server YAML) with the core's A*.
     Plan(plan::PlanArgs),
+    /// Export a recording and its results for other tools: MCAP in Foxglove's schemas.
+    Export(export::ExportArgs),
     /// Stream observations to a map coprocessor (board or QEMU), request plans, check them.
     Coproc(coproc::CoprocArgs),
     /// Run the whole pipeline on the built-in synthetic city: report.md, report.html.
@@ -83,6 +86,7 @@ impl Command {
             Command::Segment(a) => a.common,
             Command::Eval(a) => a.common,
             Command::Plan(a) => a.common,
+            Command::Export(a) => a.common,
             Command::Coproc(a) => a.common,
             Command::Demo(a) => a.common,
             Command::Classes => common::CommonArgs::default(),
@@ -114,6 +118,7 @@ impl Command {
             Command::Synth(args) => synth::run(args),
             Command::Eval(args) => eval::run(args),
             Command::Plan(args) => plan::run(args),
+            Command::Export(args) => export::run(args),
             Command::Demo(args) => demo::run(args),
         }
     }

@@ -146,7 +146,8 @@ const IMAGE: &str = "sensor_msgs/msg/Image";
 const COMPRESSED: &str = "sensor_msgs/msg/CompressedImage";
 const CAMERA_INFO: &str = "sensor_msgs/msg/CameraInfo";
 const CLOUD: &str = "sensor_msgs/msg/PointCloud2";
-const TF: &str = "tf2_msgs/msg/TFMessage";
+/// `tf2_msgs/TFMessage`, and ROS 1's older `tf/tfMessage` (the same layout).
+const TF: [&str; 2] = ["tf2_msgs/msg/TFMessage", "tf/msg/tfMessage"];
 const ODOMETRY: &str = "nav_msgs/msg/Odometry";
 const POSE_STAMPED: &str = "geometry_msgs/msg/PoseStamped";
 
@@ -234,7 +235,7 @@ impl TfTree {
             if bag.topic(topic).is_err() {
                 continue;
             }
-            for list in bag.decode(topic, &[TF], |c| {
+            for list in bag.decode(topic, &TF, |c| {
                 decode::tf_message(c).map_err(|e| e.to_string())
             })? {
                 for t in list {
