@@ -2,7 +2,8 @@
 //! synthetic recording (`tests/fixtures/bag/formats/source/`, a run of the tiny world
 //! beside it) written by `rosbags` as ROS 1 bags (plain, bz2, lz4 chunks), rosbag2 SQLite
 //! (plain, zstd per file, zstd per message) and rosbag2 MCAP (zstd chunks, zstd per
-//! message) — `scripts/reference/make_bag_formats_fixture.py`. Each must import equal to
+//! message), and by the `mcap` package as one MCAP file with lz4 chunks —
+//! `scripts/reference/make_bag_formats_fixture.py`. Each must import equal to
 //! the source: images and scans bit-exact, poses, times and calibration to 1e-9. Broken
 //! bags fail naming the file (and topic) and what was expected, with nothing left under
 //! the output's name.
@@ -17,7 +18,7 @@ fn fixtures() -> PathBuf {
 }
 
 /// Every bag of the fixture, with the `source` name its import writes to `meta.toml`.
-const BAGS: [(&str, &str); 8] = [
+const BAGS: [(&str, &str); 9] = [
     ("ros1-plain.bag", "ros1-bag"),
     ("ros1-bz2.bag", "ros1-bag"),
     ("ros1-lz4.bag", "ros1-bag"),
@@ -26,6 +27,7 @@ const BAGS: [(&str, &str); 8] = [
     ("sqlite3-zstd-message", "rosbag2-sqlite3"),
     ("mcap-zstd-chunks", "rosbag2-mcap"),
     ("mcap-zstd-message", "rosbag2-mcap"),
+    ("mcap-lz4-chunks.mcap", "rosbag2-mcap"),
 ];
 
 fn import(bag: &Path, opts: &BagImportOptions) -> (tempfile::TempDir, PathBuf, Result<(), String>) {

@@ -21,6 +21,8 @@ Written to host/tests/fixtures/bag/formats/:
   sqlite3-zstd-message/                        zstd-compressed, each message zstd-compressed
   mcap-zstd-chunks/, mcap-zstd-message/        rosbag2 MCAP storage: zstd chunks (rosbags'
                                                "storage" mode), each message compressed
+  mcap-lz4-chunks.mcap                         one MCAP file with lz4 chunks, written by the
+                                               `mcap` package (schemas: rosbags' msgdefs)
 
 Run: .venv/bin/python scripts/reference/make_bag_formats_fixture.py
 (`--source REC --out DIR` writes the same eight bags of any recording: scripts/bench-import.sh)
@@ -32,6 +34,7 @@ import tomllib
 
 import cv2
 import numpy as np
+from mcap.writer import CompressionType, Writer as McapWriter
 from rosbags.rosbag1 import Writer as Ros1Writer
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
@@ -172,6 +175,22 @@ def write_ros2(path, recording, storage, mode):
             writer.write(conns[topic], ns, bytes(msgs.ts.serialize_cdr(msg, typ)))
 
 
+def write_mcap_lz4(path, recording):
+    """A plain MCAP file (no rosbag2 directory) with lz4-compressed chunks."""
+    msgs = Messages(Stores.ROS2_HUMBLE)
+    with open(path, "wb") as f:
+        writer = McapWriter(f, chunk_size=16 * 1024, compression=CompressionType.LZ4)
+        writer.start(profile="ros2", library="make_bag_formats_fixture.py")
+        channels = {}
+        for topic, typ, ns, msg in msgs.all(recording):
+            if topic not in channels:
+                msgdef, _ = msgs.ts.generate_msgdef(typ, ros_version=2)
+                schema = writer.register_schema(typ, "ros2msg", msgdef.encode())
+                channels[topic] = writer.register_channel(topic, "cdr", schema)
+            writer.add_message(channels[topic], log_time=ns, data=bytes(msgs.ts.serialize_cdr(msg, typ)), publish_time=ns)
+        writer.finish()
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--source", type=pathlib.Path, default=ROOT / "source", help="recording directory")
@@ -189,6 +208,7 @@ def main():
     write_ros2(out / "sqlite3-zstd-message", recording, StoragePlugin.SQLITE3, CompressionMode.MESSAGE)
     write_ros2(out / "mcap-zstd-chunks", recording, StoragePlugin.MCAP, CompressionMode.STORAGE)
     write_ros2(out / "mcap-zstd-message", recording, StoragePlugin.MCAP, CompressionMode.MESSAGE)
+    write_mcap_lz4(out / "mcap-lz4-chunks.mcap", recording)
     for p in sorted(out.iterdir()):
         size = sum(f.stat().st_size for f in p.rglob("*")) if p.is_dir() else p.stat().st_size
         print(f"{p}: {size} bytes")

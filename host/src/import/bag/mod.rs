@@ -31,6 +31,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use nalgebra::Isometry3;
+use rayon::prelude::*;
 
 use self::decode::{MessageReader, Serialization};
 use self::storage::{RawMessage, StorageFormat};
@@ -100,8 +101,11 @@ impl Bag {
         &self,
         topic: &str,
         types: &[&str],
-        mut decode: impl FnMut(&mut MessageReader) -> std::result::Result<T, String>,
-    ) -> Result<Vec<T>> {
+        decode: impl Fn(&mut MessageReader) -> std::result::Result<T, String> + Sync,
+    ) -> Result<Vec<T>>
+    where
+        T: Send,
+    {
         let info = self.topic(topic)?;
         let loc = |i: Option<usize>| match i {
             Some(i) => format!("{}: topic {topic}, message {i}", self.path.display()),
@@ -122,9 +126,11 @@ impl Bag {
                 ),
             )
         })?;
-        self.messages
-            .iter()
-            .filter(|m| m.topic == topic)
+        // Decoded in parallel: a topic's messages are independent (images are most of it).
+        let on_topic: Vec<&RawMessage> =
+            self.messages.iter().filter(|m| m.topic == topic).collect();
+        on_topic
+            .par_iter()
             .enumerate()
             .map(|(i, m)| {
                 let mut c = MessageReader::new(&m.data, serialization)
@@ -633,14 +639,23 @@ pub fn import_bag(
         w.poses(&poses)?;
         w.camera_times(&camera_times)?;
         w.lidar_times(&lidar_times)?;
-        for (i, (_, img)) in images.iter().enumerate() {
-            w.image(i, img)?;
-            bar.inc(1);
-        }
-        for (i, (_, pts)) in clouds.iter().enumerate() {
-            w.scan(i, pts)?;
-            bar.inc(1);
-        }
+        // PNG encoding is the import's largest cost: one file per task, in parallel.
+        images
+            .par_iter()
+            .enumerate()
+            .try_for_each(|(i, (_, img))| {
+                w.image(i, img)?;
+                bar.inc(1);
+                Ok::<_, ImportError>(())
+            })?;
+        clouds
+            .par_iter()
+            .enumerate()
+            .try_for_each(|(i, (_, pts))| {
+                w.scan(i, pts)?;
+                bar.inc(1);
+                Ok::<_, ImportError>(())
+            })?;
         let meta = format!(
             "source = {:?}\nbag = {:?}\nepoch_t0 = {}\nimage_topic = {image_topic:?}\ncamera_info_topic = {info_topic:?}\ncloud_topic = {cloud_topic:?}\npose_topic = {pose_topic:?}\nbase_frame = {base:?}\ncamera_frame = {camera_frame:?}\nlidar_frame = {lidar_frame:?}\ngenerator = \"trackletmapper import bag {}\"\n",
             bag.format.name(),
