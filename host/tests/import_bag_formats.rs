@@ -126,6 +126,23 @@ fn every_storage_imports_equal_to_the_source_run() {
 }
 
 #[test]
+fn compressed_images_and_pose_stamped_import_equal_too() {
+    // The same frames as the recording's PNG files in CompressedImage, the same poses as
+    // PoseStamped: in ROS 1 and ROS 2 serialisation alike.
+    let source = Recording::open(fixtures().join("source")).expect("source recording");
+    let opts = BagImportOptions {
+        image_topic: Some("/camera/compressed".into()),
+        pose_topic: Some("/pose".into()),
+        ..BagImportOptions::default()
+    };
+    for (bag, _) in BAGS {
+        let (_tmp, out, result) = import(&fixtures().join(bag), &opts);
+        result.unwrap_or_else(|e| panic!("{bag}: {e}"));
+        assert_same_recording(&Recording::open(&out).expect("reads back"), &source, bag);
+    }
+}
+
+#[test]
 fn a_storage_file_given_alone_reads_like_its_directory() {
     // The message-compressed .db3 needs its directory's metadata.yaml to be decoded; the
     // file-compressed one is recognised by its zstd frame.
@@ -147,7 +164,7 @@ fn topic_listing_is_the_same_in_every_storage() {
     let reference = Bag::open(&fixtures().join("mcap-zstd-chunks"))
         .expect("bag")
         .topics;
-    assert_eq!(reference.len(), 5);
+    assert_eq!(reference.len(), 7);
     for (bag, _) in BAGS {
         let topics = Bag::open(&fixtures().join(bag)).expect("bag").topics;
         let strip = |t: &[trackletmapper::import::bag::TopicInfo]| {

@@ -7,9 +7,11 @@ The source is host/tests/fixtures/bag/formats/source/, a run of the tiny world b
 then DIR/source without gt/ and pictures/). Each bag carries it as a robot would:
 
   /camera/image_raw    sensor_msgs/Image rgb8 (the frames, bit-exact), frame camera_optical
+  /camera/compressed   sensor_msgs/CompressedImage: the recording's PNG files as they are
   /camera/camera_info  sensor_msgs/CameraInfo, plumb_bob with the recording's distortion
   /velodyne_points     sensor_msgs/PointCloud2, float32 x y z intensity (the scans, exact)
   /odom                nav_msgs/Odometry odom -> base_link at the pose times
+  /pose                geometry_msgs/PoseStamped: the same poses
   /tf_static           base_link -> camera_optical and base_link -> velodyne
 
 stamped from T0 = 1700000000.0 s plus the recording's times, rounded to whole nanoseconds.
@@ -58,8 +60,9 @@ def read_recording(source):
     cam_t = read_times(source / "camera/timestamps.txt")
     lidar_t = read_times(source / "lidar/timestamps.txt")
     images = [cv2.cvtColor(cv2.imread(str(source / f"camera/images/{i:06}.png")), cv2.COLOR_BGR2RGB) for i in range(len(cam_t))]
+    pngs = [(source / f"camera/images/{i:06}.png").read_bytes() for i in range(len(cam_t))]
     scans = [np.fromfile(source / f"lidar/scans/{i:06}.bin", dtype="<f4").reshape(-1, 4) for i in range(len(lidar_t))]
-    return calib, poses, cam_t, images, lidar_t, scans
+    return calib, poses, cam_t, images, pngs, lidar_t, scans
 
 
 def stamp_ns(t):
@@ -106,6 +109,14 @@ class Messages:
         fields.update(dict(zip(names, values)))
         return self.m["sensor_msgs/msg/CameraInfo"](**fields)
 
+    def compressed(self, ns, png):
+        return self.m["sensor_msgs/msg/CompressedImage"](header=self.header(ns, "camera_optical"), format="png",
+                                                         data=np.frombuffer(png, np.uint8))
+
+    def pose_stamped(self, ns, xyz, q):
+        pose = self.m["geometry_msgs/msg/Pose"](position=self.vec(xyz, "Point"), orientation=self.quat(q))
+        return self.m["geometry_msgs/msg/PoseStamped"](header=self.header(ns, "odom"), pose=pose)
+
     def cloud(self, ns, pts):
         pf = self.m["sensor_msgs/msg/PointField"]
         n = len(pts)
@@ -135,13 +146,15 @@ class Messages:
 
     def all(self, recording):
         """(topic, type, stamp_ns, message), in stamp order."""
-        calib, poses, cam_t, images, lidar_t, scans = recording
+        calib, poses, cam_t, images, pngs, lidar_t, scans = recording
         t0 = stamp_ns(poses[0][0])
         out = [("/tf_static", "tf2_msgs/msg/TFMessage", t0, self.tf_static(t0, calib)),
                ("/camera/camera_info", "sensor_msgs/msg/CameraInfo", stamp_ns(cam_t[0]), self.camera_info(stamp_ns(cam_t[0]), calib["camera"]))]
         out += [("/camera/image_raw", "sensor_msgs/msg/Image", stamp_ns(t), self.image(stamp_ns(t), img)) for t, img in zip(cam_t, images)]
         out += [("/velodyne_points", "sensor_msgs/msg/PointCloud2", stamp_ns(t), self.cloud(stamp_ns(t), pts)) for t, pts in zip(lidar_t, scans)]
+        out += [("/camera/compressed", "sensor_msgs/msg/CompressedImage", stamp_ns(t), self.compressed(stamp_ns(t), png)) for t, png in zip(cam_t, pngs)]
         out += [("/odom", "nav_msgs/msg/Odometry", stamp_ns(t), self.odometry(stamp_ns(t), xyz, q)) for t, xyz, q in poses]
+        out += [("/pose", "geometry_msgs/msg/PoseStamped", stamp_ns(t), self.pose_stamped(stamp_ns(t), xyz, q)) for t, xyz, q in poses]
         return sorted(out, key=lambda m: m[2])
 
 
