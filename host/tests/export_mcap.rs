@@ -2,8 +2,8 @@
 //! run, annotated (tracklets, ground map, D0 and ego labels), mapped from its D0 labels and
 //! planned on:
 //!
-//! * **read back in Rust** with the `mcap` crate (the workspace's 0.24, not the writer's
-//!   0.26): channels, schema names, message counts, and every log time equal to the
+//! * **read back in Rust** with the `mcap` crate's own reader (not the foxglove SDK's
+//!   writer): channels, schema names, message counts, and every log time equal to the
 //!   recording's own times; images, clouds and transforms decode (foxglove's prost types)
 //!   to the recording's bytes and poses;
 //! * **read by an outside reader**, `scripts/reference/read_export_mcap.py` (the `mcap`

@@ -1,4 +1,4 @@
-//! # Fuzz properties for the TrackletMapper core
+//! # Fuzz properties for the TrackletMapper core and the host's file parsers
 //!
 //! Every module exposes `check(data: &[u8])`, which builds an input from the raw bytes with
 //! [`arbitrary::Unstructured`], runs a core entry point that takes outside data, and
@@ -13,6 +13,7 @@
 //! nightly toolchain.
 #![forbid(unsafe_code)]
 
+// The core's targets.
 pub mod firmware;
 pub mod footprint;
 pub mod gen;
@@ -21,12 +22,20 @@ pub mod plan;
 pub mod raster;
 pub mod wire_frame;
 pub mod wire_message;
+// The host's parsers of outside files (issue 31).
+pub mod bag_file;
+pub mod bag_message;
+pub mod detect;
+pub mod kitti;
+pub mod map_server;
+pub mod ply;
+pub mod recording_text;
 
 /// A property check over raw fuzzer bytes (panics on a violation).
 pub type Check = fn(&[u8]);
 
 /// Every target: name and check function.
-pub const TARGETS: [(&str, Check); 7] = [
+pub const TARGETS: [(&str, Check); 14] = [
     ("raster", raster::check),
     ("footprint", footprint::check),
     ("grid", grid::check),
@@ -34,6 +43,13 @@ pub const TARGETS: [(&str, Check); 7] = [
     ("wire_frame", wire_frame::check),
     ("wire_message", wire_message::check),
     ("firmware", firmware::check),
+    ("bag_message", bag_message::check),
+    ("bag_file", bag_file::check),
+    ("map_server", map_server::check),
+    ("ply", ply::check),
+    ("recording_text", recording_text::check),
+    ("kitti", kitti::check),
+    ("detect", detect::check),
 ];
 
 /// Stable-toolchain smoke runner over the committed corpora and random inputs.

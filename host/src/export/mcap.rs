@@ -39,10 +39,10 @@
 //! schema records embed the published `FileDescriptorSet`s), and its `McapWriter` writes
 //! them; hand-written `.proto` descriptors or JSON schemas would be a copy to keep in step
 //! with Foxglove by hand. With `default-features = false` plus `zstd` (no websocket, TLS,
-//! tokio, derive) it adds 19 crates to the host's build (foxglove, prost, prost-types,
-//! mcap 0.26 — beside the workspace's mcap 0.24, which the bag importer reads with — and
-//! small ones); measured with `cargo build --release -j2 --timings`: ≈ 24 s of compile time
-//! for all of them (mcap 0.26 5 s, foxglove 5 s, prost-types 2 s, binrw_derive 3 s). One
+//! tokio, derive) it adds 19 crates to the host's build (foxglove, prost, prost-types and
+//! small ones; its mcap 0.26 is the one the bag importer reads with); measured with
+//! `cargo build --release -j2 --timings`: ≈ 24 s of compile time for all of them (mcap 5 s,
+//! foxglove 5 s, prost-types 2 s, binrw_derive 3 s). One
 //! gap is closed here: the SDK's sink reports a failed write only through `tracing` (a
 //! warning nobody sees), so the writer it is given records the first I/O error, and the
 //! export checks it after every chunk of frames and at the end (`Watched`).

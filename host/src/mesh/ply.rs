@@ -122,11 +122,16 @@ pub fn read_ply(path: &Path) -> Result<SemanticMesh, MeshError> {
         path: path.to_path_buf(),
         source,
     })?;
+    parse_ply(path, &bytes)
+}
+
+/// Parses the bytes of a `mesh.ply` read from `path` (named in errors), as [`read_ply`].
+pub fn parse_ply(path: &Path, bytes: &[u8]) -> Result<SemanticMesh, MeshError> {
     let format = |detail: String| MeshError::PlyFormat {
         path: path.to_path_buf(),
         detail,
     };
-    let (vertex_count, face_count, body) = parse_header(&bytes).map_err(format)?;
+    let (vertex_count, face_count, body) = parse_header(bytes).map_err(format)?;
     // Bytes of `count` records of `each` bytes, if the `available` bytes hold them (then the
     // product fits in memory: it is no more than the file we just read).
     let element_bytes = |element: &'static str, count: u64, each: usize, available: usize| {

@@ -236,7 +236,13 @@ fn parse_number(path: &Path, field: &str, s: &str) -> Result<f64, PlanError> {
 pub fn read_yaml(path: &Path) -> Result<MapYaml, PlanError> {
     let text = std::fs::read_to_string(path)
         .map_err(|e| bad(path, "file", format!("cannot read: {e}")))?;
-    let entries = parse_flat_yaml(path, &text)?;
+    parse_yaml(path, &text)
+}
+
+/// Parses and checks map_server YAML `text` read from `path` (named in errors; the image
+/// path is resolved relative to its directory).
+pub fn parse_yaml(path: &Path, text: &str) -> Result<MapYaml, PlanError> {
+    let entries = parse_flat_yaml(path, text)?;
     let get = |key: &str| entries.iter().find(|(k, _)| k == key).map(|(_, v)| v);
     let scalar = |key: &str| -> Result<String, PlanError> {
         match get(key) {
@@ -447,6 +453,19 @@ fn read_pgm(path: &Path, bytes: &[u8]) -> Result<MapImage, PlanError> {
     let n = width
         .checked_mul(height)
         .ok_or_else(|| bad(path, "PGM size", "too large"))?;
+    // Bounded by the file, not its header: a P5 raster is n bytes, a P2 value at least two
+    // (a digit and a separator), so a header claiming more fails before allocating.
+    let room = bytes.len().saturating_sub(pos);
+    let room = if magic == "P5" { room } else { room / 2 + 1 };
+    if n > room {
+        return Err(bad(
+            path,
+            "PGM raster",
+            format!(
+                "{width} × {height} = {n} pixels expected, the file has room for at most {room}"
+            ),
+        ));
+    }
     let data = if magic == "P5" {
         // Exactly one whitespace byte separates the header from the raster.
         let start = pos + 1;
@@ -497,6 +516,18 @@ fn read_pgm(path: &Path, bytes: &[u8]) -> Result<MapImage, PlanError> {
 pub fn read_image(path: &Path) -> Result<MapImage, PlanError> {
     let bytes = std::fs::read(path)
         .map_err(|e| bad(path, "file", format!("cannot read the map image: {e}")))?;
+    decode_image(path, &bytes)
+}
+
+/// At most this many decoded bytes per byte of a compressed map image (PNG's deflate
+/// reaches 1032:1, a uniform JPEG about 1500:1), and never more than [`MAX_DECODED_BYTES`]:
+/// a header that claims a gigantic image fails before the allocation.
+pub const MAX_DECODED_PER_FILE_BYTE: u64 = 4096;
+/// The largest decoded map image: 512 MiB (an RGBA map of 11,585² cells).
+pub const MAX_DECODED_BYTES: u64 = 512 << 20;
+
+/// Decodes a map image's `bytes` (read from `path`, named in errors): PGM, PNG, BMP or JPEG.
+pub fn decode_image(path: &Path, bytes: &[u8]) -> Result<MapImage, PlanError> {
     if bytes.starts_with(b"P5") || bytes.starts_with(b"P2") {
         return read_pgm(path, &bytes);
     }
@@ -510,13 +541,24 @@ pub fn read_image(path: &Path) -> Result<MapImage, PlanError> {
             ),
         ));
     }
-    let img = image::load_from_memory(&bytes).map_err(|e| {
+    let undecodable = |e: image::ImageError| {
         bad(
             path,
             "image",
             format!("cannot decode (PGM, PNG, BMP or JPEG expected): {e}"),
         )
-    })?;
+    };
+    let mut reader = image::ImageReader::new(std::io::Cursor::new(bytes))
+        .with_guessed_format()
+        .map_err(|e| bad(path, "image", format!("cannot read: {e}")))?;
+    let mut limits = image::Limits::default();
+    limits.max_alloc = Some(
+        (bytes.len() as u64)
+            .saturating_mul(MAX_DECODED_PER_FILE_BYTE)
+            .min(MAX_DECODED_BYTES),
+    );
+    reader.limits(limits);
+    let img = reader.decode().map_err(undecodable)?;
     let (width, height) = (img.width() as usize, img.height() as usize);
     let (colour_channels, has_alpha, data) = match img {
         image::DynamicImage::ImageLuma8(i) => (1, false, i.into_raw()),
@@ -745,6 +787,37 @@ mod tests {
         assert_eq!(cost_of_occupancy(100), 254);
         assert_eq!(cost_of_occupancy(99), 251);
         assert_eq!(cost_of_occupancy(50), 127);
+    }
+
+    #[test]
+    fn a_header_claiming_a_gigantic_image_fails_before_allocating() {
+        let path = Path::new("huge.pgm");
+        for bytes in [
+            &b"P5 100000 100000 255\n\0\0"[..],
+            &b"P2 100000 100000 255\n0 0 0"[..],
+        ] {
+            let e = decode_image(path, bytes)
+                .err()
+                .map(|e| e.to_string())
+                .unwrap_or_default();
+            assert!(
+                e.contains("huge.pgm") && e.contains("room for at most"),
+                "{e}"
+            );
+        }
+        // A PNG header claiming 100000 × 100000 (IHDR only): refused by the decode limit.
+        let mut png = Vec::new();
+        png.extend_from_slice(b"\x89PNG\r\n\x1a\n\0\0\0\x0dIHDR");
+        png.extend_from_slice(&100_000u32.to_be_bytes());
+        png.extend_from_slice(&100_000u32.to_be_bytes());
+        png.extend_from_slice(&[8, 0, 0, 0, 0]);
+        let crc = !png[12..].iter().fold(!0u32, |c, &b| {
+            (0..8).fold(c ^ u32::from(b), |c, _| {
+                (c >> 1) ^ (0xEDB8_8320 & (c & 1).wrapping_neg())
+            })
+        });
+        png.extend_from_slice(&crc.to_be_bytes());
+        assert!(decode_image(Path::new("huge.png"), &png).is_err());
     }
 
     #[test]

@@ -38,8 +38,11 @@ pub use calib::{
     toml_location as calib_toml_location, Calibration, CameraIntrinsics, LidarInfo, FORMAT_VERSION,
 };
 pub use gt::{raster_cell, raster_cell_centre, AgentState, BevMap, DEPTH_SCALE_MM};
-pub use io::{read_lidar_bin, write_png_gray8, write_png_rgb as write_png, LidarPoint};
-pub use mot::{read_mot, write_mot, Detection, MotClass};
+pub use io::{
+    lidar_bin_bytes, parse_lidar_bin, parse_timestamps, read_lidar_bin, write_png_gray8,
+    write_png_rgb as write_png, LidarPoint,
+};
+pub use mot::{parse_mot, read_mot, to_text as mot_text, write_mot, Detection, MotClass};
 pub use pose::{PoseTrack, StampedPose};
 
 /// What can go wrong reading or writing a recording. Every variant names the file.

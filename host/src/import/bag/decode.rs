@@ -15,6 +15,8 @@
 
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 
+use crate::recording::LidarPoint;
+
 /// A decoding failure: the field and what went wrong.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DecodeError {
@@ -411,4 +413,149 @@ pub fn pose_stamped(c: &mut MessageReader) -> Result<(Header, Isometry3<f64>)> {
     let header = header(c, "header")?;
     let pose = pose(c, "pose")?;
     Ok((header, pose))
+}
+
+impl Image<'_> {
+    /// The image as RGB8 (rgb8, bgr8, mono8 / 8UC1; `step` honoured); errors name the field.
+    pub fn to_rgb(&self) -> std::result::Result<image::RgbImage, String> {
+        let img = self;
+        let (w, h) = (img.width as usize, img.height as usize);
+        let channels = match img.encoding.as_str() {
+            "rgb8" | "bgr8" => 3,
+            "mono8" | "8UC1" => 1,
+            other => {
+                return Err(format!(
+                    "field encoding: expected rgb8, bgr8 or mono8, found {other:?}"
+                ))
+            }
+        };
+        let step = img.step as usize;
+        if w == 0 || h == 0 {
+            return Err(format!("fields width, height: an empty image ({w}×{h})"));
+        }
+        // Checked: the header's sizes must not wrap into a small "needed" size.
+        let needed = step
+            .checked_mul(h - 1)
+            .and_then(|n| n.checked_add(w * channels));
+        if step < w * channels || needed.is_none_or(|n| img.data.len() < n) {
+            return Err(format!(
+                "field data: expected {h} rows of step {step} (≥ {} bytes), found {} bytes",
+                w * channels,
+                img.data.len()
+            ));
+        }
+        let mut out = Vec::with_capacity(w * h * 3);
+        for y in 0..h {
+            let row = img
+                .data
+                .get(y * step..y * step + w * channels)
+                .unwrap_or(&[]);
+            match img.encoding.as_str() {
+                "rgb8" => out.extend_from_slice(row),
+                "bgr8" => row
+                    .chunks_exact(3)
+                    .for_each(|p| out.extend([p[2], p[1], p[0]])),
+                _ => row.iter().for_each(|&v| out.extend([v, v, v])),
+            }
+        }
+        image::RgbImage::from_raw(img.width, img.height, out)
+            .ok_or_else(|| "field data: image buffer size".to_string())
+    }
+}
+
+impl PointCloud2<'_> {
+    /// The cloud's points (float32 x, y, z, optional intensity; any layout and endianness),
+    /// non-finite points dropped; errors name the field.
+    pub fn points(&self) -> std::result::Result<Vec<LidarPoint>, String> {
+        let c = self;
+        let field = |name: &str| c.fields.iter().find(|f| f.name == name);
+        let mut offsets = [0usize; 4];
+        for (k, name) in ["x", "y", "z", "intensity"].iter().enumerate() {
+            match field(name) {
+            Some(f) if f.datatype == FLOAT32 && f.count <= 1 => offsets[k] = f.offset as usize,
+            Some(f) => {
+                return Err(format!(
+                    "field fields[{name}]: expected one float32 (datatype 7), found datatype {} count {}",
+                    f.datatype, f.count
+                ))
+            }
+            None if k == 3 => offsets[k] = usize::MAX,
+            None => {
+                return Err(format!(
+                    "field fields: no {name:?} field (the cloud has {})",
+                    c.fields.iter().map(|f| f.name.as_str()).collect::<Vec<_>>().join(", ")
+                ))
+            }
+        }
+        }
+        let (step, row_step) = (c.point_step as usize, c.row_step as usize);
+        let max_off = offsets
+            .iter()
+            .filter(|&&o| o != usize::MAX)
+            .max()
+            .copied()
+            .unwrap_or(0);
+        if step < max_off + 4 {
+            return Err(format!(
+                "field point_step: {step} is smaller than field offset {max_off} + 4"
+            ));
+        }
+        let (w, h) = (c.width as usize, c.height as usize);
+        if h > 1 && row_step < w * step {
+            // Rows would overlap: a header that repeats the same bytes h times.
+            return Err(format!(
+                "field row_step: {row_step} is smaller than width {w} × point_step {step}"
+            ));
+        }
+        // Checked: the header's sizes must not wrap into a small "needed" size, so the
+        // points are bounded by the message's bytes.
+        if w == 0 || h == 0 {
+            return Ok(Vec::new());
+        }
+        let needed = row_step
+            .checked_mul(h - 1)
+            .and_then(|n| n.checked_add(w * step));
+        match needed {
+            Some(n) if c.data.len() >= n => {}
+            _ => {
+                return Err(format!(
+                    "field data: {h}×{w} points of step {step} (row step {row_step}) need {}, found {} bytes",
+                    needed.map_or_else(|| "more than 2^64 bytes".to_string(), |n| format!("{n} bytes")),
+                    c.data.len()
+                ))
+            }
+        }
+        let read = |at: usize| -> f32 {
+            let mut b = [0u8; 4];
+            if let Some(s) = c.data.get(at..at + 4) {
+                b.copy_from_slice(s);
+            }
+            if c.is_bigendian {
+                f32::from_be_bytes(b)
+            } else {
+                f32::from_le_bytes(b)
+            }
+        };
+        let mut out = Vec::with_capacity(w * h);
+        for r in 0..h {
+            for col in 0..w {
+                let base = r * row_step + col * step;
+                let p = LidarPoint {
+                    x: read(base + offsets[0]),
+                    y: read(base + offsets[1]),
+                    z: read(base + offsets[2]),
+                    intensity: if offsets[3] == usize::MAX {
+                        0.0
+                    } else {
+                        read(base + offsets[3])
+                    },
+                };
+                if p.x.is_finite() && p.y.is_finite() && p.z.is_finite() && p.intensity.is_finite()
+                {
+                    out.push(p);
+                }
+            }
+        }
+        Ok(out)
+    }
 }

@@ -36,7 +36,7 @@ use rayon::prelude::*;
 use self::decode::{MessageReader, Serialization};
 use self::storage::{RawMessage, StorageFormat};
 use super::{write_recording_dir, ImportError, ImportSummary, Result};
-use crate::recording::{Calibration, CameraIntrinsics, LidarPoint, PoseTrack, StampedPose};
+use crate::recording::{Calibration, CameraIntrinsics, PoseTrack, StampedPose};
 
 /// What the bag holds, per topic.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
@@ -74,6 +74,19 @@ impl Bag {
             topics: read.topics,
             messages: read.messages,
         })
+    }
+
+    /// The serialised bytes of `topic`'s messages, in log-time order.
+    pub fn raw_messages<'a>(&'a self, topic: &'a str) -> impl Iterator<Item = &'a [u8]> + 'a {
+        self.messages
+            .iter()
+            .filter(move |m| m.topic == topic)
+            .map(|m| m.data.as_slice())
+    }
+
+    /// How many messages the bag holds (the sum of the topics' counts).
+    pub fn message_count(&self) -> usize {
+        self.messages.len()
     }
 
     fn topic(&self, topic: &str) -> Result<&TopicInfo> {
@@ -295,119 +308,6 @@ impl TfTree {
     }
 }
 
-/// Converts one `sensor_msgs/Image` to RGB8.
-fn image_to_rgb(img: &decode::Image) -> std::result::Result<image::RgbImage, String> {
-    let (w, h) = (img.width as usize, img.height as usize);
-    let channels = match img.encoding.as_str() {
-        "rgb8" | "bgr8" => 3,
-        "mono8" | "8UC1" => 1,
-        other => {
-            return Err(format!(
-                "field encoding: expected rgb8, bgr8 or mono8, found {other:?}"
-            ))
-        }
-    };
-    let step = img.step as usize;
-    if step < w * channels || img.data.len() < step * h.saturating_sub(1) + w * channels {
-        return Err(format!(
-            "field data: expected {h} rows of step {step} (≥ {} bytes), found {} bytes",
-            w * channels,
-            img.data.len()
-        ));
-    }
-    let mut out = Vec::with_capacity(w * h * 3);
-    for y in 0..h {
-        let row = img
-            .data
-            .get(y * step..y * step + w * channels)
-            .unwrap_or(&[]);
-        match img.encoding.as_str() {
-            "rgb8" => out.extend_from_slice(row),
-            "bgr8" => row
-                .chunks_exact(3)
-                .for_each(|p| out.extend([p[2], p[1], p[0]])),
-            _ => row.iter().for_each(|&v| out.extend([v, v, v])),
-        }
-    }
-    image::RgbImage::from_raw(img.width, img.height, out)
-        .ok_or_else(|| "field data: image buffer size".to_string())
-}
-
-/// Decodes one `sensor_msgs/PointCloud2` into LiDAR points (non-finite points dropped).
-fn cloud_points(c: &decode::PointCloud2) -> std::result::Result<Vec<LidarPoint>, String> {
-    let field = |name: &str| c.fields.iter().find(|f| f.name == name);
-    let mut offsets = [0usize; 4];
-    for (k, name) in ["x", "y", "z", "intensity"].iter().enumerate() {
-        match field(name) {
-            Some(f) if f.datatype == decode::FLOAT32 && f.count <= 1 => offsets[k] = f.offset as usize,
-            Some(f) => {
-                return Err(format!(
-                    "field fields[{name}]: expected one float32 (datatype 7), found datatype {} count {}",
-                    f.datatype, f.count
-                ))
-            }
-            None if k == 3 => offsets[k] = usize::MAX,
-            None => {
-                return Err(format!(
-                    "field fields: no {name:?} field (the cloud has {})",
-                    c.fields.iter().map(|f| f.name.as_str()).collect::<Vec<_>>().join(", ")
-                ))
-            }
-        }
-    }
-    let (step, row_step) = (c.point_step as usize, c.row_step as usize);
-    let max_off = offsets
-        .iter()
-        .filter(|&&o| o != usize::MAX)
-        .max()
-        .copied()
-        .unwrap_or(0);
-    if step < max_off + 4 {
-        return Err(format!(
-            "field point_step: {step} is smaller than field offset {max_off} + 4"
-        ));
-    }
-    let (w, h) = (c.width as usize, c.height as usize);
-    if h > 0 && w > 0 && c.data.len() < (h - 1) * row_step + w * step {
-        return Err(format!(
-            "field data: {h}×{w} points of step {step} (row step {row_step}) need {} bytes, found {}",
-            (h - 1) * row_step + w * step,
-            c.data.len()
-        ));
-    }
-    let read = |at: usize| -> f32 {
-        let mut b = [0u8; 4];
-        if let Some(s) = c.data.get(at..at + 4) {
-            b.copy_from_slice(s);
-        }
-        if c.is_bigendian {
-            f32::from_be_bytes(b)
-        } else {
-            f32::from_le_bytes(b)
-        }
-    };
-    let mut out = Vec::with_capacity(w * h);
-    for r in 0..h {
-        for col in 0..w {
-            let base = r * row_step + col * step;
-            let p = LidarPoint {
-                x: read(base + offsets[0]),
-                y: read(base + offsets[1]),
-                z: read(base + offsets[2]),
-                intensity: if offsets[3] == usize::MAX {
-                    0.0
-                } else {
-                    read(base + offsets[3])
-                },
-            };
-            if p.x.is_finite() && p.y.is_finite() && p.z.is_finite() && p.intensity.is_finite() {
-                out.push(p);
-            }
-        }
-    }
-    Ok(out)
-}
-
 /// Sorts stamped items and checks the stamps strictly increase.
 fn by_stamp<T>(bag: &Bag, topic: &str, mut items: Vec<(i64, T)>) -> Result<Vec<(i64, T)>> {
     items.sort_by_key(|a| a.0);
@@ -556,7 +456,7 @@ pub fn import_bag(
             Ok((
                 img.header.stamp_ns,
                 img.header.frame_id.clone(),
-                image_to_rgb(&img)?,
+                img.to_rgb()?,
             ))
         })?
     } else {
@@ -605,7 +505,7 @@ pub fn import_bag(
         Ok((
             cloud.header.stamp_ns,
             cloud.header.frame_id.clone(),
-            cloud_points(&cloud)?,
+            cloud.points()?,
         ))
     })?;
     let lidar_frame = clouds.first().map(|c| c.1.clone()).unwrap_or_default();

@@ -217,6 +217,32 @@ fn bag_files_in(dir: &Path, storage: &str) -> Result<Vec<PathBuf>> {
 
 const ZSTD_MAGIC: [u8; 4] = [0x28, 0xb5, 0x2f, 0xfd];
 
+/// zstd output may be this many times its input (real bags compress 2–10×; the bound stops
+/// a "zstd bomb" before it fills memory) …
+pub const MAX_ZSTD_RATIO: usize = 1024;
+/// … and never more than 64 GiB.
+pub const MAX_ZSTD_BYTES: usize = 64 << 30;
+
+/// Decompresses one zstd stream, refusing output past the bounds above.
+fn unzstd(compressed: &[u8]) -> std::io::Result<Vec<u8>> {
+    use std::io::Read;
+    let limit = compressed
+        .len()
+        .saturating_mul(MAX_ZSTD_RATIO)
+        .min(MAX_ZSTD_BYTES);
+    let mut out = Vec::new();
+    zstd::stream::read::Decoder::new(compressed)?
+        .take(limit as u64 + 1)
+        .read_to_end(&mut out)?;
+    if out.len() > limit {
+        return Err(std::io::Error::other(format!(
+            "decompresses to more than {MAX_ZSTD_RATIO} times its {} bytes",
+            compressed.len()
+        )));
+    }
+    Ok(out)
+}
+
 /// Reads the bag at `path`: a rosbag2 directory, or one storage file.
 pub(super) fn read(path: &Path) -> Result<Read> {
     let (files, compression) = files_of(path)?;
@@ -242,7 +268,7 @@ pub(super) fn read(path: &Path) -> Result<Read> {
         for m in &mut all.messages {
             let i = index_on_topic.entry(m.topic.clone()).or_default();
             *i += 1;
-            m.data = zstd::decode_all(m.data.as_slice()).map_err(|e| {
+            m.data = unzstd(&m.data).map_err(|e| {
                 ImportError::input(
                     format!(
                         "{}: topic {}, message {} (in file order)",
@@ -278,7 +304,7 @@ fn read_file(file: &Path, compression: Compression) -> Result<(StorageFormat, Co
     }
     let mut bytes = std::fs::read(file).map_err(io)?;
     if compression == Compression::File || bytes.starts_with(&ZSTD_MAGIC) {
-        bytes = zstd::decode_all(bytes.as_slice()).map_err(|e| {
+        bytes = unzstd(&bytes).map_err(|e| {
             ImportError::input(
                 file.display().to_string(),
                 format!("expected a zstd-compressed bag file (compression_mode: file): {e}"),

@@ -75,6 +75,81 @@ fn check_header(file: &Path) -> Result<()> {
             "truncated or corrupt ROS 1 bag: its index is said to start at byte {index_pos}, the file has {len} bytes (chunks start at {chunks_start})"
         )));
     }
+    check_chunks(file, chunks_start, index_pos)
+}
+
+/// A chunk may claim at most this many decompressed bytes per compressed byte (bz2 and lz4
+/// stay far below on sensor data) …
+pub const MAX_CHUNK_RATIO: u64 = 1024;
+/// … and at most 1 GiB (rosbag's default chunk is 768 KB).
+pub const MAX_CHUNK_BYTES: u64 = 1 << 30;
+
+/// Walks the chunk section's record headers (seeking over the data) and refuses a record
+/// that runs past the index or a chunk whose `size` field would make the reader allocate
+/// more than the bounds above: the crate reserves `size` bytes before decompressing.
+fn check_chunks(file: &Path, start: u64, end: u64) -> Result<()> {
+    use std::io::{BufReader, Seek, SeekFrom};
+    let io = |e| crate::fsutil::PathError::new(file, e);
+    let bad = |at: u64, reason: String| {
+        ImportError::input(
+            file.display().to_string(),
+            format!("truncated or corrupt ROS 1 bag: the record at byte {at} {reason}"),
+        )
+    };
+    let mut f = BufReader::new(std::fs::File::open(file).map_err(io)?);
+    f.seek(SeekFrom::Start(start)).map_err(io)?;
+    let mut at = start;
+    let mut word = [0u8; 4];
+    while at < end {
+        if at + 4 > end {
+            return Err(bad(at, "ends inside its header length".into()));
+        }
+        f.read_exact(&mut word).map_err(io)?;
+        let header_len = u64::from(u32::from_le_bytes(word));
+        if at + 8 + header_len > end {
+            return Err(bad(
+                at,
+                format!("has a {header_len}-byte header past the chunk section's end at {end}"),
+            ));
+        }
+        let mut header = vec![0u8; header_len as usize];
+        f.read_exact(&mut header).map_err(io)?;
+        f.read_exact(&mut word).map_err(io)?;
+        let data_len = u64::from(u32::from_le_bytes(word));
+        if at + 8 + header_len + data_len > end {
+            return Err(bad(
+                at,
+                format!("has {data_len} data bytes past the chunk section's end at {end}"),
+            ));
+        }
+        let (mut chunk, mut size) = (false, None);
+        let mut k = 0;
+        while k + 4 <= header.len() {
+            let n = u32::from_le_bytes([header[k], header[k + 1], header[k + 2], header[k + 3]])
+                as usize;
+            let Some(field) = header.get(k + 4..k + 4 + n) else {
+                break;
+            };
+            if field == b"op=\x05" {
+                chunk = true;
+            } else if let Some(v) = field.strip_prefix(b"size=") {
+                size = <[u8; 4]>::try_from(v)
+                    .ok()
+                    .map(|b| u64::from(u32::from_le_bytes(b)));
+            }
+            k += 4 + n;
+        }
+        if let (true, Some(size)) = (chunk, size) {
+            let limit = data_len
+                .saturating_mul(MAX_CHUNK_RATIO)
+                .min(MAX_CHUNK_BYTES);
+            if size > limit.max(data_len) {
+                return Err(bad(at, format!("is a chunk of {data_len} bytes claiming {size} decompressed bytes (at most {limit})")));
+            }
+        }
+        f.seek_relative(data_len as i64).map_err(io)?;
+        at += 8 + header_len + data_len;
+    }
     Ok(())
 }
 
