@@ -529,7 +529,7 @@ pub const MAX_DECODED_BYTES: u64 = 512 << 20;
 /// Decodes a map image's `bytes` (read from `path`, named in errors): PGM, PNG, BMP or JPEG.
 pub fn decode_image(path: &Path, bytes: &[u8]) -> Result<MapImage, PlanError> {
     if bytes.starts_with(b"P5") || bytes.starts_with(b"P2") {
-        return read_pgm(path, &bytes);
+        return read_pgm(path, bytes);
     }
     if bytes.starts_with(b"P") && bytes.get(1).is_some_and(u8::is_ascii_digit) {
         return Err(bad(
