@@ -24,41 +24,74 @@ impl PathError {
     }
 }
 
+/// A file being written under a temp name (`.tmp-*`) beside its final `path`: renamed over
+/// `path` by [`AtomicFile::commit`], removed if dropped without it. For writers that need
+/// the file itself (seekable, owned); [`write_atomic`] is the closure form.
+pub struct AtomicFile {
+    tmp: tempfile::NamedTempFile,
+    path: PathBuf,
+}
+
+impl AtomicFile {
+    pub fn create(path: &Path) -> Result<AtomicFile, PathError> {
+        let dir = match path.parent() {
+            Some(parent) if !parent.as_os_str().is_empty() => parent,
+            _ => Path::new("."),
+        };
+        fs::create_dir_all(dir).map_err(|e| PathError::new(dir, e))?;
+        let tmp = tempfile::Builder::new()
+            .prefix(".tmp-")
+            .tempfile_in(dir)
+            .map_err(|e| PathError::new(dir, e))?;
+        Ok(AtomicFile {
+            tmp,
+            path: path.to_path_buf(),
+        })
+    }
+
+    pub fn file(&self) -> &fs::File {
+        self.tmp.as_file()
+    }
+
+    pub fn file_mut(&mut self) -> &mut fs::File {
+        self.tmp.as_file_mut()
+    }
+
+    /// Syncs the written file and renames it over the final path.
+    pub fn commit(self) -> Result<(), PathError> {
+        let path = &self.path;
+        // Temp files are created 0600; outputs are for people and later stages to read, so
+        // give them the mode an ordinary file gets under the usual umask 022.
+        #[cfg(unix)]
+        {
+            use std::os::unix::fs::PermissionsExt;
+            self.file()
+                .set_permissions(fs::Permissions::from_mode(0o644))
+                .map_err(|e| PathError::new(path, e))?;
+        }
+        self.file()
+            .sync_all()
+            .map_err(|e| PathError::new(path, e))?;
+        self.tmp
+            .persist(path)
+            .map_err(|e| PathError::new(path, e.error))?;
+        Ok(())
+    }
+}
+
 /// Writes `path` atomically: the closure writes into a temp file beside it, which is
 /// synced and renamed over `path` only if the closure succeeds.
 pub fn write_atomic<F>(path: &Path, write: F) -> Result<(), PathError>
 where
     F: FnOnce(&mut dyn Write) -> io::Result<()>,
 {
-    let dir = match path.parent() {
-        Some(parent) if !parent.as_os_str().is_empty() => parent,
-        _ => Path::new("."),
-    };
-    fs::create_dir_all(dir).map_err(|e| PathError::new(dir, e))?;
-    let mut tmp = tempfile::Builder::new()
-        .prefix(".tmp-")
-        .tempfile_in(dir)
-        .map_err(|e| PathError::new(dir, e))?;
+    let mut target = AtomicFile::create(path)?;
     {
-        let mut buffered = io::BufWriter::new(tmp.as_file_mut());
+        let mut buffered = io::BufWriter::new(target.file_mut());
         write(&mut buffered).map_err(|e| PathError::new(path, e))?;
         buffered.flush().map_err(|e| PathError::new(path, e))?;
     }
-    // Temp files are created 0600; outputs are for people and later stages to read, so
-    // give them the mode an ordinary file gets under the usual umask 022.
-    #[cfg(unix)]
-    {
-        use std::os::unix::fs::PermissionsExt;
-        tmp.as_file()
-            .set_permissions(fs::Permissions::from_mode(0o644))
-            .map_err(|e| PathError::new(path, e))?;
-    }
-    tmp.as_file()
-        .sync_all()
-        .map_err(|e| PathError::new(path, e))?;
-    tmp.persist(path)
-        .map_err(|e| PathError::new(path, e.error))?;
-    Ok(())
+    target.commit()
 }
 
 /// Writes `bytes` to `path` atomically.

@@ -40,6 +40,8 @@ use trackletmapper::recording::{layout, Recording};
 use trackletmapper::segment::dataset::read_label_png;
 use trackletmapper::segment::infer::overlay;
 
+use common::{python, workspace};
+
 const BIN: &str = env!("CARGO_BIN_EXE_trackletmapper");
 
 struct Fixture {
@@ -49,28 +51,6 @@ struct Fixture {
     plan: PathBuf,
     mcap: PathBuf,
     summary: McapExportSummary,
-}
-
-fn workspace() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .expect("workspace")
-        .to_path_buf()
-}
-
-fn python() -> PathBuf {
-    let path = match std::env::var_os("TRACKLETMAPPER_PYTHON") {
-        Some(p) => PathBuf::from(p),
-        None => workspace().join(".venv/bin/python"),
-    };
-    assert!(
-        path.exists(),
-        "no Python for the MCAP reference reader at {} (set TRACKLETMAPPER_PYTHON to a python \
-         with the packages of scripts/requirements-ref.txt: mcap, foxglove-schemas-protobuf, \
-         opencv; e.g. /work/main/.venv/bin/python)",
-        path.display()
-    );
-    path
 }
 
 fn options() -> McapExportOptions {
@@ -310,19 +290,21 @@ fn the_mcap_crate_reads_back_every_channel_at_the_recording_times() {
 }
 
 fn read_back(mcap: &Path, picture: &Path, topic: &str, index: usize) -> Value {
-    let out = Command::new(python())
-        .arg(workspace().join("scripts/reference/read_export_mcap.py"))
-        .arg(mcap)
-        .arg("--picture")
-        .arg(picture)
-        .args([
-            "--picture-topic",
-            topic,
-            "--picture-index",
-            &index.to_string(),
-        ])
-        .output()
-        .expect("run the Python reader");
+    let out = Command::new(python(
+        "the packages of scripts/requirements-ref.txt: mcap, foxglove-schemas-protobuf, opencv",
+    ))
+    .arg(workspace().join("scripts/reference/read_export_mcap.py"))
+    .arg(mcap)
+    .arg("--picture")
+    .arg(picture)
+    .args([
+        "--picture-topic",
+        topic,
+        "--picture-index",
+        &index.to_string(),
+    ])
+    .output()
+    .expect("run the Python reader");
     assert!(
         out.status.success(),
         "read_export_mcap.py failed:\n{}",

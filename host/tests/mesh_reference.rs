@@ -9,8 +9,7 @@
 //!   `TRACKLETMAPPER_PYTHON`, else `<workspace>/.venv/bin/python`. Without a Python that
 //!   test fails rather than skips: a reference that silently does not run is no reference.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
-
-use std::path::{Path, PathBuf};
+mod common;
 
 use serde::Deserialize;
 use trackletmapper::mesh::{
@@ -18,6 +17,8 @@ use trackletmapper::mesh::{
 };
 use trackletmapper_core::classes::train_id_colour;
 use trackletmapper_core::grid::CellCoord;
+
+use common::{python, workspace};
 
 #[derive(Deserialize)]
 struct Fixture {
@@ -37,10 +38,6 @@ struct Run {
     vertices: Vec<[f64; 3]>,
 }
 
-fn workspace() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
 fn fixture() -> Fixture {
     let path = workspace().join("host/tests/fixtures/mesh/taubin_trimesh.json");
     let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
@@ -56,20 +53,6 @@ fn cells(f: &Fixture) -> Vec<MeshCell> {
             probabilities: p.map(|v| v as f32),
         })
         .collect()
-}
-
-fn python() -> PathBuf {
-    let path = match std::env::var_os("TRACKLETMAPPER_PYTHON") {
-        Some(p) => PathBuf::from(p),
-        None => workspace().join(".venv/bin/python"),
-    };
-    assert!(
-        path.exists(),
-        "no Python for the trimesh reference at {} (set TRACKLETMAPPER_PYTHON to a python \
-         with trimesh, e.g. /work/main/.venv/bin/python)",
-        path.display()
-    );
-    path
 }
 
 #[test]
@@ -155,7 +138,7 @@ fn our_ply_loads_in_trimesh() {
     assert_eq!(read_ply(&path).unwrap(), mesh);
 
     let script = workspace().join("scripts/reference/ply_check_trimesh.py");
-    let out = std::process::Command::new(python())
+    let out = std::process::Command::new(python("trimesh"))
         .arg(&script)
         .arg(&path)
         .output()

@@ -48,11 +48,10 @@
 //! export checks it after every chunk of frames and at the end (`Watched`).
 //!
 //! **Atomic.** The file is written to a `.tmp-*` file beside `out` and renamed over it
-//! only when complete (as `fsutil::write_atomic` does), so no partial file ever has the
+//! only when complete (`fsutil::AtomicFile`), so no partial file ever has the
 //! final name; a failed export leaves nothing behind.
 
 use std::collections::{BTreeMap, HashMap};
-use std::fs::File;
 use std::io::{self, BufWriter, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
@@ -903,19 +902,11 @@ pub fn export_mcap(
     }
 
     // The temp file beside `out`, renamed over it at the end.
-    let dir = match out.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
-    std::fs::create_dir_all(&dir).map_err(|e| crate::fsutil::PathError::new(&dir, e))?;
-    let tmp = tempfile::Builder::new()
-        .prefix(".tmp-")
-        .tempfile_in(&dir)
-        .map_err(|e| crate::fsutil::PathError::new(&dir, e))?;
-    let file = tmp
-        .as_file()
+    let target = crate::fsutil::AtomicFile::create(out)?;
+    let file = target
+        .file()
         .try_clone()
-        .map_err(|e| crate::fsutil::PathError::new(tmp.path(), e))?;
+        .map_err(|e| crate::fsutil::PathError::new(out, e))?;
     let errors = FirstError::default();
     let writer = Watched {
         inner: BufWriter::with_capacity(1 << 20, file),
@@ -1068,14 +1059,14 @@ pub fn export_mcap(
 
     let writer = handle.close().map_err(|e| write_err(e.to_string()))?;
     check(&errors)?;
-    let file = writer
-        .inner
-        .into_inner()
-        .map_err(|e| write_err(e.error().to_string()))?;
-    finish_file(&file, out)?;
-    drop(file);
-    tmp.persist(out)
-        .map_err(|e| crate::fsutil::PathError::new(out, e.error))?;
+    // Flushed into the temp file (a clone of its handle), then synced and renamed.
+    drop(
+        writer
+            .inner
+            .into_inner()
+            .map_err(|e| write_err(e.error().to_string()))?,
+    );
+    target.commit()?;
     let bytes = std::fs::metadata(out)
         .map_err(|e| crate::fsutil::PathError::new(out, e))?
         .len();
@@ -1096,20 +1087,6 @@ pub fn export_mcap(
         sensor_times_without_pose: without_pose,
         seconds: started.elapsed().as_secs_f64(),
     })
-}
-
-/// Gives the finished temp file the mode of an ordinary output and syncs it (as
-/// `fsutil::write_atomic` does before its rename).
-fn finish_file(file: &File, out: &Path) -> Result<(), ExportError> {
-    #[cfg(unix)]
-    {
-        use std::os::unix::fs::PermissionsExt;
-        file.set_permissions(std::fs::Permissions::from_mode(0o644))
-            .map_err(|e| crate::fsutil::PathError::new(out, e))?;
-    }
-    file.sync_all()
-        .map_err(|e| crate::fsutil::PathError::new(out, e))?;
-    Ok(())
 }
 
 #[cfg(test)]

@@ -1,7 +1,7 @@
 //! Helpers shared by the host's integration tests (`mod common;` in each test file): the
-//! small synthetic world, a directory's files as a map for byte-for-byte comparisons, and a
+//! small synthetic world, a directory's files as a map for byte-for-byte comparisons, a
 //! directory copy that can leave entries out (the sensor-only checks copy a recording
-//! without `gt/`).
+//! without `gt/`), and the Python that runs the outside references.
 //!
 //! Each test file compiles this module on its own and uses only some of it.
 #![allow(dead_code)]
@@ -55,4 +55,26 @@ pub fn copy_dir(from: &Path, to: &Path, skip: &[&str]) {
             fs::copy(&src, &dst).expect("copy");
         }
     }
+}
+
+/// The repository root.
+pub fn workspace() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// The Python of the outside references: `TRACKLETMAPPER_PYTHON`, else
+/// `<workspace>/.venv/bin/python`. Missing, the test fails (`needs` says with which
+/// packages): a reference that silently does not run is no reference.
+pub fn python(needs: &str) -> PathBuf {
+    let path = match std::env::var_os("TRACKLETMAPPER_PYTHON") {
+        Some(p) => PathBuf::from(p),
+        None => workspace().join(".venv/bin/python"),
+    };
+    assert!(
+        path.exists(),
+        "no Python for the outside reference at {} (set TRACKLETMAPPER_PYTHON to a python \
+         with {needs}, e.g. /work/main/.venv/bin/python)",
+        path.display()
+    );
+    path
 }

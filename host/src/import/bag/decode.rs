@@ -62,10 +62,9 @@ pub struct MessageReader<'a> {
     body: &'a [u8],
     pos: usize,
     little_endian: bool,
-    /// CDR aligns primitives to their size; ROS 1 packs them.
-    aligned: bool,
-    /// Offset of `body` in the message, for error messages (the CDR header's 4 bytes).
-    header_len: usize,
+    /// CDR aligns primitives to their size and has a 4-byte header before `body`; ROS 1
+    /// packs them and has none.
+    serialization: Serialization,
 }
 
 impl<'a> MessageReader<'a> {
@@ -76,8 +75,7 @@ impl<'a> MessageReader<'a> {
                 body: data,
                 pos: 0,
                 little_endian: true,
-                aligned: false,
-                header_len: 0,
+                serialization,
             }),
         }
     }
@@ -106,21 +104,24 @@ impl<'a> MessageReader<'a> {
             body,
             pos: 0,
             little_endian,
-            aligned: true,
-            header_len: 4,
+            serialization: Serialization::Cdr,
         })
     }
 
     pub fn serialization(&self) -> Serialization {
-        if self.aligned {
-            Serialization::Cdr
-        } else {
-            Serialization::Ros1
+        self.serialization
+    }
+
+    /// Offset of `body` in the message, for error messages (the CDR header's 4 bytes).
+    fn header_len(&self) -> usize {
+        match self.serialization {
+            Serialization::Cdr => 4,
+            Serialization::Ros1 => 0,
         }
     }
 
     fn take<const N: usize>(&mut self, field: &str) -> Result<[u8; N]> {
-        if self.aligned {
+        if self.serialization == Serialization::Cdr {
             self.pos = self.pos.div_ceil(N) * N;
         }
         let bytes = self.body.get(self.pos..self.pos + N).ok_or_else(|| {
@@ -128,8 +129,8 @@ impl<'a> MessageReader<'a> {
                 field,
                 format!(
                     "needs {N} bytes at offset {}, message has {}",
-                    self.pos + self.header_len,
-                    self.body.len() + self.header_len
+                    self.pos + self.header_len(),
+                    self.body.len() + self.header_len()
                 ),
             )
         })?;
@@ -169,7 +170,7 @@ impl<'a> MessageReader<'a> {
                 field,
                 format!(
                     "declares {n} bytes at offset {}, message has {} left",
-                    self.pos + self.header_len,
+                    self.pos + self.header_len(),
                     self.body.len().saturating_sub(self.pos)
                 ),
             )
