@@ -7,6 +7,14 @@ bash scripts/setup.sh
 export ORT_DYLIB_PATH="${ORT_DYLIB_PATH:-$(ls "$PWD"/.ort/onnxruntime/capi/libonnxruntime.so.* | head -n1)}"
 export TRACKLETMAPPER_PYTHON="$PWD/.venv/bin/python"
 
+# A clean build gains nothing from incremental compilation, whose caches are about a
+# third of the debug target directory; CI's disk is shared and has run out before.
+if [[ "${CI:-}" == "true" ]]; then export CARGO_INCREMENTAL="${CARGO_INCREMENTAL:-0}"; fi
+free_kib="$(df -Pk . | awk 'NR == 2 { print $4 }')"
+if (( free_kib < 8 * 1024 * 1024 )); then
+  echo "[test] warning: $((free_kib / 1024)) MiB free here; the build and tests need about 7 GiB" >&2
+fi
+
 step() { printf '\n== [%4ds] %s\n' "$SECONDS" "$*"; }
 # Training (burn) is behind the host's `train` feature; CI checks and tests it together
 # with everything else, so the host is compiled once, not once per feature set.
