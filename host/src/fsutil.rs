@@ -24,9 +24,12 @@ impl PathError {
     }
 }
 
-/// A file being written under a temp name (`.tmp-*`) beside its final `path`: renamed over
-/// `path` by [`AtomicFile::commit`], removed if dropped without it. For writers that need
-/// the file itself (seekable, owned); [`write_atomic`] is the closure form.
+/// A file being written under a temp name (`.tmp-NAME-XXXXXX`, NAME its final file name)
+/// beside its final `path`: renamed over `path` by [`AtomicFile::commit`], removed if
+/// dropped without it. For writers that need the file itself (seekable, owned);
+/// [`write_atomic`] is the closure form. A writer killed before either leaves the temp;
+/// [`remove_stale_temps`] (a directory a stage owns) or [`remove_stale_temps_of`] (one
+/// file) clears it on the rerun.
 pub struct AtomicFile {
     tmp: tempfile::NamedTempFile,
     path: PathBuf,
@@ -40,7 +43,7 @@ impl AtomicFile {
         };
         fs::create_dir_all(dir).map_err(|e| PathError::new(dir, e))?;
         let tmp = tempfile::Builder::new()
-            .prefix(".tmp-")
+            .prefix(&temp_prefix(path))
             .tempfile_in(dir)
             .map_err(|e| PathError::new(dir, e))?;
         Ok(AtomicFile {
@@ -77,6 +80,20 @@ impl AtomicFile {
             .map_err(|e| PathError::new(path, e.error))?;
         Ok(())
     }
+}
+
+/// `.tmp-NAME-` for a final path whose file name is NAME (cut to 200 bytes at a character
+/// boundary, so the temp name stays within the usual 255-byte limit).
+fn temp_prefix(path: &Path) -> String {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let mut cut = name.len().min(200);
+    while !name.is_char_boundary(cut) {
+        cut -= 1;
+    }
+    format!(".tmp-{}-", &name[..cut])
 }
 
 /// Writes `path` atomically: the closure writes into a temp file beside it, which is
@@ -127,6 +144,40 @@ pub fn remove_stale_temps(root: &Path) -> Result<usize, PathError> {
     Ok(removed)
 }
 
+/// Removes the temp files a killed writer of `path` left beside it (`.tmp-NAME-*`, see
+/// [`AtomicFile`]), and returns how many: for a stage that writes one file into a
+/// directory it does not own (`detect --out FILE`), where [`remove_stale_temps`] would
+/// reach too far. Other files' temps are left alone.
+pub fn remove_stale_temps_of(path: &Path) -> Result<usize, PathError> {
+    let dir = match path.parent() {
+        Some(parent) if !parent.as_os_str().is_empty() => parent,
+        _ => Path::new("."),
+    };
+    let prefix = temp_prefix(path);
+    let entries = match fs::read_dir(dir) {
+        Ok(entries) => entries,
+        Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(0),
+        Err(e) => return Err(PathError::new(dir, e)),
+    };
+    let mut removed = 0;
+    for entry in entries {
+        let entry = entry.map_err(|e| PathError::new(dir, e))?;
+        let name = entry.file_name();
+        // The random part is 6 characters: `.tmp-a.txt-XXXXXX` is a temp of `a.txt`, not of
+        // `a`, whose prefix `.tmp-a-` it does not share.
+        let stale = name
+            .to_str()
+            .and_then(|n| n.strip_prefix(prefix.as_str()))
+            .is_some_and(|rest| rest.len() == 6);
+        if stale && entry.file_type().is_ok_and(|t| t.is_file()) {
+            let p = entry.path();
+            fs::remove_file(&p).map_err(|e| PathError::new(&p, e))?;
+            removed += 1;
+        }
+    }
+    Ok(removed)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -144,6 +195,36 @@ mod tests {
         assert!(!sub.join(".tmp-abc").exists());
         assert_eq!(
             remove_stale_temps(&dir.path().join("missing")).expect("clean"),
+            0
+        );
+    }
+
+    #[test]
+    fn a_files_stale_temps_are_removed_and_no_others() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let target = dir.path().join("det.txt");
+        let mut killed = AtomicFile::create(&target).expect("create");
+        killed.file_mut().write_all(b"partial").expect("write");
+        // What SIGKILL leaves: the temp file, never committed or dropped.
+        let (_, temp) = killed.tmp.keep().expect("keep");
+        let name = temp
+            .file_name()
+            .expect("name")
+            .to_string_lossy()
+            .into_owned();
+        assert!(name.starts_with(".tmp-det.txt-"), "{name}");
+        for other in [
+            ".tmp-det-abcdef",
+            ".tmp-det.txt.bak-abcdef",
+            ".tmp-x-abcdef",
+        ] {
+            fs::write(dir.path().join(other), b"other").expect("write");
+        }
+        assert_eq!(remove_stale_temps_of(&target).expect("clean"), 1);
+        assert!(!temp.exists());
+        assert_eq!(fs::read_dir(dir.path()).expect("list").count(), 3);
+        assert_eq!(
+            remove_stale_temps_of(&dir.path().join("missing/x.txt")).expect("clean"),
             0
         );
     }

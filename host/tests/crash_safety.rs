@@ -1,21 +1,28 @@
-//! Crash safety of the stages under SIGKILL at seeded random points:
+//! Crash safety of every writing stage under SIGKILL at seeded random points. For each
+//! stage: no partially written file is ever left under its final name (every file present
+//! after a kill is byte-identical to an uninterrupted run's), and the rerun finishes
+//! byte-identical to an uninterrupted run, with no temp files left. JSON summaries are
+//! compared without their timings (`seconds`, `…_per_second`, `timings_s`).
 //!
-//! * `trackletmapper synth` (deterministic): no partially written file is left under its
-//!   final name (every file present is byte-identical to the uninterrupted run's), and the
-//!   rerun finishes byte-identical to an uninterrupted run, with no temp files left.
-//! * `trackletmapper segment` (deterministic inference): the same for a run killed while it
-//!   writes probabilities, labels and overlays (needs the ONNX Runtime library).
-//! * `trackletmapper train --resume` (feature `train`): the rerun continues from the last
-//!   checkpoint and exports the same ONNX model, byte for byte, as an uninterrupted run.
-//! * `trackletmapper annotate`: the same as segment, for a run killed while it writes label
-//!   images.
+//! * `synth`, killed at random times;
+//! * `import bag` (a bag written by `rosbags`), killed while it stages frames and at
+//!   random times;
+//! * `detect`, `plan`, `eval`, `merge-maps`, killed at random times;
+//! * `map`, killed after its first shard and at random times;
+//! * `annotate`, `segment`, `reproject`, killed after seeded numbers of frames;
+//! * `train --resume` (feature `train`): the rerun continues from the last checkpoint and
+//!   exports the same ONNX model, byte for byte, as an uninterrupted run.
 //!
-//! The world is `worlds/small.toml` cut down to a few frames so the tests stay quick.
+//! The demo's own kill test is in `demo_quick.rs`. The world is `worlds/small.toml` cut
+//! down to a few frames so the tests stay quick.
+mod common;
+
 use std::collections::BTreeMap;
 use std::fs;
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use std::time::Instant;
+use std::sync::OnceLock;
+use std::time::{Duration, Instant};
 
 use trackletmapper::segment::config::SplitMix64;
 
@@ -54,7 +61,8 @@ fn synth(world: &Path, out: &Path) -> Command {
 }
 
 /// Every regular file under `root` (relative path → bytes), split into final-name files
-/// and leftover temp files (`.tmp-*`, from `fsutil::write_atomic`).
+/// and leftover temps: files or directories named `.tmp-*` (`fsutil`'s temp files, the
+/// import's staging directory). JSON files are kept without their timings.
 fn tree(root: &Path) -> (BTreeMap<PathBuf, Vec<u8>>, Vec<PathBuf>) {
     let mut files = BTreeMap::new();
     let mut temps = Vec::new();
@@ -63,85 +71,156 @@ fn tree(root: &Path) -> (BTreeMap<PathBuf, Vec<u8>>, Vec<PathBuf>) {
         let Ok(rd) = fs::read_dir(&d) else { continue };
         for e in rd.flatten() {
             let p = e.path();
-            let ft = e.file_type().expect("file type");
-            if ft.is_dir() {
+            let rel = p.strip_prefix(root).expect("under root").to_path_buf();
+            // A file can vanish between listing and reading: a killed writer's temp, or
+            // one that a still-running stage renames.
+            let Ok(ft) = e.file_type() else { continue };
+            if e.file_name().to_string_lossy().starts_with(".tmp-") {
+                temps.push(rel);
+            } else if ft.is_dir() {
                 stack.push(p);
             } else if ft.is_file() {
-                let rel = p.strip_prefix(root).expect("under root").to_path_buf();
-                if e.file_name().to_string_lossy().starts_with(".tmp-") {
-                    temps.push(rel);
+                let bytes = fs::read(&p).expect("read");
+                let bytes = if rel.extension().is_some_and(|x| x == "json") {
+                    without_timings(bytes)
                 } else {
-                    files.insert(rel, fs::read(&p).expect("read"));
-                }
+                    bytes
+                };
+                files.insert(rel, bytes);
             }
         }
     }
     (files, temps)
 }
 
+/// A JSON document without the fields that describe the run rather than its outputs: wall
+/// times, rates, and whether a resumable stage reused earlier work (`built`). Anything that
+/// does not parse (a torn file) is kept as it is, to be caught.
+fn without_timings(bytes: Vec<u8>) -> Vec<u8> {
+    fn strip(v: &mut serde_json::Value) {
+        match v {
+            serde_json::Value::Object(map) => {
+                map.retain(|k, _| {
+                    !(k.starts_with("seconds")
+                        || k.ends_with("_per_second")
+                        || k == "timings_s"
+                        || k == "built")
+                });
+                map.values_mut().for_each(strip);
+            }
+            serde_json::Value::Array(items) => items.iter_mut().for_each(strip),
+            _ => {}
+        }
+    }
+    match serde_json::from_slice::<serde_json::Value>(&bytes) {
+        Ok(mut v) => {
+            strip(&mut v);
+            serde_json::to_vec_pretty(&v).expect("serialise")
+        }
+        Err(_) => bytes,
+    }
+}
+
+/// When a run is killed.
+#[derive(Clone, Copy, Debug)]
+enum KillAt {
+    /// Once the stage's progress count reaches this, plus a seeded delay of up to 3 ms.
+    Progress(usize),
+    /// At a seeded random point between 5 % and 95 % of the uninterrupted run's time.
+    RandomTime,
+}
+
 /// The kill test of a deterministic stage: `command(out)` runs uninterrupted into
 /// `root/reference` (at least `min_files` files), then runs into `root/killed` are killed
-/// once `progress(out)` reaches each target (plus a seeded random delay of up to 3 ms).
-/// After every kill each file present must be the reference's, byte for byte; a rerun
-/// must then reproduce the reference and leave no temp files. `summaries` takes the
-/// run-dependent summary files out of a tree (as JSON without timings; after a kill, one
-/// present must equal the reference's). Returns the progress at each kill.
+/// at each of `kills` (`progress(out)` counts what a run has written, for
+/// [`KillAt::Progress`]). After every kill each file present must be the reference's,
+/// byte for byte; a rerun must then reproduce the reference and leave no temp files.
+/// `resume_state` names the files a stage rewrites as it goes to record what it has done
+/// (`map.toml`): after a kill they may hold an earlier state, but must be whole TOML.
+/// Returns the progress at each kill.
 fn kill_and_rerun(
     command: impl Fn(&Path) -> Command,
     progress: impl Fn(&Path) -> usize,
-    targets: &[usize],
+    kills: &[KillAt],
     seed: u64,
     root: &Path,
-    summaries: impl Fn(&mut BTreeMap<PathBuf, Vec<u8>>) -> Vec<Option<serde_json::Value>>,
     min_files: usize,
+    resume_state: &[&str],
 ) -> Vec<usize> {
     let reference = root.join("reference");
-    assert!(command(&reference).status().expect("run").success());
-    let (mut want, _) = tree(&reference);
-    let want_summaries = summaries(&mut want);
-    assert!(
-        want_summaries.iter().all(Option::is_some),
-        "summaries written"
-    );
+    let t0 = Instant::now();
+    let st = command(&reference).status().expect("run");
+    assert!(st.success(), "the uninterrupted run failed: {st}");
+    let full = t0.elapsed();
+    let (want, temps) = tree(&reference);
     assert!(want.len() >= min_files, "{} files written", want.len());
+    assert!(temps.is_empty(), "uninterrupted run left temps: {temps:?}");
 
     let mut rng = SplitMix64::new(seed);
     let out = root.join("killed");
     let mut killed_at = Vec::new();
-    for &target in targets {
+    for &kill in kills {
+        let start = Instant::now();
         let mut child = command(&out).spawn().expect("spawn");
-        while progress(&out) < target && child.try_wait().expect("wait").is_none() {
-            std::thread::sleep(std::time::Duration::from_millis(1));
-        }
-        std::thread::sleep(std::time::Duration::from_micros(
-            (f64::from(rng.next_f32()) * 3000.0) as u64,
-        ));
-        let _ = child.kill();
-        let _ = child.wait();
-        killed_at.push(progress(&out));
-        let (mut got, _) = tree(&out);
-        for (got, want) in summaries(&mut got).iter().zip(&want_summaries) {
-            if got.is_some() {
-                assert_eq!(got, want, "summary after a kill");
+        match kill {
+            KillAt::Progress(target) => {
+                while progress(&out) < target && child.try_wait().expect("wait").is_none() {
+                    std::thread::sleep(Duration::from_millis(1));
+                }
+                std::thread::sleep(Duration::from_micros(
+                    (f64::from(rng.next_f32()) * 3000.0) as u64,
+                ));
+            }
+            KillAt::RandomTime => {
+                let at = full.mul_f64(0.05 + 0.9 * f64::from(rng.next_f32()));
+                std::thread::sleep(at.saturating_sub(start.elapsed()));
             }
         }
+        let _ = child.kill(); // SIGKILL on Unix
+        let _ = child.wait();
+        killed_at.push(progress(&out));
+        let (got, _) = tree(&out);
         for (rel, bytes) in &got {
+            if resume_state.iter().any(|r| rel == Path::new(r)) {
+                let text = std::str::from_utf8(bytes).expect("UTF-8");
+                if let Err(e) = text.parse::<toml::Table>() {
+                    panic!("{kill:?}: {} torn: {e}", rel.display());
+                }
+                continue;
+            }
+            let Some(w) = want.get(rel) else {
+                panic!("{kill:?}: {} is not an output of the stage", rel.display());
+            };
             assert!(
-                want.get(rel) == Some(bytes),
-                "{} partial or foreign after SIGKILL",
-                rel.display()
+                bytes == w,
+                "{kill:?}: {} partially written under its final name ({} of {} bytes)",
+                rel.display(),
+                bytes.len(),
+                w.len()
             );
         }
     }
-    assert!(command(&out).status().expect("rerun").success());
-    let (mut got, temps) = tree(&out);
-    assert_eq!(summaries(&mut got), want_summaries);
-    assert!(
-        got == want,
-        "the rerun's outputs differ from the uninterrupted run's"
+    let st = command(&out).status().expect("rerun");
+    assert!(st.success(), "the rerun after SIGKILL failed: {st}");
+    let (got, temps) = tree(&out);
+    assert_eq!(
+        got.keys().collect::<Vec<_>>(),
+        want.keys().collect::<Vec<_>>(),
+        "the rerun wrote a different set of files"
     );
-    assert!(temps.is_empty(), "temp files left: {temps:?}");
+    for (rel, bytes) in &got {
+        assert!(
+            bytes == &want[rel],
+            "{} differs from the uninterrupted run's",
+            rel.display()
+        );
+    }
+    assert!(temps.is_empty(), "temps left after the rerun: {temps:?}");
     killed_at
+}
+
+fn count_files(dir: &Path) -> usize {
+    fs::read_dir(dir).map_or(0, |d| d.count())
 }
 
 #[test]
@@ -282,9 +361,7 @@ fn training_killed_at_random_points_resumes_to_identical_model() {
     assert!(temps.is_empty(), "checkpoint temp files left: {temps:?}");
 }
 
-/// `segment` killed while writing (after a seeded number of frames) and rerun: every file
-/// present after a kill is whole, the rerun's outputs equal an uninterrupted run's (the
-/// timing fields of `segment.json` aside), and no temp file is left.
+/// `segment` killed while writing, after seeded numbers of frames.
 #[test]
 fn segment_killed_mid_run_reruns_to_identical_output() {
     let dir = tempfile::tempdir().expect("tempdir");
@@ -309,39 +386,20 @@ fn segment_killed_mid_run_reruns_to_identical_output() {
             .arg(out);
         c
     };
-    // segment.json minus its timing.
-    let summary = |files: &mut BTreeMap<PathBuf, Vec<u8>>| {
-        let bytes = files.remove(Path::new("segment.json"))?;
-        let mut v: serde_json::Value = serde_json::from_slice(&bytes).expect("segment.json whole");
-        let obj = v.as_object_mut().expect("object");
-        obj.remove("seconds");
-        obj.remove("frames_per_second");
-        Some(v)
-    };
-
     let killed_at = kill_and_rerun(
         segment,
-        |out| fs::read_dir(out.join("probs")).map_or(0, |d| d.count()),
-        &[4, 11, 18],
+        |out| count_files(&out.join("probs")),
+        &[
+            KillAt::Progress(4),
+            KillAt::Progress(11),
+            KillAt::Progress(18),
+        ],
         0x5E6_0001,
         dir.path(),
-        |files| vec![summary(files)],
         3 * 24,
+        &[],
     );
     eprintln!("segment killed with {killed_at:?} of 24 probability maps written");
-}
-
-/// `stats.json` of an annotation variant minus what legitimately differs between runs.
-fn annotation_stats(
-    files: &mut BTreeMap<PathBuf, Vec<u8>>,
-    variant: &str,
-) -> Option<serde_json::Value> {
-    let bytes = files.remove(&Path::new(variant).join("stats.json"))?;
-    let mut v: serde_json::Value = serde_json::from_slice(&bytes).expect("stats.json whole");
-    let obj = v.as_object_mut().expect("object");
-    obj.remove("timings_s");
-    obj.remove("frames_per_second");
-    Some(v)
 }
 
 #[test]
@@ -367,17 +425,265 @@ fn annotate_killed_mid_run_reruns_to_identical_output() {
     };
     let killed_at = kill_and_rerun(
         annotate,
-        |out| fs::read_dir(out.join("d0/labels")).map_or(0, |d| d.count()),
-        &[3, 9, 17],
+        |out| count_files(&out.join("d0/labels")),
+        &[
+            KillAt::Progress(3),
+            KillAt::Progress(9),
+            KillAt::Progress(17),
+        ],
         0xA77_0001,
         dir.path(),
-        |files| {
-            ["d0", "ego"]
-                .iter()
-                .map(|v| annotation_stats(files, v))
-                .collect()
-        },
         2 * 4 * 24,
+        &[],
     );
     eprintln!("annotate killed with {killed_at:?} of 24 d0 label images written");
+}
+
+/// What the downstream stages read, made once per test binary: the small world at 24 + 6
+/// frames, annotated; the map of both runs and one of each run alone; two routes planned
+/// on the map.
+struct Inputs {
+    rec: PathBuf,
+    map: PathBuf,
+    run_maps: [PathBuf; 2],
+    routes: [String; 2],
+    plan: PathBuf,
+}
+
+fn inputs() -> &'static Inputs {
+    static INPUTS: OnceLock<Inputs> = OnceLock::new();
+    INPUTS.get_or_init(|| {
+        let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("crash_safety_inputs");
+        let _ = fs::remove_dir_all(&dir);
+        fs::create_dir_all(&dir).expect("mkdir");
+        let world = world_with_frames(&dir, 24, 6);
+        let rec = dir.join("rec");
+        let ok = |mut c: Command| assert!(c.status().expect("run").success(), "{c:?}");
+        ok(synth(&world, &rec));
+        let mut annotate = stage("annotate");
+        annotate.arg(rec.join("train")).arg(rec.join("eval"));
+        ok(annotate);
+        let map = |runs: &[&str], out: &Path| {
+            let mut c = stage("map");
+            c.args(runs.iter().map(|r| rec.join(r)))
+                .args(["--labels", "annotation/d0", "--out"])
+                .arg(out);
+            ok(c);
+        };
+        let (both, train, eval) = (dir.join("map"), dir.join("map-train"), dir.join("map-eval"));
+        map(&["train", "eval"], &both);
+        map(&["train"], &train);
+        map(&["eval"], &eval);
+        let routes = two_routes(&both);
+        let plan = dir.join("plan");
+        ok(plan_command(&both, &routes, &plan));
+        Inputs {
+            rec,
+            map: both,
+            run_maps: [train, eval],
+            routes,
+            plan,
+        }
+    })
+}
+
+/// Two routes on `map`'s costmap between its cheapest cells farthest apart (lowest and
+/// highest x + y), one each way.
+fn two_routes(map: &Path) -> [String; 2] {
+    use trackletmapper::plan::map_server::{read_map_server, PixelMeaning};
+    let costmap =
+        read_map_server(&map.join("costmap.yaml"), PixelMeaning::Auto).expect("costmap.yaml");
+    // Row 0 of `costs` is the map's bottom.
+    let free: Vec<(usize, usize)> = (0..costmap.costs.len())
+        .filter(|&i| costmap.costs[i] < 100)
+        .map(|i| (i % costmap.width, i / costmap.width))
+        .collect();
+    let ends = [
+        free.iter().min_by_key(|(x, y)| x + y),
+        free.iter().max_by_key(|(x, y)| x + y),
+    ];
+    let [a, b] = ends.map(|cell| {
+        let &(x, y) = cell.expect("free cells");
+        let (resolution, origin) = (costmap.yaml.resolution, costmap.yaml.origin);
+        let mx = origin[0] + (x as f64 + 0.5) * resolution;
+        let my = origin[1] + (y as f64 + 0.5) * resolution;
+        format!("{mx:.3},{my:.3}")
+    });
+    [format!("{a}:{b}"), format!("{b}:{a}")]
+}
+
+fn plan_command(map: &Path, routes: &[String; 2], out: &Path) -> Command {
+    let mut c = stage("plan");
+    c.arg("--map").arg(map);
+    for r in routes {
+        c.args(["--route", r]);
+    }
+    c.arg("--out").arg(out);
+    c
+}
+
+const RANDOM_TIMES: [KillAt; 4] = [KillAt::RandomTime; 4];
+
+#[test]
+fn import_bag_killed_mid_run_reruns_to_identical_output() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let world = world_with_frames(dir.path(), 24, 2);
+    let rec = dir.path().join("rec");
+    assert!(synth(&world, &rec).status().expect("synth").success());
+    // The bag, written by the outside writer.
+    let bags = dir.path().join("bags");
+    let st = Command::new(common::python("rosbags, mcap, numpy, opencv"))
+        .arg(common::workspace().join("scripts/reference/make_bag_formats_fixture.py"))
+        .arg("--source")
+        .arg(rec.join("train"))
+        .arg("--out")
+        .arg(&bags)
+        .stdout(std::process::Stdio::null())
+        .status()
+        .expect("run make_bag_formats_fixture.py");
+    assert!(st.success(), "make_bag_formats_fixture.py failed");
+    let bag = bags.join("mcap-zstd-chunks");
+    // --force: a kill after the final rename leaves a whole recording, which the rerun
+    // replaces.
+    let import = |out: &Path| {
+        let mut c = stage("import");
+        c.arg("bag")
+            .arg(&bag)
+            .arg("--force")
+            .arg("--out")
+            .arg(out.join("rec"));
+        c
+    };
+    let staged = |out: &Path| count_files(&out.join(".tmp-import-rec/camera"));
+    let killed_at = kill_and_rerun(
+        import,
+        staged,
+        &[
+            KillAt::Progress(3),
+            KillAt::Progress(12),
+            KillAt::RandomTime,
+            KillAt::RandomTime,
+        ],
+        0x1A9_0001,
+        dir.path(),
+        24 + 2,
+        &[],
+    );
+    eprintln!("import killed with {killed_at:?} of 24 camera frames staged");
+}
+
+#[test]
+fn detect_killed_at_random_times_reruns_to_identical_output() {
+    let inputs = inputs();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/detect/yolo_test.onnx");
+    let detect = |out: &Path| {
+        let mut c = stage("detect");
+        c.arg(inputs.rec.join("train"))
+            .arg("--model")
+            .arg(&model)
+            .arg("--out")
+            .arg(out.join("det.txt"));
+        c
+    };
+    kill_and_rerun(detect, |_| 0, &RANDOM_TIMES, 0xDE7_0001, dir.path(), 1, &[]);
+}
+
+#[test]
+fn map_killed_mid_run_reruns_to_identical_output() {
+    let inputs = inputs();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let map = |out: &Path| {
+        let mut c = stage("map");
+        c.arg(inputs.rec.join("train"))
+            .arg(inputs.rec.join("eval"))
+            .args(["--labels", "annotation/d0", "--out"])
+            .arg(out);
+        c
+    };
+    let mut kills = vec![KillAt::Progress(1)];
+    kills.extend(RANDOM_TIMES);
+    kill_and_rerun(
+        map,
+        |out| count_files(&out.join("shards")),
+        &kills,
+        0x3A9_0001,
+        dir.path(),
+        10,
+        &["map.toml"],
+    );
+}
+
+#[test]
+fn merge_maps_killed_at_random_times_reruns_to_identical_output() {
+    let inputs = inputs();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let merge = |out: &Path| {
+        let mut c = stage("merge-maps");
+        c.args(&inputs.run_maps).arg("--out").arg(out);
+        c
+    };
+    kill_and_rerun(merge, |_| 0, &RANDOM_TIMES, 0x3E6_0001, dir.path(), 10, &[]);
+}
+
+#[test]
+fn reproject_killed_mid_run_reruns_to_identical_output() {
+    let inputs = inputs();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let reproject = |out: &Path| {
+        let mut c = stage("reproject");
+        c.arg(inputs.rec.join("train"))
+            .arg("--map")
+            .arg(&inputs.map)
+            .args(["--overlay-every", "1", "--threads", "1", "--out"])
+            .arg(out);
+        c
+    };
+    let killed_at = kill_and_rerun(
+        reproject,
+        |out| count_files(&out.join("labels")),
+        &[
+            KillAt::Progress(4),
+            KillAt::Progress(15),
+            KillAt::RandomTime,
+        ],
+        0x4E9_0001,
+        dir.path(),
+        2 * 24,
+        &[],
+    );
+    eprintln!("reproject killed with {killed_at:?} of 24 label images written");
+}
+
+#[test]
+fn plan_killed_at_random_times_reruns_to_identical_output() {
+    let inputs = inputs();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let plan = |out: &Path| plan_command(&inputs.map, &inputs.routes, out);
+    kill_and_rerun(plan, |_| 0, &RANDOM_TIMES, 0x91A_0001, dir.path(), 4, &[]);
+}
+
+#[test]
+fn eval_killed_at_random_times_reruns_to_identical_output() {
+    let inputs = inputs();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let eval = |out: &Path| {
+        let mut c = stage("eval");
+        c.arg(inputs.rec.join("eval"))
+            .args([
+                "--labels",
+                "annotation/d0",
+                "--tracks",
+                "annotation/tracks.txt",
+            ])
+            .args(["--predictions", "annotation/d0/labels"])
+            .arg("--map")
+            .arg(&inputs.map)
+            .arg("--routes")
+            .arg(inputs.plan.join("routes.json"))
+            .arg("--out")
+            .arg(out);
+        c
+    };
+    kill_and_rerun(eval, |_| 0, &RANDOM_TIMES, 0xE7A_0001, dir.path(), 4, &[]);
 }

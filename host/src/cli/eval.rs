@@ -146,6 +146,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     if let Some(out) = &args.out {
         std::fs::create_dir_all(out)
             .with_context(|| format!("{}: cannot create", out.display()))?;
+        trackletmapper::fsutil::remove_stale_temps(out)?;
     }
     let mut md = format!("# Evaluation of {}\n\n", args.recording.display());
 

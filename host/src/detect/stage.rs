@@ -107,6 +107,7 @@ pub fn detect_recording(
         .out
         .clone()
         .unwrap_or_else(|| rec.path(layout::DETECTIONS));
+    crate::fsutil::remove_stale_temps_of(&out)?;
     crate::recording::write_mot(&out, &dets)?;
     let pedestrians = dets.iter().filter(|d| d.class == 1).count();
     Ok(DetectSummary {

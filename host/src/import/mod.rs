@@ -59,14 +59,21 @@ pub struct ImportSummary {
     pub out: PathBuf,
 }
 
-/// Writes a recording directory at `out` atomically: `write` fills a temporary directory
-/// beside `out` (`.tmp-import-*`, removed on failure), which is then renamed to `out`. An
-/// existing `out` is an error unless `force`, in which case it is replaced.
+/// Writes a recording directory at `out` atomically: `write` fills a staging directory
+/// beside `out` (`.tmp-import-NAME`), which is then renamed to `out`. An existing `out` is
+/// an error unless `force`, in which case it is replaced.
+///
+/// The staging name is derived from `out`, not random, so a rerun after SIGKILL finds and
+/// removes what the killed run left instead of leaving it beside the recording forever
+/// (two imports into the same `out` at once are a user error either way). With `force`,
+/// the old recording is moved aside (`.tmp-replaced-NAME`) before the new one takes its
+/// name and removed after, so a kill at any point loses neither.
 pub fn write_recording_dir<T>(
     out: &Path,
     force: bool,
     write: impl FnOnce(&RecordingWriter) -> Result<T>,
 ) -> Result<T> {
+    use crate::fsutil::PathError;
     if out.exists() && !force {
         return Err(ImportError::Exists {
             path: out.to_path_buf(),
@@ -76,22 +83,43 @@ pub fn write_recording_dir<T>(
         Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
         _ => PathBuf::from("."),
     };
-    std::fs::create_dir_all(&parent).map_err(|e| crate::fsutil::PathError::new(&parent, e))?;
-    let tmp = tempfile::Builder::new()
-        .prefix(".tmp-import-")
-        .tempdir_in(&parent)
-        .map_err(|e| crate::fsutil::PathError::new(&parent, e))?;
-    #[cfg(unix)]
-    {
-        use std::os::unix::fs::PermissionsExt;
-        std::fs::set_permissions(tmp.path(), std::fs::Permissions::from_mode(0o755))
-            .map_err(|e| crate::fsutil::PathError::new(tmp.path(), e))?;
+    let name = out
+        .file_name()
+        .ok_or_else(|| ImportError::input(out.display().to_string(), "not a directory name"))?
+        .to_string_lossy()
+        .into_owned();
+    let staging = parent.join(format!(".tmp-import-{name}"));
+    let replaced = parent.join(format!(".tmp-replaced-{name}"));
+    std::fs::create_dir_all(&parent).map_err(|e| PathError::new(&parent, e))?;
+    if replaced.exists() && !out.exists() {
+        // Killed between its two renames: the old recording goes back under its name.
+        std::fs::rename(&replaced, out).map_err(|e| PathError::new(out, e))?;
     }
-    let value = write(&RecordingWriter::new(tmp.path()))?;
+    for stale in [&staging, &replaced] {
+        remove_dir_if_present(stale)?;
+    }
+    std::fs::create_dir(&staging).map_err(|e| PathError::new(&staging, e))?;
+    let value = match write(&RecordingWriter::new(&staging)) {
+        Ok(value) => value,
+        Err(e) => {
+            // The error is what the user needs; a failed clean-up must not hide it.
+            let _ = std::fs::remove_dir_all(&staging);
+            return Err(e);
+        }
+    };
     if out.exists() {
-        std::fs::remove_dir_all(out).map_err(|e| crate::fsutil::PathError::new(out, e))?;
+        std::fs::rename(out, &replaced).map_err(|e| PathError::new(out, e))?;
     }
-    let kept = tmp.keep();
-    std::fs::rename(&kept, out).map_err(|e| crate::fsutil::PathError::new(out, e))?;
+    std::fs::rename(&staging, out).map_err(|e| PathError::new(out, e))?;
+    remove_dir_if_present(&replaced)?;
     Ok(value)
+}
+
+fn remove_dir_if_present(dir: &Path) -> Result<()> {
+    match std::fs::remove_dir_all(dir) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+            Err(crate::fsutil::PathError::new(dir, e).into())
+        }
+        _ => Ok(()),
+    }
 }

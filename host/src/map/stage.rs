@@ -171,6 +171,22 @@ pub struct ShardEntry {
     pub shard: PathBuf,
     /// Resume key (hex digest of recording, source and configuration).
     pub key: String,
+    /// What the recording gave when the shard was built, reported again in `map.json`
+    /// when a rerun reuses the shard, so a resumed map's summary equals an uninterrupted
+    /// one's. Absent in manifests of earlier versions (then reported as zeros).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub counts: Option<ShardCounts>,
+}
+
+/// The counts of a [`RecordingSummary`] kept with its shard.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ShardCounts {
+    pub frames: usize,
+    pub frames_without_pose: usize,
+    pub frames_without_lidar: usize,
+    pub pixels: PixelCounts,
+    pub observations: u64,
 }
 
 /// What one recording gave (in `map.json`).
@@ -190,6 +206,24 @@ pub struct RecordingSummary {
     pub seconds: f64,
     /// Time spent in the pixel source (model inference or label reading).
     pub seconds_source: f64,
+}
+
+impl RecordingSummary {
+    /// The summary of a recording whose shard was built by an earlier run.
+    fn reused(recording: PathBuf, counts: ShardCounts, cells: usize) -> RecordingSummary {
+        RecordingSummary {
+            recording,
+            frames: counts.frames,
+            frames_without_pose: counts.frames_without_pose,
+            frames_without_lidar: counts.frames_without_lidar,
+            pixels: counts.pixels,
+            observations: counts.observations,
+            cells,
+            built: false,
+            seconds: 0.0,
+            seconds_source: 0.0,
+        }
+    }
 }
 
 /// `map.json`.
@@ -317,6 +351,7 @@ pub fn build_map(
     }
     std::fs::create_dir_all(out.join(files::SHARDS))
         .map_err(|e| MapError::invalid(out, format!("cannot create the map directory: {e}")))?;
+    crate::fsutil::remove_stale_temps(out)?;
     let previous = read_manifest(out)?;
     if let Some(p) = &previous {
         if p.cell_size_m != cfg.cell_size_m || p.clamp != cfg.clamp {
@@ -389,12 +424,12 @@ pub fn build_map(
         let t0 = Instant::now();
         let (shard_map, summary) = if reusable {
             let m = store::read(&out.join(&shard))?;
-            let summary = RecordingSummary {
-                recording: rec_path.clone(),
-                cells: m.observed_count(),
-                built: false,
-                ..Default::default()
-            };
+            let counts = previous
+                .as_ref()
+                .and_then(|p| p.recordings.iter().find(|e| e.shard == shard))
+                .and_then(|e| e.counts.clone())
+                .unwrap_or_default();
+            let summary = RecordingSummary::reused(rec_path.clone(), counts, m.observed_count());
             (m, summary)
         } else {
             let rec = Recording::open(rec_path)?;
@@ -410,6 +445,13 @@ pub fn build_map(
             recording: rec_path.clone(),
             shard,
             key,
+            counts: Some(ShardCounts {
+                frames: summary.frames,
+                frames_without_pose: summary.frames_without_pose,
+                frames_without_lidar: summary.frames_without_lidar,
+                pixels: summary.pixels,
+                observations: summary.observations,
+            }),
         });
         write_manifest(out, &manifest)?;
         map.merge(&shard_map)?;
@@ -473,6 +515,7 @@ pub fn merge_maps(inputs: &[PathBuf], out: &Path, cfg: &MapConfig) -> Result<Map
     }
     std::fs::create_dir_all(out.join(files::SHARDS))
         .map_err(|e| MapError::invalid(out, format!("cannot create the map directory: {e}")))?;
+    crate::fsutil::remove_stale_temps(out)?;
     let mut merged = TiledMap::new(cfg.cell_size_m, grid);
     let mut manifest = Manifest {
         format_version: FORMAT_VERSION,
@@ -492,16 +535,17 @@ pub fn merge_maps(inputs: &[PathBuf], out: &Path, cfg: &MapConfig) -> Result<Map
         store::write(&out.join(&shard), &map)?;
         let keys: Vec<&str> = m.recordings.iter().map(|e| e.key.as_str()).collect();
         for e in &m.recordings {
-            summaries.push(RecordingSummary {
-                recording: e.recording.clone(),
-                built: false,
-                ..Default::default()
-            });
+            summaries.push(RecordingSummary::reused(
+                e.recording.clone(),
+                e.counts.clone().unwrap_or_default(),
+                0,
+            ));
         }
         manifest.recordings.push(ShardEntry {
             recording: dir.clone(),
             shard,
             key: format!("{:016x}", fnv1a(0, keys.join(",").as_bytes())),
+            counts: None,
         });
         if manifest.source.is_empty() {
             manifest.source = m.source;

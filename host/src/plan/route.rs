@@ -710,6 +710,7 @@ pub fn plan_routes(
         routes.push(planner.plan(&grid, r, s, g)?);
     }
     std::fs::create_dir_all(out).map_err(|e| crate::fsutil::PathError::new(out, e))?;
+    crate::fsutil::remove_stale_temps(out)?;
     write_cost_map(
         out,
         files::COSTMAP,
