@@ -67,11 +67,18 @@ pub fn values(
         });
     };
     if v.len() != n || v.iter().any(|x| !x.is_finite()) {
+        let found = if v.is_empty() {
+            "no numbers (or a value that is not a number)".to_string()
+        } else if v.len() != n {
+            format!("{} numbers", v.len())
+        } else {
+            format!("{v:?}")
+        };
         return Err(RecordingError::Format {
             path: path.to_path_buf(),
             location: format!("line {line} ({key})"),
             expected: format!("{n} finite numbers"),
-            found: format!("{} numbers", v.len()),
+            found,
         });
     }
     Ok(v.clone())

@@ -328,8 +328,8 @@ pub fn read_map(dir: &Path) -> Result<(Manifest, TiledMap), MapError> {
     }
     if !m.complete {
         return Err(MapError::invalid(
-            dir,
-            "the map is incomplete (an interrupted `trackletmapper map`): run it again to finish",
+            dir.join(files::MANIFEST),
+            "field complete: expected true, found false: the map is incomplete (an interrupted `trackletmapper map`): run it again to finish",
         ));
     }
     let map = store::read(&dir.join(files::CELLS))?;

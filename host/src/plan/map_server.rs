@@ -551,14 +551,32 @@ pub fn decode_image(path: &Path, bytes: &[u8]) -> Result<MapImage, PlanError> {
     let mut reader = image::ImageReader::new(std::io::Cursor::new(bytes))
         .with_guessed_format()
         .map_err(|e| bad(path, "image", format!("cannot read: {e}")))?;
+    let max_alloc = (bytes.len() as u64)
+        .saturating_mul(MAX_DECODED_PER_FILE_BYTE)
+        .min(MAX_DECODED_BYTES);
     let mut limits = image::Limits::default();
-    limits.max_alloc = Some(
-        (bytes.len() as u64)
-            .saturating_mul(MAX_DECODED_PER_FILE_BYTE)
-            .min(MAX_DECODED_BYTES),
-    );
+    limits.max_alloc = Some(max_alloc);
     reader.limits(limits);
-    let img = reader.decode().map_err(undecodable)?;
+    let img = reader.decode().map_err(|e| match e {
+        // Say what the header claims: "memory limit exceeded" alone reads like our fault.
+        image::ImageError::Limits(_) => {
+            let claimed = image::ImageReader::new(std::io::Cursor::new(bytes))
+                .with_guessed_format()
+                .ok()
+                .and_then(|r| r.into_dimensions().ok())
+                .map_or_else(String::new, |(w, h)| format!("{w} × {h} pixels, "));
+            bad(
+                path,
+                "image size",
+                format!(
+                    "the header claims {claimed}more than the {max_alloc} decoded bytes allowed \
+                     for a {}-byte file (at most {MAX_DECODED_PER_FILE_BYTE} per byte)",
+                    bytes.len()
+                ),
+            )
+        }
+        other => undecodable(other),
+    })?;
     let (width, height) = (img.width() as usize, img.height() as usize);
     let (colour_channels, has_alpha, data) = match img {
         image::DynamicImage::ImageLuma8(i) => (1, false, i.into_raw()),

@@ -169,7 +169,7 @@ fn from_extrinsic(path: &Path, field: &str, e: &Extrinsic) -> Result<Isometry3<f
 
 impl Calibration {
     pub fn read(path: &Path) -> Result<Calibration> {
-        let text = std::fs::read_to_string(path).map_err(|e| RecordingError::io(path, e))?;
+        let text = super::read_text(path)?;
         Self::parse(path, &text)
     }
 

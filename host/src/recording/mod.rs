@@ -39,8 +39,8 @@ pub use calib::{
 };
 pub use gt::{raster_cell, raster_cell_centre, AgentState, BevMap, DEPTH_SCALE_MM};
 pub use io::{
-    lidar_bin_bytes, parse_lidar_bin, parse_timestamps, read_lidar_bin, write_png_gray8,
-    write_png_rgb as write_png, LidarPoint,
+    lidar_bin_bytes, parse_lidar_bin, parse_timestamps, read_lidar_bin, read_timestamps,
+    write_png_gray8, write_png_rgb as write_png, LidarPoint,
 };
 pub use mot::{parse_mot, read_mot, to_text as mot_text, write_mot, Detection, MotClass};
 pub use pose::{PoseTrack, StampedPose};
@@ -292,9 +292,17 @@ impl RecordingWriter {
     }
 }
 
-/// The whole text of `path`; a read error names the file.
+/// The whole text of `path`; a read error names the file, text that is not UTF-8 the byte.
 pub(crate) fn read_text(path: &Path) -> Result<String> {
-    std::fs::read_to_string(path).map_err(|e| RecordingError::io(path, e))
+    let bytes = std::fs::read(path).map_err(|e| RecordingError::io(path, e))?;
+    String::from_utf8(bytes).map_err(|e| {
+        let at = e.utf8_error().valid_up_to();
+        let found = e.as_bytes().get(at).map_or_else(
+            || "the end of the file".to_string(),
+            |b| format!("byte 0x{b:02x}"),
+        );
+        RecordingError::format(path, format!("byte {at}"), "UTF-8 text", found)
+    })
 }
 
 /// The data lines of one of our text files: `(1-based line number, trimmed line)`, without

@@ -1,0 +1,1 @@
+rosbag2_bagfile_information: [unclosed
