@@ -31,10 +31,19 @@ CM4_TARGET="$(realpath -m "${CARGO_TARGET_DIR:-target}")/cortex_m4"
   cargo build --release --quiet --target-dir "$CM4_TARGET")
 step "scripts (bench_train.py)"
 "$TRACKLETMAPPER_PYTHON" -m unittest scripts/test_bench_train.py
+# The fuzz smoke's instrumented build is a compile of its own: it runs beside the tests,
+# at the lowest priority, in the time their single-threaded parts leave a core idle.
+smoke_build_log="$(mktemp)"
+nice -n 19 bash fuzz/smoke.sh build > "$smoke_build_log" 2>&1 &
+smoke_build=$!
+trap 'pkill -P "$smoke_build" 2> /dev/null || true' EXIT
 step "tests (workspace)"
 cargo test --workspace "${FEATURES[@]}" --quiet
 step "fuzz targets build and lint on stable (fuzz/ is its own workspace; smoke runs in tests/fuzz_smoke.rs)"
 cargo clippy --manifest-path fuzz/Cargo.toml --workspace --all-targets --quiet -- -D warnings
+step "fuzz smoke: every libFuzzer target for 30 s from its corpus (fuzz/smoke.sh)"
+wait "$smoke_build" || { cat "$smoke_build_log"; echo "fuzz smoke build failed" >&2; exit 1; }
+bash fuzz/smoke.sh 30
 step "no_std / no-alloc proof"
 bash scripts/check-nostd.sh
 step "all checks passed"

@@ -82,7 +82,7 @@ fn tree(root: &Path) -> (BTreeMap<PathBuf, Vec<u8>>, Vec<PathBuf>) {
             } else if ft.is_file() {
                 let bytes = fs::read(&p).expect("read");
                 let bytes = if rel.extension().is_some_and(|x| x == "json") {
-                    without_timings(bytes)
+                    common::without_timings(bytes)
                 } else {
                     bytes
                 };
@@ -91,34 +91,6 @@ fn tree(root: &Path) -> (BTreeMap<PathBuf, Vec<u8>>, Vec<PathBuf>) {
         }
     }
     (files, temps)
-}
-
-/// A JSON document without the fields that describe the run rather than its outputs: wall
-/// times, rates, and whether a resumable stage reused earlier work (`built`). Anything that
-/// does not parse (a torn file) is kept as it is, to be caught.
-fn without_timings(bytes: Vec<u8>) -> Vec<u8> {
-    fn strip(v: &mut serde_json::Value) {
-        match v {
-            serde_json::Value::Object(map) => {
-                map.retain(|k, _| {
-                    !(k.starts_with("seconds")
-                        || k.ends_with("_per_second")
-                        || k == "timings_s"
-                        || k == "built")
-                });
-                map.values_mut().for_each(strip);
-            }
-            serde_json::Value::Array(items) => items.iter_mut().for_each(strip),
-            _ => {}
-        }
-    }
-    match serde_json::from_slice::<serde_json::Value>(&bytes) {
-        Ok(mut v) => {
-            strip(&mut v);
-            serde_json::to_vec_pretty(&v).expect("serialise")
-        }
-        Err(_) => bytes,
-    }
 }
 
 /// When a run is killed.

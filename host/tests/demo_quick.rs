@@ -5,14 +5,20 @@
 //! `image_iou` gives each model, the routes are at least as long as the straight line
 //! and lie on the map's cells, the replay agrees. Then the resume contract: a second run
 //! skips every stage and gives the same figures; a stage whose marker is deleted is
-//! redone, and so is everything after it.
+//! redone, and so is everything after it. Last, crash safety: the demo killed (SIGKILL)
+//! mid-training, mid-map, mid-eval and mid-replay, then rerun, ends with every output
+//! byte-identical to the uninterrupted run's (timings aside).
 //!
 //! Needs training (`--features trackletmapper/train`) and ONNX Runtime (`ORT_DYLIB_PATH`
 //! or `.ort/`); takes about a minute in release, a few in the test profile.
 #![cfg(feature = "train")]
 
-use std::path::Path;
+mod common;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
 use std::process::Command;
+use std::time::Duration;
 
 use serde_json::Value;
 use trackletmapper::demo::html::image_links;
@@ -22,16 +28,17 @@ use trackletmapper::recording::Recording;
 use trackletmapper::segment::config::ClassWeights;
 use trackletmapper::segment::infer::Segmenter;
 
-fn demo(out: &Path) -> String {
-    let exe = env!("CARGO_BIN_EXE_trackletmapper");
+fn demo_command(out: &Path) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_trackletmapper"));
     // The workspace root, so `.ort/` is found as it is for the CLI.
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    let o = Command::new(exe)
-        .current_dir(&root)
+    c.current_dir(common::workspace())
         .args(["demo", "--quick", "--threads", "2", "--out"])
-        .arg(out)
-        .output()
-        .expect("run the demo");
+        .arg(out);
+    c
+}
+
+fn demo(out: &Path) -> String {
+    let o = demo_command(out).output().expect("run the demo");
     let stdout = String::from_utf8_lossy(&o.stdout).to_string();
     assert!(
         o.status.success(),
@@ -259,4 +266,133 @@ fn quick_demo_end_to_end() {
         third["replay"]["digest_coproc"],
         first["replay"]["digest_coproc"]
     );
+
+    // Killed and resumed, at the same path (outputs name their inputs' paths).
+    let reference = tmp.path().join("reference");
+    std::fs::rename(&out, &reference).unwrap();
+    killed_demo_resumes_to_identical_outputs(&reference, &out);
+}
+
+/// The demo's outputs (relative path → bytes) without what describes a run rather than
+/// its results: the stage markers and the report (times, memory; the report's figures are
+/// compared on their own), JSON timings, and the training checkpoints (a resumed
+/// training's state; the models exported from them are compared).
+fn demo_outputs(out: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
+    let mut files = common::tree(out);
+    files.retain(|rel, _| {
+        !rel.starts_with("stages")
+            && !["report.md", "report.html", "report.json"]
+                .iter()
+                .any(|r| rel == Path::new(r))
+            && !rel.iter().any(|c| c.to_string_lossy().ends_with(".ckpt"))
+    });
+    for (rel, bytes) in files.iter_mut() {
+        if rel.extension().is_some_and(|x| x == "json") {
+            *bytes = common::without_timings(std::mem::take(bytes));
+        }
+    }
+    files
+}
+
+/// report.json's figures: the tables, labels, routes and replay (no stage times, goals
+/// with measured times and memory, or build time).
+fn report_figures(out: &Path) -> Value {
+    let r = report(out);
+    let keep = [
+        "table1", "table_h", "labels", "tracking", "routes", "replay",
+    ];
+    let figures: serde_json::Map<String, Value> = r
+        .as_object()
+        .unwrap()
+        .iter()
+        .filter(|(k, _)| keep.contains(&k.as_str()))
+        .map(|(k, v)| (k.clone(), v.clone()))
+        .collect();
+    let bytes = serde_json::to_vec(&Value::Object(figures)).unwrap();
+    serde_json::from_slice(&common::without_timings(bytes)).unwrap()
+}
+
+/// Kills the demo once each of `kills` holds (a stage's marker written, then a seeded
+/// share of the next stage's time), checks that nothing under a final name is torn, then
+/// reruns it to the end: every output must be the uninterrupted run's in `reference`.
+fn killed_demo_resumes_to_identical_outputs(reference: &Path, out: &Path) {
+    let want = demo_outputs(reference);
+    let stage_seconds = |name: &str| -> f64 {
+        let m: Value = serde_json::from_str(
+            &std::fs::read_to_string(reference.join(format!("stages/{name}.json"))).unwrap(),
+        )
+        .unwrap();
+        f(&m["seconds"])
+    };
+    // (marker that must exist, the stage that is then running)
+    let kills = [
+        ("annotate", "train-ego"),
+        ("train-d0", "map-d0"),
+        ("train-d1", "eval"),
+        ("plan", "replay"),
+    ];
+    let mut rng = trackletmapper::segment::config::SplitMix64::new(0xDE30_0001);
+    for (done, running) in kills {
+        let delay = stage_seconds(running) * f64::from(0.1 + 0.8 * rng.next_f32());
+        let mut child = demo_command(out)
+            .stdout(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        let marker = out.join(format!("stages/{done}.json"));
+        while !marker.exists() {
+            assert!(
+                child.try_wait().unwrap().is_none(),
+                "the demo ended before {done}"
+            );
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        std::thread::sleep(Duration::from_secs_f64(delay));
+        let _ = child.kill();
+        let _ = child.wait();
+        for (rel, bytes) in demo_outputs(out) {
+            let temp = rel.iter().any(|c| c.to_string_lossy().starts_with(".tmp-"));
+            // A map's manifest records the shards fused so far: it may hold an earlier
+            // state, but must be whole.
+            if rel.file_name().is_some_and(|n| n == "map.toml") {
+                let text = String::from_utf8(bytes).unwrap();
+                if let Err(e) = text.parse::<toml::Table>() {
+                    panic!("killed in {running}: {} torn: {e}", rel.display());
+                }
+                continue;
+            }
+            assert!(
+                temp || want.get(&rel) == Some(&bytes),
+                "killed {delay:.1} s into {running}: {} is torn or foreign",
+                rel.display()
+            );
+        }
+    }
+    demo(out);
+    let got = demo_outputs(out);
+    let mut differ: Vec<_> = want
+        .keys()
+        .chain(got.keys())
+        .filter(|k| want.get(*k) != got.get(*k))
+        .collect();
+    differ.dedup();
+    for rel in &differ {
+        // The first differing lines of a text file, for whoever has to find out why.
+        let lines = |files: &BTreeMap<PathBuf, Vec<u8>>| {
+            let text = files
+                .get(*rel)
+                .map(|b| String::from_utf8_lossy(b).into_owned());
+            text.unwrap_or_default()
+                .lines()
+                .map(str::to_string)
+                .collect::<Vec<_>>()
+        };
+        let (a, b) = (lines(&want), lines(&got));
+        let changed: Vec<_> = a.iter().zip(&b).filter(|(x, y)| x != y).take(8).collect();
+        eprintln!("{}: {changed:?}", rel.display());
+    }
+    assert!(
+        differ.is_empty(),
+        "the resumed demo's outputs differ from the uninterrupted run's: {differ:?}"
+    );
+    assert_eq!(report_figures(out), report_figures(reference));
 }

@@ -3,6 +3,8 @@
 //! and FAIL if the library is missing.
 #![cfg(feature = "train")]
 
+use std::path::Path;
+
 use burn::module::Module;
 use burn::tensor::{Device, Tensor, TensorData};
 
@@ -333,5 +335,24 @@ fn export_equals_burn_forward(upsampling: Upsampling) {
     assert!(
         want.iter().any(|v| v.abs() > 0.05),
         "outputs are not trivially zero"
+    );
+}
+
+/// The exported bytes depend on the model alone, not on what the process did before: the
+/// demo trains three models in one process, and burn numbers tensors process-wide.
+#[test]
+fn export_bytes_depend_on_the_model_alone() {
+    let _serial = serial();
+    let data = toy_samples(8, 3);
+    let mut cfg = small_config();
+    cfg.epochs = 1;
+    let trained = train(&TrainRun::new(&data, &[], &cfg, &quiet())).expect("train");
+    let path = Path::new("m.onnx");
+    let first = export_onnx(&trained.model, [H, W], path).expect("export");
+    let _other = train(&TrainRun::new(&data, &[], &cfg, &quiet())).expect("train");
+    let again = export_onnx(&trained.model, [H, W], path).expect("export");
+    assert!(
+        first == again,
+        "the same model exported after more work in the process gave other bytes"
     );
 }

@@ -165,14 +165,15 @@ impl CoprocClient {
             addr: name.clone(),
             source,
         })?;
-        // Sequence numbers start at a value derived from the clock, so a restarted host
-        // does not collide with its predecessor (hello resets the filter anyway).
-        let seed = start.elapsed().subsec_nanos() as u16;
+        // Sequence numbers start at 0: the hello that opens every session resets the
+        // coprocessor's duplicate filter, so a restarted host cannot collide with its
+        // predecessor, and a replay's bytes on the wire (postcard varints) do not depend
+        // on the clock.
         Ok(CoprocClient {
             stream,
             addr: name,
             decoder: FrameDecoder::new(),
-            session: ClientSession::new(seed),
+            session: ClientSession::new(0),
             config,
             stats: LinkStats::default(),
             rx: Vec::with_capacity(4096),

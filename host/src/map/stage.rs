@@ -264,7 +264,7 @@ fn source_digest(source: &PixelSource) -> Result<(String, u64), MapError> {
             .clone()
             .unwrap_or_else(|| crate::segment::ModelSidecar::path_for(&m.model));
         if let Ok(s) = std::fs::read(&side) {
-            h = fnv1a(h, &s);
+            h = fnv1a(h, &sidecar_inference_part(s));
         }
         h = fnv1a(h, format!("{:?}", m.class_map).as_bytes());
         names.push(m.model.display().to_string());
@@ -279,6 +279,20 @@ fn source_digest(source: &PixelSource) -> Result<(String, u64), MapError> {
         ));
     }
     Ok((names.join(" + "), h))
+}
+
+/// What of a model sidecar changes the model's pixels (input size, normalisation, classes,
+/// …): all but its `training` and `metrics` record, whose timings differ between two
+/// trainings of the same weights. A sidecar that is not JSON counts byte for byte.
+fn sidecar_inference_part(bytes: Vec<u8>) -> Vec<u8> {
+    match serde_json::from_slice::<serde_json::Value>(&bytes) {
+        Ok(serde_json::Value::Object(mut fields)) => {
+            fields.remove("training");
+            fields.remove("metrics");
+            serde_json::to_vec(&fields).unwrap_or(bytes)
+        }
+        _ => bytes,
+    }
 }
 
 fn read_manifest(out: &Path) -> Result<Option<Manifest>, MapError> {

@@ -30,13 +30,53 @@ pub fn export_onnx(
         AxisSpec::Static,
         AxisSpec::Static,
     ])];
+    let failed = |reason: String| SegmentError::Model {
+        path: path_for_errors.to_path_buf(),
+        reason: format!("ONNX export failed: {reason}"),
+    };
     let onnx = OnnxExporter::new()
         .export_dynamic(&model, sample, validation, &specs, SurfaceNet::forward)
-        .map_err(|e| SegmentError::Model {
-            path: path_for_errors.to_path_buf(),
-            reason: format!("ONNX export failed: {e}"),
-        })?;
-    Ok(onnx.into_bytes())
+        .map_err(|e| failed(e.to_string()))?;
+    canonical_value_names(onnx.as_bytes()).map_err(failed)
+}
+
+/// The model with its values renamed `tensor_0`, `tensor_1`, … in order of first
+/// appearance (graph inputs, initializers, node inputs and outputs, graph outputs).
+/// burn-onnx names each value `tensor_<id>` after burn's process-wide tensor counter, so
+/// the same weights exported after other work in the process (the demo trains three
+/// models in one) would get other names, and other bytes.
+fn canonical_value_names(bytes: &[u8]) -> Result<Vec<u8>, String> {
+    use onnx_ir::{Message, ModelProto};
+    use std::collections::HashMap;
+    let mut model = ModelProto::parse_from_bytes(bytes).map_err(|e| e.to_string())?;
+    let mut names: HashMap<String, String> = HashMap::new();
+    let mut rename = |name: &mut String| {
+        if name.starts_with("tensor_") {
+            let next = names.len();
+            *name = names
+                .entry(std::mem::take(name))
+                .or_insert_with(|| format!("tensor_{next}"))
+                .clone();
+        }
+    };
+    let graph = model.graph.mut_or_insert_default();
+    graph.input.iter_mut().for_each(|v| rename(&mut v.name));
+    graph
+        .initializer
+        .iter_mut()
+        .for_each(|t| rename(&mut t.name));
+    for node in &mut graph.node {
+        node.input
+            .iter_mut()
+            .chain(&mut node.output)
+            .for_each(&mut rename);
+    }
+    graph.output.iter_mut().for_each(|v| rename(&mut v.name));
+    graph
+        .value_info
+        .iter_mut()
+        .for_each(|v| rename(&mut v.name));
+    model.write_to_bytes().map_err(|e| e.to_string())
 }
 
 /// A sidecar for one of our models.

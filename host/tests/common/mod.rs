@@ -78,3 +78,35 @@ pub fn python(needs: &str) -> PathBuf {
     );
     path
 }
+
+/// A JSON document without the fields that describe the run rather than its outputs: wall
+/// times and rates (any key naming seconds: `seconds`, `train_seconds`,
+/// `frames_per_second`, …; `timings_s`; or in milli- or microseconds: `elapsed_ms`,
+/// `link_ms_p95`, `rtt_us`), memory, and whether a resumable stage reused earlier work
+/// (`built`). Anything that does not parse (a torn file) is kept as it is, to
+/// be caught.
+pub fn without_timings(bytes: Vec<u8>) -> Vec<u8> {
+    fn strip(v: &mut serde_json::Value) {
+        match v {
+            serde_json::Value::Object(map) => {
+                map.retain(|k, _| {
+                    !(k.contains("second")
+                        || k.ends_with("_ms")
+                        || k.contains("_ms_")
+                        || k.ends_with("_us")
+                        || ["timings_s", "peak_rss_mib", "built"].contains(&k.as_str()))
+                });
+                map.values_mut().for_each(strip);
+            }
+            serde_json::Value::Array(items) => items.iter_mut().for_each(strip),
+            _ => {}
+        }
+    }
+    match serde_json::from_slice::<serde_json::Value>(&bytes) {
+        Ok(mut v) => {
+            strip(&mut v);
+            serde_json::to_vec_pretty(&v).expect("serialise")
+        }
+        Err(_) => bytes,
+    }
+}
