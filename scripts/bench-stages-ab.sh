@@ -3,13 +3,16 @@
 # binaries on the same inputs: the small world with FRAMES camera frames in its training
 # run (default 150), annotated and mapped once beforehand. Per stage and binary it prints
 # the median of ROUNDS runs (default 5) and the ratio to the first binary — the check that
-# a change kept the stages' throughput (issue 31: within 5 %).
-#   ROUNDS=5 FRAMES=150 scripts/bench-stages-ab.sh OLD_BIN NEW_BIN
+# a change kept the stages' throughput (issue 31: within 5 %). METRIC=cpu times user +
+# system CPU seconds instead of wall seconds: steadier on a small shared machine, where
+# sub-second wall times move by ±15 % from run to run.
+#   ROUNDS=5 FRAMES=150 METRIC=wall|cpu scripts/bench-stages-ab.sh OLD_BIN NEW_BIN
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export ORT_DYLIB_PATH="${ORT_DYLIB_PATH:-$(ls "$PWD"/.ort/onnxruntime/capi/libonnxruntime.so.* | head -n1)}"
 ROUNDS=${ROUNDS:-5}
 FRAMES=${FRAMES:-150}
+METRIC=${METRIC:-wall}
 WORK=${WORK:-$(mktemp -d)}
 bins=("$@")
 first=${bins[0]}
@@ -39,11 +42,14 @@ for r in $(seq "$ROUNDS"); do
     for b in "${!bins[@]}"; do
       out="$WORK/out"; rm -rf "$out"
       args=${s#*|}; args=${args//OUT/$out}
-      t0=$EPOCHREALTIME
       # shellcheck disable=SC2086
-      "${bins[$b]}" $args --quiet > /dev/null 2>&1 || { echo "$name failed with ${bins[$b]}" >&2; exit 1; }
-      t1=$EPOCHREALTIME
-      times[$name,$b]+="$(echo "$t1 - $t0" | bc) "
+      /usr/bin/time -f '%e %U %S' -o "$WORK/time" "${bins[$b]}" $args --quiet > /dev/null 2>&1 ||
+        { echo "$name failed with ${bins[$b]}" >&2; exit 1; }
+      if [ "$METRIC" = cpu ]; then
+        times[$name,$b]+="$(awk '{ print $2 + $3 }' "$WORK/time") "
+      else
+        times[$name,$b]+="$(awk '{ print $1 }' "$WORK/time") "
+      fi
     done
   done
 done
@@ -57,4 +63,4 @@ for s in "${stages[@]}"; do
   for b in "${!bins[@]}"; do [ "$b" = 0 ] || printf '   %.3f' "$(echo "$(echo "${times[$name,$b]}" | median) / $base" | bc -l)"; done
   printf '\n'
 done
-echo "(median of $ROUNDS interleaved runs, wall seconds, $FRAMES training frames; inputs in $WORK)"
+echo "(median of $ROUNDS interleaved runs, $METRIC seconds, $FRAMES training frames; inputs in $WORK)"
