@@ -236,7 +236,25 @@ fn area_rule_reads_no_ground_truth_and_is_more_precise_than_the_paper_rule() {
             );
         }
         assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());
+        // The usage grids name their runs by path; the copies' paths differ.
+        let without_members = |bytes: &[u8]| {
+            let text = std::str::from_utf8(bytes).expect("utf-8");
+            let kept: Vec<&str> = text
+                .lines()
+                .filter(|l| !l.starts_with("# member "))
+                .collect();
+            kept.join("\n")
+        };
         for (rel, bytes) in &a {
+            if rel.ends_with("usage.txt") || rel.ends_with("shard.txt") {
+                assert_eq!(without_members(bytes), without_members(&b[rel]));
+                continue;
+            }
+            if rel.ends_with("prepared.json") {
+                let t = |x: &[u8]| common::without_timings(x.to_vec());
+                assert_eq!(t(bytes), t(&b[rel]));
+                continue;
+            }
             assert!(
                 b.get(rel) == Some(bytes),
                 "{r}/{} differs without gt/",
@@ -261,6 +279,67 @@ fn area_rule_reads_no_ground_truth_and_is_more_precise_than_the_paper_rule() {
     // Both runs carry the same area map.
     let usage = |r: &str| std::fs::read(dir.path().join("area").join(r).join(files::USAGE_TXT));
     assert_eq!(usage("train").expect("train"), usage("eval").expect("eval"));
+
+    // In two steps, as the fleet runs it (`annotate --shard-only`, a merge of the shards in
+    // the other order, `annotate --area-usage`, one recording at a time): the same bytes.
+    {
+        use trackletmapper::annotate::stage::{annotate_shards, label_area};
+        let recs: Vec<Recording> = runs
+            .iter()
+            .map(|r| Recording::open(data.join(r)).expect("recording"))
+            .collect();
+        let outs: Vec<_> = runs
+            .iter()
+            .map(|r| dir.path().join("split").join(r))
+            .collect();
+        let mut shards = Vec::new();
+        for (rec, out) in recs.iter().zip(&outs) {
+            shards.extend(annotate_shards(&[(rec, out)], &area_cfg, &NoProgress).expect("shard"));
+        }
+        let mut area = shards[1].clone();
+        area.merge(&shards[0]).expect("merge");
+        for (rec, out) in recs.iter().zip(&outs).rev() {
+            label_area(&[(rec, out)], &area, &area_cfg, &NoProgress).expect("label");
+        }
+        for r in runs {
+            let mut a = tree(&dir.path().join("area").join(r));
+            let mut b = tree(&dir.path().join("split").join(r));
+            for v in ["d0", "ego"] {
+                let k = Path::new(v).join("stats.json");
+                assert_eq!(
+                    stats_without_run_details(&a.remove(&k).expect("stats")),
+                    stats_without_run_details(&b.remove(&k).expect("stats"))
+                );
+            }
+            let k = Path::new("prepared.json");
+            assert_eq!(
+                common::without_timings(a.remove(k).expect("prepared")),
+                common::without_timings(b.remove(k).expect("prepared"))
+            );
+            assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());
+            for (rel, bytes) in &a {
+                assert!(
+                    b[rel] == *bytes,
+                    "{r}/{} differs in two steps",
+                    rel.display()
+                );
+            }
+        }
+        // A run that is not one of the area's is refused.
+        let mut alone = shards[0].clone();
+        alone
+            .merge(&UsageGrid::new(area.cell_size_m))
+            .expect("merge empty");
+        let err = label_area(&[(&recs[1], &outs[1])], &alone, &area_cfg, &NoProgress)
+            .expect_err("not a member");
+        assert!(
+            err.to_string().contains("not one of the area's runs"),
+            "{err}"
+        );
+        // A run counted twice is refused.
+        let err = area.clone().merge(&shards[0]).expect_err("twice");
+        assert!(err.to_string().contains("twice"), "{err}");
+    }
     for s in stats.iter().flatten() {
         assert_eq!(s.rule, Rule::Area);
         let t = s.traffic.as_ref().expect("traffic stats");

@@ -35,6 +35,8 @@ pub mod files {
     pub const TRACKS: &str = "tracks.txt";
     pub const TRACKLETS: &str = "tracklets3d.txt";
     pub const STATS: &str = "stats.json";
+    /// `--rule area`: the first step's summary, read by the labelling step.
+    pub const PREPARED: &str = "prepared.json";
 
     /// `VARIANT/labels/{i:06}.png` etc.
     pub fn frame(variant: &str, kind: &str, i: usize) -> String {
@@ -152,7 +154,7 @@ pub struct TrafficStats {
     pub no_evidence_pixels: u64,
 }
 
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct TrackSummary {
     /// The tracker's configuration as run.
     pub config: ByteTrackConfig,
@@ -252,10 +254,13 @@ pub fn annotate(
 
 /// Annotates several recordings (`(recording, output directory)`). Under the paper's rule
 /// each is labelled alone, one after the other. Under `--rule area` they are runs of one
-/// area: steps 1–3 run for every recording, their usage shards ([`super::traffic`]) are
-/// merged into the area's grid (an error names a recording of another area, or one with
-/// no usage), the grid is written to every output's `traffic/`, then every recording is
-/// labelled from it. Returns each recording's variant stats, in the order given.
+/// area: [`annotate_shards`] runs steps 1–3 and the usage shard ([`super::traffic`]) of
+/// every recording, the shards are merged into the area's grid (an error names a
+/// recording of another area, or one with no usage), then [`label_area`] labels every
+/// recording from it. The fleet runs the same two steps as separate tasks, with the merge
+/// in between as a tree (`trackletmapper merge-traffic`), and gets the same bytes: the
+/// labelling step reads steps 1–3 back from their files here too. Returns each
+/// recording's variant stats, in the order given.
 pub fn annotate_area(
     runs: &[(&Recording, &Path)],
     cfg: &AnnotateConfig,
@@ -271,10 +276,32 @@ pub fn annotate_area(
             })
             .collect();
     }
-    let mut prepared = Vec::new();
+    let shards = annotate_shards(runs, cfg, progress)?;
+    let named: Vec<(&Path, &UsageGrid)> = runs
+        .iter()
+        .zip(&shards)
+        .map(|(&(rec, _), g)| (rec.root.as_path(), g))
+        .collect();
+    let area = merge_area(&named, cfg.traffic.cell_size_m, cfg.traffic.max_area_gap_m)?;
+    label_area(runs, &area, cfg, progress)
+}
+
+/// `--rule area`, first step (`annotate --shard-only`): steps 1–3 of every recording
+/// alone, its usage shard (`traffic/shard.txt`) and `prepared.json`, which the labelling
+/// step reads and which, written last, marks the step complete. Returns the shards.
+pub fn annotate_shards(
+    runs: &[(&Recording, &Path)],
+    cfg: &AnnotateConfig,
+    progress: &dyn Progress,
+) -> Result<Vec<UsageGrid>, AnnotateError> {
+    if cfg.rule != Rule::Area {
+        return Err(AnnotateError::invalid(
+            "annotate",
+            "usage shards are made under --rule area only",
+        ));
+    }
     let mut shards = Vec::new();
     for &(rec, out) in runs {
-        let started = Instant::now();
         let mut p = prepare(rec, out, cfg, progress)?;
         let t = Instant::now();
         let ego = super::labels::ego_path(rec, &cfg.labels);
@@ -292,34 +319,57 @@ pub fn annotate_area(
             shard.to_text().as_bytes(),
         )?;
         p.timings.traffic = t.elapsed().as_secs_f64();
-        p.prep_s = started.elapsed().as_secs_f64();
-        prepared.push((p, shard_stats));
+        let file = PreparedFile {
+            tracks: p.track_summary,
+            tracklets: p.lift_stats,
+            shard: shard_stats,
+            timings_s: p.timings,
+            config: prepare_config(cfg),
+        };
+        let json = serde_json::to_string_pretty(&file)
+            .map_err(|e| AnnotateError::invalid(out.join(files::PREPARED), e.to_string()))?;
+        crate::fsutil::write_bytes_atomic(&out.join(files::PREPARED), json.as_bytes())?;
         shards.push(shard);
     }
-    let named: Vec<(&Path, &UsageGrid)> = runs
-        .iter()
-        .zip(&shards)
-        .map(|(&(rec, _), g)| (rec.root.as_path(), g))
-        .collect();
-    let area = merge_area(&named, cfg.traffic.cell_size_m, cfg.traffic.max_area_gap_m)?;
-    for &(_, out) in runs {
-        area.write_area(out, &cfg.traffic)?;
-    }
-    let without_tracklets = prepared
-        .iter()
-        .filter(|(p, _)| p.tracklets.is_empty())
-        .count();
-    let members: Vec<PathBuf> = runs.iter().map(|(r, _)| r.root.clone()).collect();
+    Ok(shards)
+}
+
+/// `--rule area`, second step (`annotate --area-usage FILE`): labels every recording, each
+/// a member of `area` with its first step done, from the area's merged grid (written to
+/// each output's `traffic/`).
+pub fn label_area(
+    runs: &[(&Recording, &Path)],
+    area: &UsageGrid,
+    cfg: &AnnotateConfig,
+    progress: &dyn Progress,
+) -> Result<Vec<Vec<VariantStats>>, AnnotateError> {
+    let members: Vec<PathBuf> = area.members().iter().map(|m| m.recording.clone()).collect();
+    let without_tracklets = area.members().iter().filter(|m| m.tracklets == 0).count();
     let area_cells = area.summary(&cfg.traffic);
-    let ego_evidence = Evidence::new(&area, &cfg.traffic, true, None);
+    let ego_evidence = Evidence::new(area, &cfg.traffic, true, None);
     let mut all = Vec::new();
-    for ((&(rec, out), (p, shard_stats)), shard) in runs.iter().zip(&prepared).zip(&shards) {
+    for &(rec, out) in runs {
+        if !area.has_member(&rec.root) {
+            return Err(AnnotateError::invalid(
+                &rec.root,
+                format!(
+                    "--rule area: the recording is not one of the area's runs ({}); merge its traffic/shard.txt into the area's usage grid first",
+                    members
+                        .iter()
+                        .map(|p| p.display().to_string())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ),
+            ));
+        }
         let started = Instant::now();
+        let (p, shard_stats, shard) = load_prepared(out, cfg)?;
+        area.write_area(out, &cfg.traffic)?;
         // The carriageway cue reads this run's LiDAR ground.
-        let evidence = Evidence::new(&area, &cfg.traffic, false, Some(&p.ground));
+        let evidence = Evidence::new(area, &cfg.traffic, false, Some(&p.ground));
         crate::recording::write_png(
             &out.join(super::traffic::files::EVIDENCE_PNG),
-            &evidence.image(&area),
+            &evidence.image(area),
         )?;
         let (grown, road_level) = (evidence.grown_cells, evidence.road_level_cells);
         let (road_region, crossing_region) =
@@ -330,7 +380,7 @@ pub fn annotate_area(
             labeller: AreaLabeller::new(rec, &cfg.traffic),
             stats: TrafficStats {
                 area_recordings: members.clone(),
-                shard: shard_stats.clone(),
+                shard: shard_stats,
                 shard_cells: shard.summary(&cfg.traffic),
                 area_cells,
                 recordings_without_tracklets: without_tracklets,
@@ -341,13 +391,72 @@ pub fn annotate_area(
                 no_evidence_pixels: 0,
             },
         };
-        // The run's time so far (steps 1–3 and its shard) counts in its total.
+        // The run's first step counts in its total.
         let started = started
             .checked_sub(std::time::Duration::from_secs_f64(p.prep_s))
             .unwrap_or(started);
-        all.push(label(rec, out, cfg, p, Some(&ctx), started, progress)?);
+        all.push(label(rec, out, cfg, &p, Some(&ctx), started, progress)?);
     }
     Ok(all)
+}
+
+/// `prepared.json`: what the labelling step needs of the first one besides its files.
+#[derive(Serialize, Deserialize)]
+struct PreparedFile {
+    tracks: TrackSummary,
+    tracklets: LiftStats,
+    shard: ShardStats,
+    timings_s: Timings,
+    /// The configuration the first step ran with ([`prepare_config`]).
+    config: AnnotateConfig,
+}
+
+/// The parts of `cfg` the first step reads: what the labelling step must be run with too.
+fn prepare_config(cfg: &AnnotateConfig) -> AnnotateConfig {
+    AnnotateConfig {
+        variants: Vec::new(),
+        obstacles: None,
+        overlay_every: 0,
+        ..cfg.clone()
+    }
+}
+
+/// Reads back what [`annotate_shards`] wrote into `out`.
+fn load_prepared(
+    out: &Path,
+    cfg: &AnnotateConfig,
+) -> Result<(Prepared, ShardStats, UsageGrid), AnnotateError> {
+    let path = out.join(files::PREPARED);
+    let bytes = std::fs::read(&path).map_err(|e| {
+        AnnotateError::invalid(
+            &path,
+            format!("cannot read it ({e}): run `trackletmapper annotate --shard-only` on the recording first"),
+        )
+    })?;
+    let file: PreparedFile = serde_json::from_slice(&bytes).map_err(|e| {
+        AnnotateError::invalid(&path, format!("expected the first step's summary: {e}"))
+    })?;
+    if file.config != prepare_config(cfg) {
+        return Err(AnnotateError::invalid(
+            &path,
+            "the first step (--shard-only) ran with another configuration than this one: run both with the same --config",
+        ));
+    }
+    let shard_path = out.join(super::traffic::files::SHARD_TXT);
+    let shard_text = std::fs::read_to_string(&shard_path)
+        .map_err(|e| crate::fsutil::PathError::new(&shard_path, e))?;
+    let shard = UsageGrid::parse(&shard_path, &shard_text)?;
+    let t = &file.timings_s;
+    let prepared = Prepared {
+        tracks: crate::recording::read_mot(&out.join(files::TRACKS))?,
+        track_summary: file.tracks,
+        ground: GroundMap::read(out)?,
+        tracklets: super::tracklets::read_tracklets(&out.join(files::TRACKLETS))?,
+        lift_stats: file.tracklets,
+        prep_s: t.tracking + t.ground + t.tracklets + t.traffic,
+        timings: file.timings_s,
+    };
+    Ok((prepared, file.shard, shard))
 }
 
 /// What the area rule's labelling shares.

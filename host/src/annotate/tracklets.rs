@@ -225,7 +225,7 @@ pub struct BoxLift {
 }
 
 /// What happened to the boxes, for `stats.json` and the report.
-#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct LiftStats {
     /// Rows given to [`lift_tracks`].
     pub boxes_in: usize,

@@ -258,6 +258,8 @@ impl CellUsage {
 
 /// First line of `usage.txt` (v2 added the parked column).
 const HEADER: &str = "# trackletmapper usage grid v2";
+/// Prefix of a member line (v2 files before members had none).
+const MEMBER: &str = "# member ";
 
 /// Who passed a track: selects the counter of [`CellUsage`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -282,6 +284,18 @@ pub struct UsageGrid {
     pub cell_size_m: f64,
     /// Key `(y, x)`: global cell coordinates.
     cells: BTreeMap<(i32, i32), CellUsage>,
+    /// The runs whose shards this grid sums, sorted by path: a shard has one, the area's
+    /// grid all of them (a merge unites them, so the labelling step of any run knows the
+    /// whole area without seeing the other runs).
+    members: Vec<AreaMember>,
+}
+
+/// One run counted in a usage grid.
+#[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub struct AreaMember {
+    pub recording: std::path::PathBuf,
+    /// Its 3D tracklets (0: only its ego path counts).
+    pub tracklets: usize,
 }
 
 /// Counts over a grid's cells.
@@ -299,7 +313,23 @@ impl UsageGrid {
         UsageGrid {
             cell_size_m,
             cells: BTreeMap::new(),
+            members: Vec::new(),
         }
+    }
+
+    /// The runs this grid sums, sorted by path.
+    pub fn members(&self) -> &[AreaMember] {
+        &self.members
+    }
+
+    /// Whether `recording` is one of [`members`](Self::members) (paths compared as given,
+    /// then canonicalised, so `./a` and `/abs/a` name one run).
+    pub fn has_member(&self, recording: &Path) -> bool {
+        let canonical = |p: &Path| std::fs::canonicalize(p).ok();
+        self.members.iter().any(|m| {
+            m.recording == recording
+                || canonical(&m.recording).is_some_and(|c| Some(c) == canonical(recording))
+        })
     }
 
     pub fn len(&self) -> usize {
@@ -337,8 +367,9 @@ impl UsageGrid {
             .or_insert(usage);
     }
 
-    /// Merges `other` into `self`: counts summed, times widened. Errors on different
-    /// cell sizes.
+    /// Merges `other` into `self`: counts summed, times widened, members united. Errors on
+    /// different cell sizes and on a run counted in both (its passes would count twice).
+    /// Associative and commutative, so any tree of merges gives the same grid.
     pub fn merge(&mut self, other: &UsageGrid) -> Result<(), AnnotateError> {
         if self.cell_size_m.to_bits() != other.cell_size_m.to_bits() {
             return Err(AnnotateError::invalid(
@@ -349,9 +380,21 @@ impl UsageGrid {
                 ),
             ));
         }
+        if let Some(m) = other
+            .members
+            .iter()
+            .find(|m| self.members.iter().any(|s| s.recording == m.recording))
+        {
+            return Err(AnnotateError::invalid(
+                &m.recording,
+                "--rule area: the recording's shard is in the merge twice (its passes would count twice)",
+            ));
+        }
         for (&k, u) in &other.cells {
             self.cells.entry(k).and_modify(|v| v.merge(u)).or_insert(*u);
         }
+        self.members.extend(other.members.iter().cloned());
+        self.members.sort();
         Ok(())
     }
 
@@ -547,14 +590,16 @@ impl UsageGrid {
         }
     }
 
-    /// The text form (`docs/FORMAT.md` "Annotation"): a header, then one line per cell in
-    /// (y, x) order: `x y ego pedestrian vehicle parked first_s last_s`.
+    /// The text form (`docs/FORMAT.md` "Annotation"): a header, one `# member TRACKLETS
+    /// PATH` line per run, then one line per cell in (y, x) order: `x y ego pedestrian
+    /// vehicle parked first_s last_s`.
     pub fn to_text(&self) -> String {
         use std::fmt::Write;
-        let mut s = format!(
-            "{HEADER}\n# cell_size_m {}\n# x y ego pedestrian vehicle parked first_s last_s\n",
-            self.cell_size_m
-        );
+        let mut s = format!("{HEADER}\n# cell_size_m {}\n", self.cell_size_m);
+        for m in &self.members {
+            let _ = writeln!(s, "{MEMBER}{} {}", m.tracklets, m.recording.display());
+        }
+        s.push_str("# x y ego pedestrian vehicle parked first_s last_s\n");
         for ((x, y), u) in self.iter() {
             let _ = writeln!(
                 s,
@@ -584,6 +629,18 @@ impl UsageGrid {
         };
         let mut grid = UsageGrid::new(cell_size_m);
         for (n, line) in lines {
+            if let Some(member) = line.strip_prefix(MEMBER) {
+                let (count, recording) = member
+                    .split_once(' ')
+                    .and_then(|(c, r)| Some((c.parse::<usize>().ok()?, r)))
+                    .filter(|(_, r)| !r.is_empty())
+                    .ok_or_else(|| bad(n, "expected '# member TRACKLETS PATH'"))?;
+                grid.members.push(AreaMember {
+                    recording: recording.into(),
+                    tracklets: count,
+                });
+                continue;
+            }
             if line.starts_with('#') || line.trim().is_empty() {
                 continue;
             }
@@ -634,6 +691,7 @@ impl UsageGrid {
                 },
             );
         }
+        grid.members.sort();
         Ok(grid)
     }
 
@@ -674,7 +732,7 @@ fn class_image(
 }
 
 /// What building a run's shard counted.
-#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct ShardStats {
     pub ego_poses: usize,
     pub pedestrian_tracks: usize,
@@ -715,6 +773,10 @@ pub fn run_shard(
         ));
     }
     let mut grid = UsageGrid::new(cfg.cell_size_m);
+    grid.members.push(AreaMember {
+        recording: rec.root.clone(),
+        tracklets: tracklets.len(),
+    });
     let mut stats = ShardStats {
         ego_poses: ego.len(),
         ..ShardStats::default()

@@ -47,6 +47,8 @@ enum Command {
     Detect(detect::DetectArgs),
     /// Track detections, lift them to 3D and write the sparse label datasets (D0, ego).
     Annotate(annotate::AnnotateArgs),
+    /// Merge usage shards of one area's runs (`annotate --shard-only`) into its usage grid.
+    MergeTraffic(annotate::MergeTrafficArgs),
     /// Train the surface segmentation model (CPU, burn) and export MODEL.onnx + MODEL.json.
     Train(train::TrainArgs),
     /// Fuse a model's predictions into a global ground map: BEV pictures, costmap, mesh.
@@ -79,6 +81,7 @@ impl Command {
             Command::Import(a) => a.common,
             Command::Detect(a) => a.common,
             Command::Annotate(a) => a.common,
+            Command::MergeTraffic(a) => a.common,
             Command::Train(a) => a.common,
             Command::Map(a) => a.common,
             Command::MergeMaps(a) => a.common,
@@ -109,6 +112,7 @@ impl Command {
             Command::Import(args) => import::run(args),
             Command::Detect(args) => detect::run(args),
             Command::Annotate(args) => annotate::run(args),
+            Command::MergeTraffic(args) => annotate::run_merge_traffic(args),
             Command::Coproc(args) => coproc::run(args),
             Command::Train(args) => train::run(args),
             Command::Segment(args) => segment::run(args),
