@@ -257,6 +257,100 @@ impl<const K: usize> CellState<K> {
     }
 }
 
+/// The exact sum of several shards' evidence for one cell: the map merge that is
+/// associative and commutative, so shards reduce to the same cell whatever the grouping
+/// (a tree of merges on many machines) or the order.
+///
+/// [`LogOddsGrid::merge`] clamps every partial sum to the grid's bounds, which is what a
+/// rolling window on the coprocessor needs but makes `(a + b) + c` differ from
+/// `a + (b + c)` wherever a partial sum saturates; and a height mean whose count
+/// saturates at 255 weights shards by their order. Here every shard's clamped evidence
+/// and its height samples (mean × count) are summed in 64-bit integers — exact below
+/// 2⁶³, i.e. for any number of shards of `i8` evidence a filesystem can hold — and the
+/// bounds are applied once, when the sum is read back as a [`CellState`]
+/// ([`state`](Self::state)). A single shard reads back unchanged.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct CellSum<const K: usize> {
+    /// Σ `evidence` of the shards, per class (1/16 nat).
+    pub evidence: [i64; K],
+    /// Σ observation counts.
+    pub count: u64,
+    /// Σ mean × count of the shards' ground heights (mm).
+    pub height_sum_mm: i64,
+    /// Σ height sample counts.
+    pub height_count: u64,
+}
+
+impl<const K: usize> Default for CellSum<K> {
+    fn default() -> Self {
+        CellSum {
+            evidence: [0; K],
+            count: 0,
+            height_sum_mm: 0,
+            height_count: 0,
+        }
+    }
+}
+
+impl<const K: usize> CellSum<K> {
+    /// One shard's cell: its state and its height (mean mm, sample count).
+    pub fn of_cell(state: &CellState<K>, height: Option<(i16, u8)>) -> Self {
+        let mut evidence = [0i64; K];
+        for (s, &e) in evidence.iter_mut().zip(state.evidence.iter()) {
+            *s = i64::from(e);
+        }
+        let (z, n) = height.unwrap_or((0, 0));
+        CellSum {
+            evidence,
+            count: u64::from(state.count),
+            height_sum_mm: i64::from(z) * i64::from(n),
+            height_count: u64::from(n),
+        }
+    }
+
+    /// Adds `other` (saturating, never reached below 2⁶³: see the type's doc).
+    pub fn merge(&mut self, other: &CellSum<K>) {
+        for (a, &b) in self.evidence.iter_mut().zip(other.evidence.iter()) {
+            *a = a.saturating_add(b);
+        }
+        self.count = self.count.saturating_add(other.count);
+        self.height_sum_mm = self.height_sum_mm.saturating_add(other.height_sum_mm);
+        self.height_count = self.height_count.saturating_add(other.height_count);
+    }
+
+    /// The cell as the grid stores it: evidence clamped to `config`'s bounds, the count
+    /// saturated at 255.
+    pub fn state(&self, config: &GridConfig) -> CellState<K> {
+        let (lo, hi) = (i64::from(config.clamp_min()), i64::from(config.clamp_max()));
+        let mut evidence = [0i8; K];
+        for (e, &s) in evidence.iter_mut().zip(self.evidence.iter()) {
+            // In i8 by the clamp: clamp_min and clamp_max are i8.
+            *e = i8::try_from(s.clamp(lo, hi)).unwrap_or(0);
+        }
+        CellState {
+            evidence,
+            count: u8::try_from(self.count).unwrap_or(u8::MAX),
+        }
+    }
+
+    /// The mean ground height (mm, rounded half away from zero) and the sample count
+    /// saturated at 255; `None` without height samples.
+    pub fn height(&self) -> Option<(i16, u8)> {
+        if self.height_count == 0 {
+            return None;
+        }
+        let n = i128::from(self.height_count);
+        let s = i128::from(self.height_sum_mm);
+        let mean = if s >= 0 {
+            (s + n / 2) / n
+        } else {
+            (s - n / 2) / n
+        };
+        let mean = i16::try_from(mean.clamp(i128::from(i16::MIN), i128::from(i16::MAX))).ok()?;
+        Some((mean, u8::try_from(self.height_count).unwrap_or(u8::MAX)))
+    }
+}
+
 /// `EXP_NEG[j] = e^{−j/16}`, built at compile time.
 const EXP_NEG: [f32; 256] = {
     let mut t = [0.0f32; 256];

@@ -5,7 +5,7 @@
 use std::collections::HashMap;
 
 use proptest::prelude::*;
-use trackletmapper_core::grid::{CellCoord, GridConfig, LogOddsGrid};
+use trackletmapper_core::grid::{CellCoord, CellState, CellSum, GridConfig, LogOddsGrid};
 use trackletmapper_core::quant;
 use trackletmapper_core::testkit::SplitMix64;
 
@@ -367,6 +367,99 @@ proptest! {
             // Cells outside the window are refused.
             prop_assert!(g.cell(CellCoord::new(origin.x - 1, origin.y)).is_err());
             prop_assert!(g.cell(CellCoord::new(origin.x, origin.y + 8)).is_err());
+        }
+    }
+}
+
+/// Merges `cells` as a random binary tree over a random order (both drawn from `seed`).
+fn merge_tree(cells: &[CellSum<K>], seed: u64) -> CellSum<K> {
+    let mut rng = seed | 1;
+    let mut next = move || {
+        rng ^= rng << 13;
+        rng ^= rng >> 7;
+        rng ^= rng << 17;
+        rng
+    };
+    let mut order: Vec<CellSum<K>> = cells.to_vec();
+    for i in (1..order.len()).rev() {
+        order.swap(i, (next() % (i as u64 + 1)) as usize);
+    }
+    fn reduce(xs: &[CellSum<K>], next: &mut dyn FnMut() -> u64) -> CellSum<K> {
+        match xs.len() {
+            0 => CellSum::default(),
+            1 => xs[0],
+            n => {
+                let cut = 1 + (next() % (n as u64 - 1)) as usize;
+                let mut a = reduce(&xs[..cut], next);
+                a.merge(&reduce(&xs[cut..], next));
+                a
+            }
+        }
+    }
+    reduce(&order, &mut next)
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(500))]
+
+    /// The fleet's reduction: shards merged in any order and any tree give the same cell,
+    /// bit for bit — also where the clamped grid merge would saturate part-way.
+    #[test]
+    fn cell_sums_merge_to_the_same_cell_in_any_order_and_grouping(
+        shards in proptest::collection::vec(
+            (proptest::array::uniform4(-96i8..=96), 1u8..=255, -3000i16..3000, 0u8..=255),
+            1..24,
+        ),
+        orders in proptest::collection::vec(any::<u64>(), 4),
+    ) {
+        let cells: Vec<CellSum<K>> = shards
+            .iter()
+            .map(|&(evidence, count, z, n)| {
+                CellSum::of_cell(&CellState { evidence, count }, (n > 0).then_some((z, n)))
+            })
+            .collect();
+        let mut in_order = CellSum::default();
+        for c in &cells {
+            in_order.merge(c);
+        }
+        let config = GridConfig::DEFAULT;
+        for seed in orders {
+            let tree = merge_tree(&cells, seed);
+            prop_assert_eq!(tree, in_order);
+            prop_assert_eq!(tree.state(&config), in_order.state(&config));
+            prop_assert_eq!(tree.height(), in_order.height());
+        }
+        // The bounds apply once, to the exact sum.
+        let state = in_order.state(&config);
+        for k in 0..K {
+            let exact: i64 = shards.iter().map(|s| i64::from(s.0[k])).sum();
+            let bounded = exact.clamp(i64::from(config.clamp_min()), i64::from(config.clamp_max()));
+            prop_assert_eq!(i64::from(state.evidence[k]), bounded);
+        }
+        // One shard reads back unchanged.
+        let one = cells[0];
+        let (e, c, z, n) = shards[0];
+        prop_assert_eq!(one.state(&config), CellState { evidence: e, count: c });
+        prop_assert_eq!(one.height(), (n > 0).then_some((z, n)));
+    }
+
+    /// Where no partial sum clamps, the exact merge is the grid's own `d = d_a + d_b`.
+    #[test]
+    fn cell_sums_agree_with_the_grid_merge_where_nothing_clamps(
+        sa in any::<u64>(), sb in any::<u64>(), na in 0usize..6, nb in 0usize..6,
+    ) {
+        let config = GridConfig::new(-128, 127).unwrap();
+        let o = CellCoord::new(0, 0);
+        let (a, b) = (build(config, o, &stream(sa, na, o, 8, 8)), build(config, o, &stream(sb, nb, o, 8, 8)));
+        let mut merged = a.clone();
+        merged.merge(&b);
+        for ((c, x), (_, y)) in a.cells().zip(b.cells()) {
+            let mut sum = CellSum::of_cell(&x, None);
+            sum.merge(&CellSum::of_cell(&y, None));
+            let fits = (0..K).all(|k| (-128..=127).contains(&(i32::from(x.evidence[k]) + i32::from(y.evidence[k]))));
+            if fits && x.count as u32 + y.count as u32 <= 255 {
+                prop_assert_eq!(sum.state(&config), merged.cell(c).unwrap());
+            }
         }
     }
 }

@@ -228,6 +228,18 @@ fn shards_merge_to_the_map_of_one_run_and_an_interrupted_run_resumes() {
     let merged = tmp.path().join("merged");
     merge_maps(&[a.clone(), b.clone()], &merged, &cfg).expect("merge");
     assert_eq!(map_data(&merged), map_data(&one));
+    // In the other order, and through one more level of a tree: the same map (the exact
+    // merge of `map::sums`; the core's proptest covers saturating shards).
+    let reversed = tmp.path().join("merged-ba");
+    merge_maps(&[b.clone(), a.clone()], &reversed, &cfg).expect("merge");
+    assert_eq!(map_data(&reversed), map_data(&one));
+    let level2 = tmp.path().join("merged-2");
+    merge_maps(std::slice::from_ref(&reversed), &level2, &cfg).expect("merge");
+    assert_eq!(map_data(&level2), map_data(&one));
+    assert_eq!(
+        fs::read(level2.join(files::SUMS)).expect("sums"),
+        fs::read(one.join(files::SUMS)).expect("sums")
+    );
     // The shards really differ (else the test proves nothing).
     assert_ne!(map_data(&a), map_data(&one));
 

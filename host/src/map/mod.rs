@@ -31,6 +31,7 @@ pub mod export;
 pub mod observe;
 pub mod stage;
 pub mod store;
+pub mod sums;
 pub mod tiles;
 
 use std::path::PathBuf;

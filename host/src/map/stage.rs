@@ -4,8 +4,9 @@
 //! the pixel source (the ONNX model, or a label directory for ablations), and per frame
 //! (in parallel) compute the LiDAR obstacle mask ([`frame_geometry`], the annotation
 //! stage's code) and the cell samples ([`observe_frame`]); fuse the frames in time order
-//! into that recording's shard. The map is the merge of the shards in the order the
-//! recordings are given (see [`super::tiles`] for why).
+//! into that recording's shard. The map is the exact merge of the shards
+//! ([`super::sums`]): the same whatever the order or grouping, so per-recording maps
+//! reduced by any tree of `merge-maps` equal one `map` over all the recordings.
 //!
 //! Resume: after each recording its shard is written and the manifest `map.toml` records
 //! the shard's key — a digest of the recording's path, the pixel source (model bytes) and
@@ -27,6 +28,7 @@ use super::observe::{
     PixelProbabilities, PixelRays,
 };
 use super::store;
+use super::sums::MapSums;
 use super::tiles::TiledMap;
 use super::MapError;
 use crate::annotate::ground::GroundMap;
@@ -45,6 +47,8 @@ use crate::segment::infer::Segmenter;
 pub mod files {
     pub const MANIFEST: &str = "map.toml";
     pub const CELLS: &str = "cells.bin";
+    /// The exact sums of the shards ([`super::super::sums`]), which `merge-maps` merges.
+    pub const SUMS: &str = "sums.bin";
     pub const SUMMARY: &str = "map.json";
     pub const MESH: &str = "mesh.ply";
     pub const SHARDS: &str = "shards";
@@ -407,7 +411,7 @@ pub fn build_map(
         recordings: Vec::new(),
         complete: false,
     };
-    let mut map = TiledMap::new(cfg.cell_size_m, grid);
+    let mut sums = MapSums::new(cfg.cell_size_m, grid);
     let mut summaries = Vec::new();
     let mut built_time = 0.0;
     let (mut built_pixels, mut built_obs) = (0u64, 0u64);
@@ -468,7 +472,7 @@ pub fn build_map(
             }),
         });
         write_manifest(out, &manifest)?;
-        map.merge(&shard_map)?;
+        sums.merge(&MapSums::of_shard(&shard_map))?;
         summaries.push(summary);
     }
 
@@ -480,20 +484,22 @@ pub fn build_map(
         }
     };
     let throughput = (rate(built_pixels), rate(built_obs));
-    finish(out, &map, manifest, summaries, cfg, start, throughput)
+    finish(out, &sums, manifest, summaries, cfg, start, throughput)
 }
 
 /// Writes the merged cells, every export and the mesh, then `map.json` and the manifest
 /// marked complete (last, so an interrupted run is never taken for a finished one).
 fn finish(
     out: &Path,
-    map: &TiledMap,
+    sums: &MapSums,
     mut manifest: Manifest,
     recordings: Vec<RecordingSummary>,
     cfg: &MapConfig,
     start: Instant,
     (fused_pixels_per_second, cell_observations_per_second): (f64, f64),
 ) -> Result<MapSummary, MapError> {
+    let map = &sums.to_map();
+    sums.write(&out.join(files::SUMS))?;
     store::write(&out.join(files::CELLS), map)?;
     export::write_rasters(out, map, &cfg.costmap)?;
     let mesh = semantic_mesh(map, &cfg.mesh)?;
@@ -517,9 +523,9 @@ fn finish(
     Ok(summary)
 }
 
-/// Merges finished map directories — shards built separately, e.g. on other machines — in
-/// the order given into `out` (the core's log-odds merge, [`TiledMap::merge`]): the result
-/// equals one `map` run over all their recordings in that order. Each input's merged
+/// Merges finished map directories — shards built separately, e.g. on other machines —
+/// into `out` by their exact sums (`sums.bin`, [`super::sums`]): the result equals one
+/// `map` run over all their recordings, in any order and grouping. Each input's merged
 /// cells become one shard of `out`.
 pub fn merge_maps(inputs: &[PathBuf], out: &Path, cfg: &MapConfig) -> Result<MapSummary, MapError> {
     let start = Instant::now();
@@ -530,7 +536,7 @@ pub fn merge_maps(inputs: &[PathBuf], out: &Path, cfg: &MapConfig) -> Result<Map
     std::fs::create_dir_all(out.join(files::SHARDS))
         .map_err(|e| MapError::invalid(out, format!("cannot create the map directory: {e}")))?;
     crate::fsutil::remove_stale_temps(out)?;
-    let mut merged = TiledMap::new(cfg.cell_size_m, grid);
+    let mut merged = MapSums::new(cfg.cell_size_m, grid);
     let mut manifest = Manifest {
         format_version: FORMAT_VERSION,
         cell_size_m: cfg.cell_size_m,
@@ -542,8 +548,15 @@ pub fn merge_maps(inputs: &[PathBuf], out: &Path, cfg: &MapConfig) -> Result<Map
     let mut summaries = Vec::new();
     for (i, dir) in inputs.iter().enumerate() {
         let (m, map) = read_map(dir)?;
+        let sums_path = dir.join(files::SUMS);
+        if !sums_path.is_file() {
+            return Err(MapError::invalid(
+                &sums_path,
+                "missing: the map was written before maps kept their exact sums; build it again with `trackletmapper map`",
+            ));
+        }
         merged
-            .merge(&map)
+            .merge(&MapSums::read(&sums_path)?)
             .map_err(|e| MapError::invalid(dir, e.to_string()))?;
         let shard = PathBuf::from(files::SHARDS).join(format!("{i:03}-merged.bin"));
         store::write(&out.join(&shard), &map)?;

@@ -10,9 +10,10 @@
 //!
 //! Fusion order: observations are fused in the order given (frames in time order, cells
 //! in (y, x) order within a frame). Clamping makes log-odds fusion order-dependent, so a
-//! map of several recordings is defined as the **merge** of one map per recording, in
-//! the order the recordings are given ([`TiledMap::merge`], the core's
-//! `d = d_a + d_b`): shards built on other machines merge to exactly the same map.
+//! map of several recordings is defined as the **exact merge** of one map per recording
+//! ([`super::sums`], the core's `CellSum`: bounds applied once, to the sum), which does
+//! not depend on the order or grouping: shards built on other machines merge to exactly
+//! the same map. [`TiledMap::merge`] is the grid's clamped `d = d_a + d_b`.
 
 use std::collections::BTreeMap;
 
