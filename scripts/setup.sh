@@ -37,8 +37,13 @@ if [ ! -x "$VENV/bin/python" ]; then
   log "creating $VENV"
   python3 -m venv "$VENV"
 fi
-if ! "$VENV/bin/python" -c 'import cv2, scipy, numpy, trimesh, embreex, onnxruntime, onnx, motmetrics, trackeval, trackers, mcap, foxglove_schemas_protobuf' >/dev/null 2>&1; then
+if ! "$VENV/bin/python" -c 'import cv2, scipy, numpy, trimesh, embreex, onnxruntime, onnx, motmetrics, trackeval, trackers, mcap, foxglove_schemas_protobuf, ray' >/dev/null 2>&1; then
   log "installing Python references into $VENV"
   "$VENV/bin/python" -m pip install -q -r scripts/requirements-ref.txt
+fi
+# 5. The fleet driver (scripts/fleet, a Python package on Ray), editable: `trackletmapper-fleet`.
+if ! "$VENV/bin/python" -c 'import trackletmapper_fleet' >/dev/null 2>&1; then
+  log "installing the fleet driver (scripts/fleet) into $VENV"
+  "$VENV/bin/python" -m pip install -q --no-deps -e scripts/fleet
 fi
 log "done"

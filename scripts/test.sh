@@ -39,6 +39,10 @@ smoke_build=$!
 trap 'pkill -P "$smoke_build" 2> /dev/null || true' EXIT
 step "tests (workspace)"
 cargo test --workspace "${FEATURES[@]}" --quiet
+step "fleet driver on a local Ray cluster of 3 nodes on 127.0.0.1 (scripts/fleet; its own network namespace)"
+TRACKLETMAPPER_BIN="$PWD/target/debug/trackletmapper" RAY_USAGE_STATS_ENABLED=0 \
+  unshare -n sh -c 'ip link set lo up && exec "$0" -m unittest discover -s scripts/fleet/tests -t scripts/fleet' \
+  "$TRACKLETMAPPER_PYTHON"
 step "fuzz targets build and lint on stable (fuzz/ is its own workspace; smoke runs in tests/fuzz_smoke.rs)"
 cargo clippy --manifest-path fuzz/Cargo.toml --workspace --all-targets --quiet -- -D warnings
 step "fuzz smoke: every libFuzzer target for 30 s from its corpus (fuzz/smoke.sh)"
