@@ -7,11 +7,12 @@ use std::process::{Command, Output};
 const BIN: &str = env!("CARGO_BIN_EXE_trackletmapper");
 
 /// The stage subcommands in pipeline order (DESIGN.md §5a), then the helper.
-const STAGES: [&str; 14] = [
+const STAGES: [&str; 15] = [
     "synth",
     "import",
     "detect",
     "annotate",
+    "merge-traffic",
     "train",
     "map",
     "merge-maps",

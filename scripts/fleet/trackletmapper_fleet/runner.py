@@ -20,6 +20,7 @@ import subprocess
 import sys
 import time
 import uuid
+from collections import Counter
 from pathlib import Path
 
 import ray
@@ -114,7 +115,7 @@ def done_marker(fleet: Path, t: graph.Task, key: str) -> dict | None:
 class Progress:
     """Tasks done / total per stage, and retries, on one line each time a task ends."""
 
-    def __init__(self, tasks: list[graph.Task], stream=sys.stderr, enabled=True):
+    def __init__(self, tasks: list[graph.Task], fleet: Path, stream=sys.stderr, enabled=True):
         self.total = {s: 0 for s in graph.STAGES}
         for t in tasks:
             self.total[t.stage] += 1
@@ -122,6 +123,17 @@ class Progress:
         self.skipped = 0
         self.failed = 0
         self.stream, self.enabled = stream, enabled
+        self.attempts = fleet / "attempts"
+        self.retries, self.counted_at = 0, 0.0
+
+    def count_retries(self) -> int:
+        """Attempts beyond the first per task (files of every run of the job; counted at
+        most every 2 s, the directory can hold a file per task)."""
+        if time.time() - self.counted_at > 2.0:
+            per_task = Counter(p.name.rsplit(".", 2)[0] for p in self.attempts.glob("*.json"))
+            self.retries = sum(n - 1 for n in per_task.values())
+            self.counted_at = time.time()
+        return self.retries
 
     def finish(self, t: graph.Task, skipped=False, failed=False):
         if failed:
@@ -133,6 +145,8 @@ class Progress:
             parts = [f"{s} {self.done[s]}/{n}" for s, n in self.total.items() if n]
             extra = f" · {self.skipped} skipped (done before)" if self.skipped else ""
             extra += f" · {self.failed} failed" if self.failed else ""
+            retries = self.count_retries()
+            extra += f" · {retries} retried" if retries else ""
             print(f"[fleet] {' · '.join(parts)}{extra}", file=self.stream, flush=True)
 
 
@@ -156,7 +170,7 @@ def run(m: Manifest, out: Path, address: str | None, progress=True) -> dict:
         ray.init(address=address, log_to_driver=False)
     try:
         nodes = [n["NodeID"] for n in ray.nodes() if n.get("Alive")]
-        bar = Progress(tasks, enabled=progress)
+        bar = Progress(tasks, fleet, enabled=progress)
         refs: dict[str, object] = {}
         results: dict[str, dict] = {}
         pending: dict[object, graph.Task] = {}
