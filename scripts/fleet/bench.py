@@ -2,8 +2,9 @@
 
 1. A world's runs through detect-free annotate (two variants), map (labels) and
    reproject, by hand with the single-machine commands (each over every recording, all
-   cores), then by ``trackletmapper-fleet run --address local`` (a Ray cluster of this
-   machine): wall time of each and the ratio; the fleet's per-stage task-seconds.
+   cores), then by ``trackletmapper-fleet run`` (a Ray cluster of this machine): wall
+   time of each, ``ROUNDS`` (3) rounds alternating the two, the median ratio; the
+   fleet's per-stage task-seconds.
    The fleet runs twice: on a running cluster (the fleet's case; ``fleet_s``) and with
    ``--address local``, whose Ray start-up counts (``fleet_local_s``).
 2. Ray's per-task cost: ``execute`` of ``/bin/true``, one task at a time, against the
@@ -27,6 +28,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[2]
 BIN = os.environ.get("TRACKLETMAPPER_BIN", str(REPO / "target/release/trackletmapper"))
 os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+ROUNDS = int(os.environ.get("ROUNDS", "3"))
 
 
 def timed(argv, **kw) -> float:
@@ -45,14 +47,17 @@ def main(world: str) -> None:
     )
 
     # By hand: each stage one command over every recording.
-    shutil.copytree(tmp / "pristine", tmp / "hand")
-    recs = [str(tmp / "hand" / r) for r in runs]
-    hand = {
-        "annotate": timed([BIN, "annotate", *recs, "--variant", "d0,ego", "--quiet"]),
-        "map": timed([BIN, "map", *recs, "--labels", "annotation/d0", "--out", tmp / "hand-map", "--quiet"]),
-    }
-    hand["reproject"] = timed([BIN, "reproject", "--map", tmp / "hand-map", *recs, "--quiet"])
-    hand_s = sum(hand.values())
+    def by_hand() -> dict[str, float]:
+        shutil.rmtree(tmp / "hand", ignore_errors=True)
+        shutil.rmtree(tmp / "hand-map", ignore_errors=True)
+        shutil.copytree(tmp / "pristine", tmp / "hand")
+        recs = [str(tmp / "hand" / r) for r in runs]
+        t = {
+            "annotate": timed([BIN, "annotate", *recs, "--variant", "d0,ego", "--quiet"]),
+            "map": timed([BIN, "map", *recs, "--labels", "annotation/d0", "--out", tmp / "hand-map", "--quiet"]),
+        }
+        t["reproject"] = timed([BIN, "reproject", "--map", tmp / "hand-map", *recs, "--quiet"])
+        return t
 
     # The fleet: the same stages, as tasks on this machine's Ray cluster, once on a
     # running cluster (as on a fleet's) and once with `--address local`, which starts one.
@@ -76,7 +81,15 @@ def main(world: str) -> None:
 
     fleet_local_s = fleet("local")
     ctx = ray.init(include_dashboard=False, log_to_driver=False)
-    fleet_s = fleet(ctx.address_info["gcs_address"])
+    # Rounds alternate by hand and fleet, so that the machine's slow and fast minutes
+    # fall on both; the ratio is the median of the rounds'.
+    rounds = []
+    for _ in range(ROUNDS):
+        hand = by_hand()
+        rounds.append((hand, fleet(ctx.address_info["gcs_address"])))
+    ratios = sorted(f / sum(h.values()) for h, f in rounds)
+    hand, fleet_s = rounds[-1]
+    hand_s = sum(hand.values())
     rep = json.loads((tmp / "fleet-out/fleet/report.json").read_text())
     stages = {s: round(v["task_s"], 2) for s, v in rep["stages"].items()}
 
@@ -100,10 +113,10 @@ def main(world: str) -> None:
         "recordings": len(runs),
         "frames": frames,
         "cpus": os.cpu_count(),
-        "hand_s": {k: round(v, 2) for k, v in hand.items()},
-        "hand_total_s": round(hand_s, 2),
-        "fleet_s": round(fleet_s, 2),
-        "ratio": round(fleet_s / hand_s, 3),
+        "rounds": [{"hand_s": round(sum(h.values()), 2), "fleet_s": round(f, 2)} for h, f in rounds],
+        "ratio_median": round(ratios[len(ratios) // 2], 3),
+        "ratio_range": [round(ratios[0], 3), round(ratios[-1], 3)],
+        "last_round_hand_s": {k: round(v, 2) for k, v in hand.items()},
         "fleet_local_s": round(fleet_local_s, 2),
         "ratio_local": round(fleet_local_s / hand_s, 3),
         "fleet_task_s": stages,

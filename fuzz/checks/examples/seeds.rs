@@ -234,4 +234,26 @@ fn host_seeds(root: &Path) {
         &[4],
         &read(&format!("{drive}/calib_velo_to_cam.txt")),
     );
+    // map_files: a small map's cells and sums, and a usage grid with its members.
+    {
+        use trackletmapper::map::{observe::CellSample, store, sums::MapSums, tiles::TiledMap};
+        use trackletmapper_core::grid::GridConfig;
+        let mut m = TiledMap::new(0.2, GridConfig::DEFAULT);
+        for i in 0..40 {
+            m.fuse(&CellSample {
+                cell: CellCoord::new(i % 7 - 3, i / 7),
+                probabilities: [0.1, 0.2, 0.6, 0.1],
+                height_m: 0.01 * f64::from(i),
+                pixels: 2,
+            });
+        }
+        put("map_files", "cells", &[0], &store::to_bytes(&m));
+        put("map_files", "sums", &[1], &MapSums::of_shard(&m).to_bytes());
+        put(
+            "map_files",
+            "usage",
+            &[2],
+            b"# trackletmapper usage grid v2\n# cell_size_m 0.2\n# member 2 /data/runs/a\n# member 0 /data/runs/b\n# x y ego pedestrian vehicle parked first_s last_s\n-12 40 1 0 2 0 3.2 118.4\n3 41 0 1 0 0 1.5 2.25\n",
+        );
+    }
 }

@@ -27,6 +27,7 @@ pub mod bag_file;
 pub mod bag_message;
 pub mod detect;
 pub mod kitti;
+pub mod map_files;
 pub mod map_server;
 pub mod ply;
 pub mod recording_text;
@@ -35,7 +36,7 @@ pub mod recording_text;
 pub type Check = fn(&[u8]);
 
 /// Every target: name and check function.
-pub const TARGETS: [(&str, Check); 14] = [
+pub const TARGETS: [(&str, Check); 15] = [
     ("raster", raster::check),
     ("footprint", footprint::check),
     ("grid", grid::check),
@@ -50,6 +51,7 @@ pub const TARGETS: [(&str, Check); 14] = [
     ("recording_text", recording_text::check),
     ("kitti", kitti::check),
     ("detect", detect::check),
+    ("map_files", map_files::check),
 ];
 
 /// Stable-toolchain smoke runner over the committed corpora and random inputs.
