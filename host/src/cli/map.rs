@@ -65,9 +65,9 @@ pub fn run(args: MapArgs) -> anyhow::Result<()> {
             println!(
                 "{}: {} frames, {} pixels fused, {} cell observations, {} cells",
                 r.recording.display(),
-                r.frames,
-                r.pixels.fused,
-                r.observations,
+                r.counts.frames,
+                r.counts.pixels.fused,
+                r.counts.observations,
                 r.cells
             );
         } else {

@@ -182,21 +182,11 @@ pub struct ShardEntry {
     pub counts: Option<ShardCounts>,
 }
 
-/// The counts of a [`RecordingSummary`] kept with its shard.
+/// What a recording's shard counted: kept with the shard in `map.toml`, so a resumed
+/// run's `map.json` equals an uninterrupted run's.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ShardCounts {
-    pub frames: usize,
-    pub frames_without_pose: usize,
-    pub frames_without_lidar: usize,
-    pub pixels: PixelCounts,
-    pub observations: u64,
-}
-
-/// What one recording gave (in `map.json`).
-#[derive(Clone, Debug, Default, Serialize, Deserialize)]
-pub struct RecordingSummary {
-    pub recording: PathBuf,
     pub frames: usize,
     pub frames_without_pose: usize,
     /// Frames without a LiDAR scan nearby: fused without the obstacle mask.
@@ -204,6 +194,14 @@ pub struct RecordingSummary {
     pub pixels: PixelCounts,
     /// Cell observations fused.
     pub observations: u64,
+}
+
+/// What one recording gave (in `map.json`: the counts' fields sit beside `recording`).
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct RecordingSummary {
+    pub recording: PathBuf,
+    #[serde(flatten)]
+    pub counts: ShardCounts,
     pub cells: usize,
     /// False when the shard was reused from an earlier run.
     pub built: bool,
@@ -217,11 +215,7 @@ impl RecordingSummary {
     fn reused(recording: PathBuf, counts: ShardCounts, cells: usize) -> RecordingSummary {
         RecordingSummary {
             recording,
-            frames: counts.frames,
-            frames_without_pose: counts.frames_without_pose,
-            frames_without_lidar: counts.frames_without_lidar,
-            pixels: counts.pixels,
-            observations: counts.observations,
+            counts,
             cells,
             built: false,
             seconds: 0.0,
@@ -455,21 +449,15 @@ pub fn build_map(
             store::write(&out.join(&shard), &m)?;
             s.seconds = t0.elapsed().as_secs_f64();
             built_time += s.seconds - s.seconds_source;
-            built_pixels += s.pixels.fused;
-            built_obs += s.observations;
+            built_pixels += s.counts.pixels.fused;
+            built_obs += s.counts.observations;
             (m, s)
         };
         manifest.recordings.push(ShardEntry {
             recording: rec_path.clone(),
             shard,
             key,
-            counts: Some(ShardCounts {
-                frames: summary.frames,
-                frames_without_pose: summary.frames_without_pose,
-                frames_without_lidar: summary.frames_without_lidar,
-                pixels: summary.pixels,
-                observations: summary.observations,
-            }),
+            counts: Some(summary.counts.clone()),
         });
         write_manifest(out, &manifest)?;
         sums.merge(&MapSums::of_shard(&shard_map))?;
@@ -646,7 +634,10 @@ fn map_recording(
     let mut map = TiledMap::new(cfg.cell_size_m, grid);
     let mut summary = RecordingSummary {
         recording: rec.root.clone(),
-        frames,
+        counts: ShardCounts {
+            frames,
+            ..Default::default()
+        },
         built: true,
         ..Default::default()
     };
@@ -699,10 +690,11 @@ fn map_recording(
             })
             .collect::<Result<Vec<_>, MapError>>()?;
         for r in results {
-            summary.frames_without_pose += usize::from(r.no_pose);
-            summary.frames_without_lidar += usize::from(r.no_lidar);
-            summary.pixels.add(&r.observations.pixel_counts);
-            summary.observations += r.observations.cells.len() as u64;
+            let counts = &mut summary.counts;
+            counts.frames_without_pose += usize::from(r.no_pose);
+            counts.frames_without_lidar += usize::from(r.no_lidar);
+            counts.pixels.add(&r.observations.pixel_counts);
+            counts.observations += r.observations.cells.len() as u64;
             map.fuse_all(&r.observations.cells);
         }
     }
