@@ -151,44 +151,61 @@ fn kill_and_rerun(
         let _ = child.kill(); // SIGKILL on Unix
         let _ = child.wait();
         killed_at.push(progress(&out));
-        let (got, _) = tree(&out);
-        for (rel, bytes) in &got {
-            if resume_state.iter().any(|r| rel == Path::new(r)) {
-                let text = std::str::from_utf8(bytes).expect("UTF-8");
-                if let Err(e) = text.parse::<toml::Table>() {
-                    panic!("{kill:?}: {} torn: {e}", rel.display());
-                }
-                continue;
-            }
-            let Some(w) = want.get(rel) else {
-                panic!("{kill:?}: {} is not an output of the stage", rel.display());
-            };
-            assert!(
-                bytes == w,
-                "{kill:?}: {} partially written under its final name ({} of {} bytes)",
-                rel.display(),
-                bytes.len(),
-                w.len()
-            );
-        }
+        assert_no_partial_files(&out, &want, resume_state, &format!("{kill:?}"));
     }
     let st = command(&out).status().expect("rerun");
     assert!(st.success(), "the rerun after SIGKILL failed: {st}");
-    let (got, temps) = tree(&out);
+    assert_rerun_matches(&out, &want, "the rerun");
+    killed_at
+}
+
+/// After a kill: every file under `out` is the uninterrupted run's, byte for byte (none
+/// partially written under its final name); `resume_state` files may hold an earlier
+/// state but must be whole TOML.
+fn assert_no_partial_files(
+    out: &Path,
+    want: &BTreeMap<PathBuf, Vec<u8>>,
+    resume_state: &[&str],
+    what: &str,
+) {
+    let (got, _) = tree(out);
+    for (rel, bytes) in &got {
+        if resume_state.iter().any(|r| rel == Path::new(r)) {
+            let text = std::str::from_utf8(bytes).expect("UTF-8");
+            if let Err(e) = text.parse::<toml::Table>() {
+                panic!("{what}: {} torn: {e}", rel.display());
+            }
+            continue;
+        }
+        let Some(w) = want.get(rel) else {
+            panic!("{what}: {} is not an output of the stage", rel.display());
+        };
+        assert!(
+            bytes == w,
+            "{what}: {} partially written under its final name ({} of {} bytes)",
+            rel.display(),
+            bytes.len(),
+            w.len()
+        );
+    }
+}
+
+/// After the rerun: the uninterrupted run's files exactly, and no temp file left.
+fn assert_rerun_matches(out: &Path, want: &BTreeMap<PathBuf, Vec<u8>>, what: &str) {
+    let (got, temps) = tree(out);
     assert_eq!(
         got.keys().collect::<Vec<_>>(),
         want.keys().collect::<Vec<_>>(),
-        "the rerun wrote a different set of files"
+        "{what} wrote a different set of files"
     );
     for (rel, bytes) in &got {
         assert!(
             bytes == &want[rel],
-            "{} differs from the uninterrupted run's",
+            "{what}: {} differs from the uninterrupted run's",
             rel.display()
         );
     }
-    assert!(temps.is_empty(), "temps left after the rerun: {temps:?}");
-    killed_at
+    assert!(temps.is_empty(), "{what} left temps: {temps:?}");
 }
 
 fn count_files(dir: &Path) -> usize {
@@ -224,39 +241,16 @@ fn synth_killed_at_random_points_resumes_to_identical_output() {
             std::thread::sleep(at);
             let _ = child.kill(); // SIGKILL on Unix
             let _ = child.wait();
-            let (got, _temps) = tree(&out);
-            for (rel, bytes) in &got {
-                let Some(w) = want.get(rel) else {
-                    panic!("round {round}: {} is not an output of synth", rel.display());
-                };
-                assert!(
-                    bytes == w,
-                    "round {round}: {} left partially written under its final name after SIGKILL at {at:?} ({} of {} bytes)",
-                    rel.display(),
-                    bytes.len(),
-                    w.len()
-                );
-            }
+            assert_no_partial_files(
+                &out,
+                &want,
+                &[],
+                &format!("round {round}, SIGKILL at {at:?}"),
+            );
         }
         let st = synth(&world, &out).status().expect("rerun synth");
         assert!(st.success(), "round {round}: rerun after SIGKILL failed");
-        let (got, temps) = tree(&out);
-        assert_eq!(
-            got.keys().collect::<Vec<_>>(),
-            want.keys().collect::<Vec<_>>(),
-            "round {round}: the resumed run wrote a different set of files"
-        );
-        for (rel, bytes) in &got {
-            assert!(
-                bytes == &want[rel],
-                "round {round}: {} differs from the uninterrupted run",
-                rel.display()
-            );
-        }
-        assert!(
-            temps.is_empty(),
-            "round {round}: the rerun left the killed run's temp files: {temps:?}"
-        );
+        assert_rerun_matches(&out, &want, &format!("round {round}: the rerun"));
     }
 }
 
