@@ -76,6 +76,7 @@ class Graph(unittest.TestCase):
             (f'[map]\nmodel = "x.onnx"\n[[recordings]]\npath = "{r}"\narea = "a"\n', "map.model: no such file"),
             (f'colour = 1\n[[recordings]]\npath = "{r}"\narea = "a"\n', "colour: unknown key"),
             ("[[recordings]\n", "not TOML"),
+            (f'binary = 3\n[[recordings]]\npath = "{r}"\narea = "a"\n', "m.toml: binary: expected str"),
         ]
         for text, want in cases:
             with self.assertRaises(manifest.ManifestError, msg=want) as e:

@@ -68,8 +68,10 @@ def build(m: Manifest, out: Path) -> list[Task]:
         tasks.append(t)
         return t
 
-    def tree(stage: str, area: str, inputs: list[tuple[str | None, str]], root: Path, parts: Path, argv_of):
-        """Merge tasks reducing ``inputs`` ((task id or None, path)) into ``root``."""
+    def tree(stage, area, inputs, root, inner, argv_of, fps):
+        """Merge tasks of ``fleet.fan_in`` inputs reducing ``inputs`` ((task id or None,
+        path)) into ``root``; ``inner(level, j)`` names an inner merge's output. Returns
+        the root task's id."""
         level = 1
         while True:
             groups = [inputs[i : i + m.fan_in] for i in range(0, len(inputs), m.fan_in)]
@@ -79,41 +81,22 @@ def build(m: Manifest, out: Path) -> list[Task]:
                 if len(g) == 1 and not last:
                     nxt.extend(g)  # a lone input goes up a level unmerged
                     continue
-                dest = root if last else parts / f"L{level}-{j:03}"
-                dest = argv_of.dest(dest)
+                dest = root if last else inner(level, j)
                 t = task(
                     f"{stage}:{area}:L{level}-{j:03}",
                     stage,
                     argv_of(dest, [p for _, p in g]),
                     [d for d, _ in g if d],
                     area=area,
-                    fps=argv_of.fingerprints,
+                    fps=fps,
                 )
                 nxt.append((t.id, str(dest)))
             if last:
                 return nxt[0][0]
             inputs, level = nxt, level + 1
 
-    class TrafficMerge:
-        fingerprints = [m.annotate_config] if m.annotate_config else []
-
-        @staticmethod
-        def dest(p: Path) -> Path:
-            return p.with_suffix(".txt") if p.suffix != ".txt" else p
-
-        def __call__(self, dest, inputs):
-            return ["merge-traffic", *inputs, "--out", str(dest), *ann_cfg]
-
-    class MapMerge:
-        fingerprints = [m.map_config] if m.map_config else []
-
-        @staticmethod
-        def dest(p: Path) -> Path:
-            return p
-
-        def __call__(self, dest, inputs):
-            return ["merge-maps", *inputs, "--out", str(dest), *map_cfg]
-
+    ann_fps = [m.annotate_config] if m.annotate_config else []
+    map_fps = [m.map_config] if m.map_config else []
     areas = m.areas()
     labels: dict[str, str] = {}
     for area, recs in areas.items():
@@ -138,12 +121,20 @@ def build(m: Manifest, out: Path) -> list[Task]:
                 "shard",
                 ["annotate", "--shard-only", str(r.path), *variants, *ann_cfg, *threads(m.cpus)],
                 deps,
-                fps=fps + ([m.annotate_config] if m.annotate_config else []),
+                fps=fps + ann_fps,
                 area=area,
             )
             shards.append((s.id, str(r.path / "annotation" / "traffic" / "shard.txt")))
         usage = out / "traffic" / area / "usage.txt"
-        root = tree("traffic", area, shards, usage, out / "traffic" / f"{area}.parts", TrafficMerge())
+        root = tree(
+            "traffic",
+            area,
+            shards,
+            usage,
+            lambda level, j: out / "traffic" / f"{area}.parts" / f"L{level}-{j:03}.txt",
+            lambda dest, ins: ["merge-traffic", *ins, "--out", str(dest), *ann_cfg],
+            ann_fps,
+        )
         for r in recs:
             t = task(
                 f"label:{r.name}",
@@ -200,12 +191,20 @@ def build(m: Manifest, out: Path) -> list[Task]:
                 "map",
                 ["map", str(r.path), "--out", str(dest), *model, *map_cfg, *threads(m.cpus)],
                 [labels[r.name], *model_deps],
-                fps=([m.map_model] if m.map_model else []) + ([m.map_config] if m.map_config else []),
+                fps=([m.map_model] if m.map_model else []) + map_fps,
                 area=area,
             )
             runs.append((t.id, str(dest)))
         final = out / "maps" / area
-        root = tree("mapmerge", area, runs, final, out / "maps" / f"{area}.parts" / "tree", MapMerge())
+        root = tree(
+            "mapmerge",
+            area,
+            runs,
+            final,
+            lambda level, j: out / "maps" / f"{area}.parts" / "tree" / f"L{level}-{j:03}",
+            lambda dest, ins: ["merge-maps", *ins, "--out", str(dest), *map_cfg],
+            map_fps,
+        )
         for r in recs:
             task(
                 f"reproject:{r.name}",

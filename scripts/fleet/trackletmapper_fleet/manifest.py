@@ -101,7 +101,7 @@ def parse(path: Path, doc: dict, binary: str | None = None) -> Manifest:
         kinds = kind if isinstance(kind, tuple) else (kind,)
         if (isinstance(v, bool) and bool not in kinds) or not isinstance(v, kinds):
             names = " or ".join(k.__name__ for k in kinds)
-            raise fail(f"{where}.{key}", f"expected {names}, found {v!r}")
+            raise fail(f"{where}.{key}" if where else key, f"expected {names}, found {v!r}")
         return v
 
     def file(t: dict, where: str, key: str) -> Path | None:
@@ -195,7 +195,7 @@ def parse(path: Path, doc: dict, binary: str | None = None) -> Manifest:
     fan_in = typed(fleet, "fleet", "fan_in", int, 4)
     if fan_in < 2:
         raise fail("fleet.fan_in", f"expected at least 2 inputs per merge, found {fan_in}")
-    bin_ = binary or typed(doc, "manifest", "binary", str, "trackletmapper")
+    bin_ = binary or typed(doc, "", "binary", str, "trackletmapper")
     if "/" in bin_ and not Path(bin_).is_absolute():
         bin_ = str((base / bin_).resolve())
     return Manifest(

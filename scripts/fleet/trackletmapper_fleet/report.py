@@ -8,7 +8,7 @@ from collections import Counter
 from pathlib import Path
 
 from . import graph
-from .runner import _write_atomic
+from .runner import write_atomic
 
 
 def build(tasks: list[graph.Task], results: dict, fleet: Path, wall_s: float, nodes: list[str]) -> dict:
@@ -53,7 +53,7 @@ def build(tasks: list[graph.Task], results: dict, fleet: Path, wall_s: float, no
 
 
 def write(fleet: Path, rep: dict) -> None:
-    _write_atomic(fleet / "report.json", json.dumps(rep, indent=1))
+    write_atomic(fleet / "report.json", json.dumps(rep, indent=1))
     lines = [
         "# Fleet job",
         "",
@@ -69,4 +69,4 @@ def write(fleet: Path, rep: dict) -> None:
     failed = [r for r in rep["tasks"] if r["failed"]]
     if failed:
         lines += ["", "## Failed", ""] + [f"- `{r['id']}`: {r['failed'].splitlines()[0]}" for r in failed]
-    _write_atomic(fleet / "report.md", "\n".join(lines) + "\n")
+    write_atomic(fleet / "report.md", "\n".join(lines) + "\n")

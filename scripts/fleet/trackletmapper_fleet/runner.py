@@ -37,7 +37,7 @@ class TaskFailed(Exception):
     """A command exited non-zero; the message names the task, the command, its error."""
 
 
-def _write_atomic(path: Path, text: str) -> None:
+def write_atomic(path: Path, text: str) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".tmp-{path.name}-{uuid.uuid4().hex[:8]}")
     tmp.write_text(text)
@@ -61,7 +61,7 @@ def execute(spec: dict, *upstream) -> dict:
     fleet = Path(spec["fleet"])
     started = time.time()
     attempt = fleet / "attempts" / f"{spec['marker'][:-5]}.{uuid.uuid4().hex[:8]}.json"
-    _write_atomic(attempt, json.dumps({"task": spec["id"], "node": node, "started": started}))
+    write_atomic(attempt, json.dumps({"task": spec["id"], "node": node, "started": started}))
     binary = spec["binary"]
     found = shutil.which(binary) if os.sep not in binary else (binary if os.access(binary, os.X_OK) else None)
     if not found:
@@ -87,7 +87,7 @@ def execute(spec: dict, *upstream) -> dict:
         )
     wall = time.time() - started
     result = {"id": spec["id"], "key": spec["key"], "node": node, "wall_s": wall, "started": started}
-    _write_atomic(fleet / "tasks" / spec["marker"], json.dumps(result, indent=1))
+    write_atomic(fleet / "tasks" / spec["marker"], json.dumps(result, indent=1))
     return result
 
 
