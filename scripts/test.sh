@@ -38,7 +38,7 @@ nice -n 19 bash fuzz/smoke.sh build > "$smoke_build_log" 2>&1 &
 smoke_build=$!
 trap 'pkill -P "$smoke_build" 2> /dev/null || true' EXIT
 step "tests (workspace)"
-cargo test --workspace "${FEATURES[@]}" --quiet
+cargo test --workspace "${FEATURES[@]}" --quiet --no-fail-fast
 step "fleet driver on a local Ray cluster of 3 nodes on 127.0.0.1 (scripts/fleet; its own network namespace)"
 TRACKLETMAPPER_BIN="$PWD/target/debug/trackletmapper" RAY_USAGE_STATS_ENABLED=0 \
   unshare -n sh -c 'ip link set lo up && exec "$0" -m unittest discover -s scripts/fleet/tests -t scripts/fleet' \

@@ -98,13 +98,32 @@ fn annotate_on_a_full_disk_fails_clearly_and_keeps_earlier_outputs() {
     eprintln!("annotate on a full disk: {line}");
 
     // Everything of before is still there, byte for byte; nothing is left half-written.
+    // The failed run rewrites the first step's files, whole, before the labels: they may
+    // differ only in their timings (`prepared.json`) and in the recording's path, which
+    // the usage grids name (`# member` lines) and which moved to the tmpfs.
     let now = files(&after);
+    let without_members = |b: &[u8]| {
+        let text = String::from_utf8_lossy(b).into_owned();
+        let kept: Vec<&str> = text
+            .lines()
+            .filter(|l| !l.starts_with("# member "))
+            .collect();
+        kept.join("\n")
+    };
     for (rel, bytes) in &before {
-        assert!(
-            now.get(rel) == Some(bytes),
-            "{} lost or changed by the failed run",
-            rel.display()
-        );
+        let same = match now.get(rel) {
+            Some(n) if rel.extension().is_some_and(|e| e == "json") => {
+                common::without_timings(n.clone()) == common::without_timings(bytes.clone())
+            }
+            Some(n)
+                if rel.starts_with("annotation/traffic")
+                    && rel.extension().is_some_and(|e| e == "txt") =>
+            {
+                without_members(n) == without_members(bytes)
+            }
+            n => n == Some(bytes),
+        };
+        assert!(same, "{} lost or changed by the failed run", rel.display());
     }
     let temps: Vec<_> = now
         .keys()
