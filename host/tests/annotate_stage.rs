@@ -237,17 +237,12 @@ fn area_rule_reads_no_ground_truth_and_is_more_precise_than_the_paper_rule() {
         }
         assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());
         // The usage grids name their runs by path; the copies' paths differ.
-        let without_members = |bytes: &[u8]| {
-            let text = std::str::from_utf8(bytes).expect("utf-8");
-            let kept: Vec<&str> = text
-                .lines()
-                .filter(|l| !l.starts_with("# member "))
-                .collect();
-            kept.join("\n")
-        };
         for (rel, bytes) in &a {
             if rel.ends_with("usage.txt") || rel.ends_with("shard.txt") {
-                assert_eq!(without_members(bytes), without_members(&b[rel]));
+                assert_eq!(
+                    common::usage_without_members(bytes),
+                    common::usage_without_members(&b[rel])
+                );
                 continue;
             }
             if rel.ends_with("prepared.json") {

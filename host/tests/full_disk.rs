@@ -102,14 +102,6 @@ fn annotate_on_a_full_disk_fails_clearly_and_keeps_earlier_outputs() {
     // differ only in their timings (`prepared.json`) and in the recording's path, which
     // the usage grids name (`# member` lines) and which moved to the tmpfs.
     let now = files(&after);
-    let without_members = |b: &[u8]| {
-        let text = String::from_utf8_lossy(b).into_owned();
-        let kept: Vec<&str> = text
-            .lines()
-            .filter(|l| !l.starts_with("# member "))
-            .collect();
-        kept.join("\n")
-    };
     for (rel, bytes) in &before {
         let same = match now.get(rel) {
             Some(n) if rel.extension().is_some_and(|e| e == "json") => {
@@ -119,7 +111,7 @@ fn annotate_on_a_full_disk_fails_clearly_and_keeps_earlier_outputs() {
                 if rel.starts_with("annotation/traffic")
                     && rel.extension().is_some_and(|e| e == "txt") =>
             {
-                without_members(n) == without_members(bytes)
+                common::usage_without_members(n) == common::usage_without_members(bytes)
             }
             n => n == Some(bytes),
         };

@@ -32,6 +32,12 @@ pub mod map_server;
 pub mod ply;
 pub mod recording_text;
 
+/// The property every reader's error keeps: it names the file it was reading.
+pub(crate) fn assert_names(e: impl std::fmt::Display, file: &str) {
+    let e = e.to_string();
+    assert!(e.contains(file), "an error names {file}: {e}");
+}
+
 /// A property check over raw fuzzer bytes (panics on a violation).
 pub type Check = fn(&[u8]);
 

@@ -13,10 +13,7 @@ use trackletmapper::annotate::traffic::UsageGrid;
 use trackletmapper::map::store;
 use trackletmapper::map::sums::MapSums;
 
-fn names(e: impl std::fmt::Display, file: &str) {
-    let e = e.to_string();
-    assert!(e.contains(file), "an error names {file}: {e}");
-}
+use crate::assert_names as names;
 
 pub fn check(data: &[u8]) {
     let Some((&pick, bytes)) = data.split_first() else {

@@ -15,10 +15,7 @@ use trackletmapper::recording::{
 };
 use trackletmapper::synth::World;
 
-fn names(e: impl std::fmt::Display, file: &str) {
-    let e = e.to_string();
-    assert!(e.contains(file), "an error names {file}: {e}");
-}
+use crate::assert_names as names;
 
 pub fn check(data: &[u8]) {
     let Some((&pick, bytes)) = data.split_first() else {

@@ -93,7 +93,8 @@ pub fn run(args: MapArgs) -> anyhow::Result<()> {
 
 #[derive(Debug, clap::Args)]
 pub struct MergeMapsArgs {
-    /// Finished map directories (`trackletmapper map`), merged in this order.
+    /// Finished map directories (`trackletmapper map`); the merge is exact, so their order
+    /// and grouping do not change the result.
     #[arg(required = true, value_name = "MAP")]
     pub maps: Vec<PathBuf>,
     /// Output map directory.

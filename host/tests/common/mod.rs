@@ -110,3 +110,14 @@ pub fn without_timings(bytes: Vec<u8>) -> Vec<u8> {
         Err(_) => bytes,
     }
 }
+
+/// A usage grid's text (`shard.txt`, `usage.txt`) without its `# member` lines, which name
+/// the runs by path: for comparing the grids of recordings at different paths.
+pub fn usage_without_members(bytes: &[u8]) -> String {
+    let text = String::from_utf8_lossy(bytes);
+    let kept: Vec<&str> = text
+        .lines()
+        .filter(|l| !l.starts_with("# member "))
+        .collect();
+    kept.join("\n")
+}
