@@ -132,3 +132,81 @@ proptest! {
         }
     }
 }
+
+mod cell_coding {
+    use proptest::prelude::*;
+    use trackletmapper_core::wire::cells::{max_cell_bits, CellDecoder, CellEncoder};
+    use trackletmapper_core::wire::MAX_CHUNK_BYTES;
+
+    /// A frame: unique cells of a 128 × 128 window in row order, with values either smooth
+    /// (a class ramp, as a segmentation gives) or arbitrary.
+    fn frame() -> impl Strategy<Value = Vec<(u16, u16, [u8; 4])>> {
+        (
+            proptest::collection::btree_set((0u16..128, 0u16..128), 1..600),
+            any::<bool>(),
+            any::<[u8; 4]>(),
+            proptest::collection::vec(any::<[u8; 4]>(), 600),
+        )
+            .prop_map(|(cells, smooth, base, noise)| {
+                let mut v: Vec<(u16, u16, [u8; 4])> =
+                    cells.into_iter().map(|(y, x)| (x, y, [0u8; 4])).collect();
+                for (i, c) in v.iter_mut().enumerate() {
+                    c.2 = if smooth {
+                        let r = (c.0 / 8 + c.1 / 8) as u8;
+                        [
+                            base[0].wrapping_add(r),
+                            base[1],
+                            base[2].wrapping_sub(r),
+                            base[3],
+                        ]
+                    } else {
+                        noise[i]
+                    };
+                }
+                v
+            })
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(300))]
+
+        /// Any frame, cut into chunks of any size, decodes to itself, in order.
+        #[test]
+        fn frames_round_trip(cells in frame(), capacity in max_cell_bits(4).div_ceil(8)..=MAX_CHUNK_BYTES) {
+            let mut chunks = Vec::new();
+            CellEncoder::<128, 128, 4>::new()
+                .encode_frame(&cells, capacity, |c| chunks.push(c))
+                .unwrap();
+            let mut dec = CellDecoder::<128, 128, 4>::new();
+            let mut got = Vec::new();
+            for c in &chunks {
+                prop_assert!(c.bits.len() <= capacity);
+                dec.apply(c, |x, y, codes| got.push((x as u16, y as u16, *codes))).unwrap();
+            }
+            prop_assert_eq!(got, cells);
+        }
+
+        /// Any bytes: the decoder either takes the chunk whole or refuses it, never panics.
+        #[test]
+        fn arbitrary_chunks_are_taken_whole_or_refused(
+            start in any::<bool>(),
+            count in 0u16..400,
+            bits in proptest::collection::vec(any::<u8>(), 0..MAX_CHUNK_BYTES),
+        ) {
+            let chunk = trackletmapper_core::wire::CellChunk {
+                start,
+                cells: count,
+                bits: bits.into_iter().collect(),
+            };
+            let mut dec = CellDecoder::<128, 128, 4>::new();
+            let mut n = 0u16;
+            match dec.apply(&chunk, |x, y, _| {
+                assert!(x < 128 && y < 128);
+                n += 1;
+            }) {
+                Ok(k) => prop_assert_eq!(k, n),
+                Err(_) => prop_assert_eq!(n, 0),
+            }
+        }
+    }
+}

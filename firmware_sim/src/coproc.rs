@@ -6,9 +6,11 @@
 //! the frame decoder, the exactly-once session filter, the statistics and the transmit
 //! buffer. [`Coprocessor::on_byte`] feeds one received byte and, when that byte completes
 //! a frame, returns the encoded response frame to transmit. Every received frame gets
-//! exactly one answer: intact requests are acknowledged with their sequence number
-//! (retries answered from the session cache, never applied twice), unreadable frames get
-//! a negative acknowledgement (`ack: None`) so the host retransmits at once.
+//! exactly one answer: intact requests are acknowledged with their sequence number —
+//! pipelined ones with the receive window's state, held in order until their turn
+//! (`trackletmapper_core::wire::session`), control ones with their own response (retries
+//! answered from the cache, never applied twice) — and unreadable frames get a negative
+//! acknowledgement (`ack: None`).
 //!
 //! The map / costmap / planner parameters are the core's [`profile`], which the host
 //! mirrors to check the coprocessor's answers bit for bit.
@@ -20,15 +22,19 @@ use trackletmapper_core::wire::digest::region_digest;
 use trackletmapper_core::wire::framing::encode_frame;
 use trackletmapper_core::wire::profile::{self, CLASSES};
 use trackletmapper_core::wire::{
-    capability, move_code, CellReadback, Disposition, FrameDecoder, FrameError, PathChunk,
-    PlanStatus, PlanSummary, Request, RequestFrame, Response, ResponseFrame, ServerSession, Stats,
-    TileReply, TileRequest, WireError, MAX_ENCODED, MAX_FRAME, MAX_PATH_CHUNK, MAX_TILE_CELLS,
-    PROTOCOL_VERSION,
+    capability, decode_payload, move_code, CellChunk, CellDecoder, CellError, CellReadback,
+    Disposition, FrameDecoder, FrameError, PathChunk, PlanStatus, PlanSummary, Request,
+    RequestFrame, Response, ResponseFrame, ServerSession, Stats, TileReply, TileRequest, WireError,
+    MAX_CHUNK_BYTES, MAX_ENCODED, MAX_FRAME, MAX_PATH_CHUNK, MAX_TILE_CELLS, PROTOCOL_VERSION,
 };
 
 /// Capabilities this firmware announces.
-pub const CAPABILITIES: u32 =
-    capability::FUSION | capability::PLAN | capability::TILES | capability::DIGEST;
+pub const CAPABILITIES: u32 = capability::FUSION
+    | capability::PLAN
+    | capability::TILES
+    | capability::DIGEST
+    | capability::CELLS
+    | capability::BUSY_TIME;
 
 /// The coprocessor with the default profile (128 × 128 × 4 map, 1536-entry open list,
 /// 512-cell paths).
@@ -61,6 +67,7 @@ pub struct Coprocessor<
     pose: CellCoord,
     pose_valid: bool,
     session: ServerSession,
+    cells: CellDecoder<W, H, CLASSES>,
     hello: bool,
     decoder: FrameDecoder<MAX_ENCODED>,
     stats: Stats,
@@ -70,10 +77,24 @@ pub struct Coprocessor<
     reply: [u8; MAX_FRAME],
     reply_len: usize,
     stack_probe: Option<StackProbe>,
+    clock: Option<BusyClock>,
+    busy_ticks: u64,
+    /// A control request (plan, digest, …) was applied since the last busy-time sample:
+    /// that sample is not the map stream's.
+    control_applied: bool,
 }
 
 /// A board-specific measurement of stack use: `(peak bytes used, stack size)`.
 pub type StackProbe = fn() -> (u32, u32);
+
+/// A board's free-running clock, to measure the time spent handling bytes: `now()` counts
+/// up at `hz` and wraps at `mask + 1` (a 24-bit SysTick: `mask = 0xFF_FFFF`).
+#[derive(Clone, Copy, Debug)]
+pub struct BusyClock {
+    pub now: fn() -> u32,
+    pub mask: u32,
+    pub hz: u32,
+}
 
 /// Encodes `frame` into `tx`; `None` only if a response could not be encoded (cannot
 /// happen: `tx` is `MAX_FRAME` long, the largest frame).
@@ -107,6 +128,7 @@ impl<const W: usize, const H: usize, const CELLS: usize, const OPEN: usize, cons
             pose: CellCoord::new(0, 0),
             pose_valid: false,
             session: ServerSession::new(),
+            cells: CellDecoder::new(),
             hello: false,
             decoder: FrameDecoder::new(),
             stats: Stats {
@@ -121,11 +143,40 @@ impl<const W: usize, const H: usize, const CELLS: usize, const OPEN: usize, cons
                 cells_outside: 0,
                 plans: 0,
                 queue_depth: 0,
+                buffered: 0,
+                chunks: 0,
+                chunks_refused: 0,
             },
             tx: [0; MAX_FRAME],
             reply: [0; MAX_FRAME],
             reply_len: 0,
             stack_probe: None,
+            clock: None,
+            busy_ticks: 0,
+            control_applied: false,
+        }
+    }
+
+    /// Installs the board's clock (busy time in [`Request::Diagnostics`]).
+    pub fn set_busy_clock(&mut self, clock: BusyClock) {
+        self.clock = Some(clock);
+    }
+
+    /// The board's clock reading, if it has one (see [`Self::add_busy_since`]).
+    pub fn clock_now(&self) -> Option<u32> {
+        self.clock.map(|c| (c.now)())
+    }
+
+    /// Adds the time since `start` (a [`Self::clock_now`] reading) to the map stream's
+    /// busy time, unless a control request was applied meanwhile (a plan's search is not
+    /// the stream's cost).
+    pub fn add_busy_since(&mut self, start: Option<u32>) {
+        if core::mem::take(&mut self.control_applied) {
+            return;
+        }
+        if let (Some(c), Some(t0)) = (self.clock, start) {
+            let dt = ((c.now)().wrapping_sub(t0)) & c.mask;
+            self.busy_ticks = self.busy_ticks.saturating_add(u64::from(dt));
         }
     }
 
@@ -143,27 +194,80 @@ impl<const W: usize, const H: usize, const CELLS: usize, const OPEN: usize, cons
     pub fn stats(&self) -> Stats {
         let mut s = self.stats;
         s.duplicates = self.session.duplicates();
+        s.buffered = self.session.buffered();
         s.queue_depth = u16::try_from(self.decoder.pending()).unwrap_or(u16::MAX);
         s
     }
 
     /// Feeds one received byte; returns the frame to transmit when it completed one.
     pub fn on_byte(&mut self, byte: u8) -> Option<&[u8]> {
-        let frame = match self.decoder.feed_message::<RequestFrame>(byte) {
+        let payload = match self.decoder.feed(byte) {
             Ok(None) => return None,
-            Ok(Some(frame)) => frame,
+            Ok(Some(payload)) => payload,
+            Err(e) => return self.reject(e),
+        };
+        let frame: RequestFrame = match decode_payload(payload) {
+            Ok(frame) => frame,
             Err(e) => return self.reject(e),
         };
         self.stats.frames_ok = self.stats.frames_ok.saturating_add(1);
         let seq = frame.seq;
+        if !self.hello && !matches!(frame.request, Request::Hello { .. }) {
+            // No session, so no window either.
+            let out = self
+                .session
+                .answer(seq, Response::Error(WireError::NoSession));
+            return encode_into(&mut self.tx, &out);
+        }
         match self.session.classify(&frame) {
             Disposition::Replay => self.reply.get(..self.reply_len),
+            Disposition::Duplicate | Disposition::Drop => {
+                let out = self.session.window_answer(seq);
+                encode_into(&mut self.tx, &out)
+            }
+            Disposition::Hold => {
+                self.session.hold(seq, payload);
+                let out = self.session.window_answer(seq);
+                encode_into(&mut self.tx, &out)
+            }
             Disposition::Apply => {
-                let response = self.handle(&frame.request);
-                let out = self.session.complete(seq, response);
-                let n = encode_frame(&out, &mut self.reply).unwrap_or(0);
-                self.reply_len = n;
-                self.reply.get(..n)
+                let pipelined = frame.request.is_pipelined();
+                let response = self.apply(&frame);
+                if pipelined {
+                    self.drain_held();
+                    let out = self.session.window_answer(seq);
+                    encode_into(&mut self.tx, &out)
+                } else {
+                    let out = self.session.answer(seq, response);
+                    let n = encode_frame(&out, &mut self.reply).unwrap_or(0);
+                    self.reply_len = n;
+                    self.reply.get(..n)
+                }
+            }
+        }
+    }
+
+    /// Applies the request whose turn it is and moves the window on.
+    fn apply(&mut self, frame: &RequestFrame) -> Response {
+        let response = self.handle(&frame.request);
+        self.control_applied |= !frame.request.is_pipelined();
+        if matches!(frame.request, Request::Hello { .. }) {
+            self.session.restart(frame.seq);
+        } else {
+            self.session.advance(!frame.request.is_pipelined());
+        }
+        response
+    }
+
+    /// Applies the held frames that are now in turn.
+    fn drain_held(&mut self) {
+        while let Some(payload) = self.session.take_next() {
+            match decode_payload::<RequestFrame>(payload) {
+                Ok(frame) => {
+                    self.apply(&frame);
+                }
+                // Cannot happen: only decoded frames are held.
+                Err(_) => break,
             }
         }
     }
@@ -199,6 +303,7 @@ impl<const W: usize, const H: usize, const CELLS: usize, const OPEN: usize, cons
     /// Applies one (new) request and returns its response.
     pub fn handle(&mut self, request: &Request) -> Response {
         if let Request::Hello { version, .. } = request {
+            self.cells.close();
             if *version != PROTOCOL_VERSION {
                 self.hello = false;
                 return Response::Error(WireError::VersionMismatch {
@@ -214,6 +319,9 @@ impl<const W: usize, const H: usize, const CELLS: usize, const OPEN: usize, cons
                 classes: u8::try_from(CLASSES).unwrap_or(u8::MAX),
                 max_path: u16::try_from(PATH).unwrap_or(u16::MAX),
                 origin: self.grid.origin(),
+                window: ServerSession::WINDOW as u8,
+                max_chunk: MAX_CHUNK_BYTES as u16,
+                hold_payload: trackletmapper_core::wire::session::HOLD_PAYLOAD as u16,
             };
         }
         if !self.hello {
@@ -222,6 +330,7 @@ impl<const W: usize, const H: usize, const CELLS: usize, const OPEN: usize, cons
         match request {
             Request::Hello { .. } => Response::Error(WireError::Unsupported),
             Request::SetOrigin { origin } => {
+                self.cells.close();
                 self.grid.roll_to(*origin);
                 Response::Ack
             }
@@ -243,6 +352,7 @@ impl<const W: usize, const H: usize, const CELLS: usize, const OPEN: usize, cons
                 s.cells_outside = s.cells_outside.saturating_add(u32::from(outside));
                 Response::Observed { fused, outside }
             }
+            Request::Cells(chunk) => self.fuse_chunk(chunk),
             Request::Plan { start, goal } => self.plan(*start, *goal),
             Request::PathChunk { plan_id, offset } => self.path_chunk(*plan_id, *offset),
             Request::Tile(t) => self.tile(t),
@@ -261,16 +371,53 @@ impl<const W: usize, const H: usize, const CELLS: usize, const OPEN: usize, cons
                     Response::Diagnostics {
                         stack_used,
                         stack_size,
+                        busy_ticks: self.busy_ticks,
+                        tick_hz: self.clock.map_or(0, |c| c.hz),
+                        busy_cells: self.stats.cells_fused,
                     }
                 }
                 None => Response::Error(WireError::Unsupported),
             },
             Request::Reset => {
+                self.cells.close();
+                self.busy_ticks = 0;
                 self.grid.clear();
                 self.plan_valid = false;
                 self.pose_valid = false;
                 self.stats = Stats::default();
                 Response::Ack
+            }
+        }
+    }
+
+    /// Fuses a chunk of a frame's cells (relative to the window), whole or not at all.
+    fn fuse_chunk(&mut self, chunk: &CellChunk) -> Response {
+        let origin = self.grid.origin();
+        let grid = &mut self.grid;
+        let mut fused = 0u32;
+        let outcome = self.cells.apply(chunk, |x, y, codes| {
+            let cell = CellCoord::new(
+                origin.x.wrapping_add(x as i32),
+                origin.y.wrapping_add(y as i32),
+            );
+            // Inside the window by construction (the decoder checks x < W, y < H).
+            if grid.fuse(cell, codes).is_ok() {
+                fused += 1;
+            }
+        });
+        let s = &mut self.stats;
+        s.cells_fused = s.cells_fused.saturating_add(fused);
+        match outcome {
+            Ok(_) => {
+                s.chunks = s.chunks.saturating_add(1);
+                Response::Ack
+            }
+            Err(e) => {
+                s.chunks_refused = s.chunks_refused.saturating_add(1);
+                Response::Error(match e {
+                    CellError::NoFrame => WireError::NoFrame,
+                    _ => WireError::BadChunk,
+                })
             }
         }
     }

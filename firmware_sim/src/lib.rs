@@ -26,7 +26,7 @@
 pub mod board;
 pub mod coproc;
 
-pub use coproc::{Coprocessor, DefaultCoprocessor};
+pub use coproc::{BusyClock, Coprocessor, DefaultCoprocessor};
 
 use embedded_hal::delay::DelayNs;
 use embedded_hal::digital::OutputPin;
@@ -114,6 +114,15 @@ where
         if n == 0 {
             return Err(FirmwareError::Closed);
         }
+        // Busy time: from the bytes' arrival to the last answer written (waiting for bytes
+        // is not counted).
+        let t0 = self.core.clock_now();
+        let outcome = self.handle_received(n);
+        self.core.add_busy_since(t0);
+        outcome
+    }
+
+    fn handle_received(&mut self, n: usize) -> Result<(), FirmwareError<U::Error>> {
         for &b in self.rx.get(..n).unwrap_or(&[]) {
             if let Some(frame) = self.core.on_byte(b) {
                 self.uart.write_all(frame).map_err(FirmwareError::Uart)?;

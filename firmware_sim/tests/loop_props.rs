@@ -186,3 +186,104 @@ fn requests_before_hello_are_refused_and_bad_frames_are_nacked() {
     assert_eq!(frames[3].response, Response::Error(WireError::BadRegion));
     assert_eq!(core.stats().frames_rejected, 1);
 }
+
+/// Feeds one encoded frame to the state machine and returns its answer.
+fn answer(core: &mut DefaultCoprocessor, wire: &[u8]) -> Option<ResponseFrame> {
+    let mut got = None;
+    for &b in wire {
+        if let Some(f) = core.on_byte(b) {
+            got = Some(decode_frame::<ResponseFrame>(f).unwrap());
+        }
+    }
+    got
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+
+    /// The receive window under any loss pattern: a host sends a camera frame's chunks
+    /// (and poses) through the window, a FIFO link loses each copy with a random, seeded
+    /// pattern (up to 70 %), the host resends what the window states show missing. The
+    /// coprocessor's map ends equal to fusing the frame directly, and nothing is applied
+    /// twice (the cell count matches).
+    #[test]
+    fn the_window_delivers_exactly_once_in_order_whatever_is_lost(
+        cells in proptest::collection::btree_set((0u16..128, 0u16..128), 1..400),
+        values in proptest::collection::vec(any::<[u8; 4]>(), 400),
+        capacity in 21usize..=MAX_CHUNK_BYTES,
+        loss in 0u32..70,
+        seed in any::<u64>(),
+    ) {
+        let cells: Vec<(u16, u16, [u8; 4])> = cells
+            .into_iter()
+            .zip(&values)
+            .map(|((y, x), v)| (x, y, *v))
+            .collect();
+        let origin = CellCoord::new(-64, -64);
+        let mut core = Box::new(DefaultCoprocessor::new(origin));
+        let mut direct = trackletmapper_core::grid::LogOddsGrid::<128, 128, 4>::new(
+            origin,
+            trackletmapper_core::wire::profile::GRID_CONFIG,
+        );
+        for &(x, y, codes) in &cells {
+            direct
+                .fuse(CellCoord::new(origin.x + i32::from(x), origin.y + i32::from(y)), &codes)
+                .unwrap();
+        }
+        // The host side: requests numbered from 1 after a hello numbered 0.
+        assert!(matches!(
+            answer(&mut core, &frame_bytes(0, hello())).unwrap().response,
+            Response::Hello { .. }
+        ));
+        let mut requests = vec![Request::Pose { cell: origin, yaw_mrad: 0 }];
+        CellEncoder::<128, 128, 4>::new()
+            .encode_frame(&cells, capacity, |c| requests.push(Request::Cells(c)))
+            .unwrap();
+        let frames: Vec<Vec<u8>> = requests
+            .into_iter()
+            .enumerate()
+            .map(|(i, r)| frame_bytes(i as u16 + 1, r))
+            .collect();
+        // xorshift64*, seeded: the loss pattern.
+        let mut state = seed | 1;
+        let mut lost = move || {
+            state ^= state >> 12;
+            state ^= state << 25;
+            state ^= state >> 27;
+            (state.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 32) % 100 < u64::from(loss)
+        };
+        let mut applied_before = 1u16; // next expected
+        let mut held = vec![false; frames.len()];
+        let window = ServerSession::WINDOW;
+        for _round in 0..10_000 {
+            let done = usize::from(applied_before) - 1;
+            if done == frames.len() {
+                break;
+            }
+            // Send every frame of the window that is not known to be held.
+            for i in done..frames.len().min(done + window) {
+                if held[i] || lost() {
+                    continue;
+                }
+                if let Some(r) = answer(&mut core, &frames[i]) {
+                    if let Response::Window(w) = r.response {
+                        // Answers may be lost too; a later one carries the same state.
+                        if !lost() {
+                            applied_before = w.next;
+                            for (k, h) in held.iter_mut().enumerate() {
+                                let d = (k as u16 + 1).wrapping_sub(w.next).wrapping_sub(1);
+                                *h = d < 32 && w.sack & (1 << d) != 0;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        prop_assert_eq!(usize::from(applied_before) - 1, frames.len(), "stream incomplete");
+        prop_assert_eq!(core.stats().cells_fused as usize, cells.len());
+        prop_assert_eq!(core.stats().chunks_refused, 0);
+        let a: Vec<_> = core.grid().cells().collect();
+        let b: Vec<_> = direct.cells().collect();
+        prop_assert!(a == b, "map differs from direct fusion");
+    }
+}

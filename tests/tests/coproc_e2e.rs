@@ -154,8 +154,11 @@ fn host_native_board_survives_faults_with_zero_corrupted_cells() {
         ..BoardConfig::default()
     };
     let faulty = board::spawn(config, 1).unwrap();
+    // The line's rate is known here, so retransmissions follow the line (the QEMU tests
+    // cover the timer without it).
     let link = LinkConfig {
         timeout: Duration::from_millis(40),
+        baud: Some(config.baud),
         ..LinkConfig::default()
     };
     let (report, mirror) = session(faulty.addr, link, &opts);
@@ -429,8 +432,11 @@ fn replay_of_a_recording_on_the_host_native_board_equals_the_host_map() {
         ..BoardConfig::default()
     };
     let faulty = board::spawn(config, 1).unwrap();
+    // The line's rate is known here, so retransmissions follow the line (the QEMU tests
+    // cover the timer without it).
     let link = LinkConfig {
         timeout: Duration::from_millis(40),
+        baud: Some(config.baud),
         ..LinkConfig::default()
     };
     let (faulty_report, faulty_mirror, _) = replay(faulty.addr, link);

@@ -53,9 +53,10 @@ pub const MAX_ENCODED: usize = cobs_max_len(MAX_RAW);
 /// Largest frame on the wire, delimiter included: the encoder buffer size.
 pub const MAX_FRAME: usize = MAX_ENCODED + 1;
 
-// Frames must stay ≲ 100 bytes: at 1.5 % byte errors a frame of N bytes survives with
-// probability ≈ 0.985^N. Checked at compile time.
-const _: () = assert!(MAX_FRAME <= 100, "a wire frame may exceed 100 bytes");
+// The largest frame is a full cell chunk. The host sizes its chunks to the link (at 1.5 %
+// byte errors a frame of N bytes survives with probability ≈ 0.985^N, so a noisy link
+// gets short chunks); this bounds the buffers both ends keep. Checked at compile time.
+const _: () = assert!(MAX_FRAME <= 300, "a wire frame may exceed 300 bytes");
 
 /// Typed failures of framing.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -211,6 +212,11 @@ pub fn decode_frame<T: DeserializeOwned>(encoded: &[u8]) -> Result<T, FrameError
     postcard::from_bytes(body).map_err(|_| FrameError::Undecodable)
 }
 
+/// Decodes a frame's payload (the postcard bytes [`FrameDecoder::feed`] hands out).
+pub fn decode_payload<T: DeserializeOwned>(payload: &[u8]) -> Result<T, FrameError> {
+    postcard::from_bytes(payload).map_err(|_| FrameError::Undecodable)
+}
+
 /// Incremental frame decoder over a fixed `N`-byte buffer.
 #[derive(Clone)]
 pub struct FrameDecoder<const N: usize> {
@@ -283,9 +289,7 @@ impl<const N: usize> FrameDecoder<N> {
     pub fn feed_message<T: DeserializeOwned>(&mut self, byte: u8) -> Result<Option<T>, FrameError> {
         match self.feed(byte)? {
             None => Ok(None),
-            Some(payload) => postcard::from_bytes(payload)
-                .map(Some)
-                .map_err(|_| FrameError::Undecodable),
+            Some(payload) => decode_payload(payload).map(Some),
         }
     }
 }

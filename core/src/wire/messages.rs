@@ -11,16 +11,29 @@
 //! answers each with exactly one [`ResponseFrame`] that acknowledges the sequence number it
 //! answers (or `None` for a frame it could not read at all). `docs/WIRE.md` gives the byte
 //! layout of every message.
+//!
+//! # Versions
+//!
+//! v2 added [`Request::Cells`] (a frame's observations coded by [`super::cells`]),
+//! [`Response::Window`] (the receive window's state, the answer to every pipelined
+//! request: see [`super::session`]), the window and chunk capacities in
+//! [`Response::Hello`] and the busy-time counters of [`Response::Diagnostics`]. New
+//! variants are only ever *appended*, and `Request::Hello`, `Response::Error` and
+//! [`WireError::VersionMismatch`] keep their v1 layout, so a host and a coprocessor of
+//! different versions still understand each other's hello and refusal: the coprocessor
+//! answers a hello of another version with `VersionMismatch`, and either side reports it
+//! (tested against v1's bytes in `core/tests/wire_compat.rs`).
 
 use heapless::Vec;
 use postcard::experimental::max_size::MaxSize;
 use serde::{Deserialize, Serialize};
 
+pub use super::cells::CellChunk;
 use crate::classes::NUM_CLASSES;
 
 /// Protocol version carried in [`Request::Hello`] / [`Response::Hello`]. Bumped on any
 /// change of the byte layout; the coprocessor refuses a different major version.
-pub const PROTOCOL_VERSION: u16 = 1;
+pub const PROTOCOL_VERSION: u16 = 2;
 
 /// Most cell observations in one [`ObservationBatch`] (keeps a frame ≲ 70 bytes; at 1.5 %
 /// byte-error rate a frame of N bytes survives with probability ≈ 0.985^N).
@@ -40,6 +53,10 @@ pub mod capability {
     pub const TILES: u32 = 1 << 2;
     /// Answers [`super::Request::Digest`].
     pub const DIGEST: u32 = 1 << 3;
+    /// Fuses [`super::Request::Cells`] chunks through a receive window (v2).
+    pub const CELLS: u32 = 1 << 4;
+    /// Answers [`super::Request::Diagnostics`] with busy-time counters.
+    pub const BUSY_TIME: u32 = 1 << 5;
 }
 
 /// Cells are the grid's global integer coordinates (`floor((x − origin) / cell_size)`,
@@ -179,7 +196,7 @@ pub fn apply_move(a: CellCoord, code: u8) -> Option<CellCoord> {
 pub struct Stats {
     /// Frames received intact and decoded.
     pub frames_ok: u32,
-    /// Frames rejected: bad COBS, bad CRC, oversize, undecodable (sum of the next four).
+    /// Frames rejected: bad COBS, bad CRC, oversize, undecodable (sum of the four after).
     pub frames_rejected: u32,
     pub rejected_crc: u32,
     pub rejected_cobs: u32,
@@ -195,6 +212,11 @@ pub struct Stats {
     pub plans: u32,
     /// Bytes waiting in the frame decoder when the stats were taken (queue depth).
     pub queue_depth: u16,
+    /// Pipelined frames that arrived ahead of a lost one and waited in the window (v2).
+    pub buffered: u32,
+    /// Cell chunks fused (v2) and refused ([`WireError::BadChunk`]).
+    pub chunks: u32,
+    pub chunks_refused: u32,
 }
 
 /// Why the coprocessor could not act on a frame or request.
@@ -218,6 +240,10 @@ pub enum WireError {
     NoSuchPlan,
     /// Request understood but not supported by this build.
     Unsupported,
+    /// A [`Request::Cells`] chunk that does not decode; nothing of it was fused (v2).
+    BadChunk,
+    /// A continuation chunk arrived with no frame open (v2).
+    NoFrame,
 }
 
 /// Host → coprocessor requests.
@@ -251,6 +277,32 @@ pub enum Request {
     Reset,
     /// Firmware diagnostics (peak stack use measured by stack painting).
     Diagnostics,
+    /// Fuse the next cells of a frame (v2, pipelined; see [`super::cells`]). Cells are
+    /// relative to the window's lowest cell.
+    Cells(CellChunk),
+}
+
+impl Request {
+    /// Requests the host may send ahead through the receive window (v2): they only
+    /// change the map and are answered by [`Response::Window`]. Every other request is
+    /// sent alone, once the window is empty, and answered by its own response.
+    pub fn is_pipelined(&self) -> bool {
+        matches!(
+            self,
+            Request::SetOrigin { .. }
+                | Request::Pose { .. }
+                | Request::Observe(_)
+                | Request::Cells(_)
+        )
+    }
+}
+
+/// The receive window's state: every request before `next` has been applied, and bit `i`
+/// of `sack` says request `next + 1 + i` is held, waiting for `next` (selective ack).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, MaxSize)]
+pub struct WindowState {
+    pub next: u16,
+    pub sack: u32,
 }
 
 /// Coprocessor → host responses.
@@ -266,6 +318,13 @@ pub enum Response {
         /// Longest path (cells) the coprocessor can return.
         max_path: u16,
         origin: CellCoord,
+        /// Requests the host may have unacknowledged (v2).
+        window: u8,
+        /// Largest [`CellChunk::bits`] the coprocessor takes (v2).
+        max_chunk: u16,
+        /// Longest payload of a frame it holds ahead of a lost one (v2): longer ones
+        /// are resent in turn.
+        hold_payload: u16,
     },
     /// The request was applied (or had already been applied: a duplicate).
     Ack,
@@ -284,12 +343,21 @@ pub enum Response {
         observed: u32,
     },
     Stats(Stats),
-    /// Peak stack use so far and the stack size, in bytes (painted-stack scan).
+    /// Peak stack use so far and the stack size, in bytes (painted-stack scan), and the
+    /// time spent on the map stream — receiving, framing, decoding, fusing, answering;
+    /// not waiting for bytes, nor control requests such as plans — in ticks of a
+    /// `tick_hz` clock, over `busy_cells` fused cells (v2; 0 Hz where the board has no
+    /// clock).
     Diagnostics {
         stack_used: u32,
         stack_size: u32,
+        busy_ticks: u64,
+        tick_hz: u32,
+        busy_cells: u32,
     },
     Error(WireError),
+    /// The answer to a pipelined request (v2): the receive window after it.
+    Window(WindowState),
 }
 
 /// A host → coprocessor frame payload.

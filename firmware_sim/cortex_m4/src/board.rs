@@ -1,4 +1,4 @@
-//! mps2-an386 board support: CMSDK APB UART0, FPGA LED, delay, stack probe.
+//! mps2-an386 board support: CMSDK APB UART0, FPGA LED, delay, stack probe, busy clock.
 //!
 //! # Safety
 //!
@@ -209,4 +209,28 @@ pub fn stack_usage() -> (u32, u32) {
         p += 4;
     }
     ((top - p) as u32, (top - bottom) as u32)
+}
+
+/// SysTick as a free-running 24-bit up-counter at the core clock, for the busy time the
+/// firmware reports. Under QEMU with `-icount shift=0` one instruction is one nanosecond
+/// of virtual time, so a tick is `1e9 / CORE_HZ` = 40 instructions: the host turns busy
+/// ticks into instructions (`docs/BENCHMARKS.md`, "Onboard replay").
+pub fn start_busy_clock() -> Option<trackletmapper_firmware::BusyClock> {
+    let mut p = cortex_m::Peripherals::take()?;
+    p.SYST
+        .set_clock_source(cortex_m::peripheral::syst::SystClkSource::Core);
+    p.SYST.set_reload(SYSTICK_MASK);
+    p.SYST.clear_current();
+    p.SYST.enable_counter();
+    Some(trackletmapper_firmware::BusyClock {
+        now: systick_up,
+        mask: SYSTICK_MASK,
+        hz: CORE_HZ as u32,
+    })
+}
+
+const SYSTICK_MASK: u32 = 0x00FF_FFFF;
+
+fn systick_up() -> u32 {
+    SYSTICK_MASK - (cortex_m::peripheral::SYST::get_current() & SYSTICK_MASK)
 }

@@ -4,7 +4,8 @@
 //! [`trackletmapper_firmware::DefaultCoprocessor`] state (map, costmap, planner, session),
 //! placed in static memory through cortex-m-rt's `#[entry]` `static mut` (safe: the macro
 //! hands out the one `&'static mut`). This file only adds the board: a CMSDK APB UART
-//! driver, the FPGA LED, a cycle-count delay and the painted-stack probe. Those need
+//! driver, the FPGA LED, a cycle-count delay, the painted-stack probe and the SysTick
+//! busy clock. Those need
 //! volatile MMIO and raw linker-symbol reads, the only `unsafe` in the project, confined to
 //! [`board`].
 #![no_std]
@@ -32,6 +33,9 @@ fn main() -> ! {
     // Const-initialised in .data/.bss by the linker: never built on the stack.
     static mut CORE: DefaultCoprocessor = DefaultCoprocessor::new(CellCoord::new(0, 0));
     CORE.set_stack_probe(board::stack_usage);
+    if let Some(clock) = board::start_busy_clock() {
+        CORE.set_busy_clock(clock);
+    }
     let uart = board::Uart0::take();
     let mut fw = Firmware::new(uart, board::Led::new(), board::CycleDelay, CORE);
     fw.blink(); // power-on

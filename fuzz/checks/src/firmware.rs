@@ -3,7 +3,8 @@
 //!
 //! The input is a mix of raw garbage and well-formed request frames of every variant (so
 //! the fuzzer gets past the CRC and reaches the request handlers: fusion, plans, tiles,
-//! digests, resets). Properties: nothing panics; every transmitted reply is one
+//! digests, resets, cell chunks; sequence numbers mostly in turn, so the receive window
+//! holds frames, drains them and replays answers). Properties: nothing panics; every transmitted reply is one
 //! well-formed `ResponseFrame` frame (decodes, re-encodes to the same bytes); exactly one
 //! reply per non-empty frame (`frames_ok + frames_rejected` = replies since the last
 //! `Reset`); map evidence stays within the profile's clamp bounds; the `Firmware` loop transmits exactly the state machine's byte
@@ -78,9 +79,23 @@ fn build_stream(u: &mut Unstructured<'_>) -> Result<(Vec<u8>, Vec<Option<u16>>)>
     let mut stream = Vec::new();
     let mut seqs = Vec::new();
     let parts = u.int_in_range(0usize..=24)?;
+    // Sequence numbers mostly as a host numbers them (in turn, or a little ahead or behind:
+    // losses, retries), so the receive window holds, drains and replays; sometimes any.
+    let mut next: u16 = u.arbitrary()?;
     for _ in 0..parts {
         if u.ratio(2u8, 3u8)? {
-            let f = request_frame(u)?;
+            let mut f = request_frame(u)?;
+            f.seq = match u.int_in_range(0u8..=7)? {
+                0 => f.seq,
+                1..=4 => {
+                    next = next.wrapping_add(1);
+                    next.wrapping_sub(1)
+                }
+                _ => next.wrapping_add(u.int_in_range(0..=40)?).wrapping_sub(4),
+            };
+            if matches!(f.request, trackletmapper_core::wire::Request::Hello { .. }) {
+                next = f.seq.wrapping_add(1);
+            }
             let mut buf = [0u8; MAX_FRAME];
             let n = encode_frame(&f, &mut buf).expect("fits");
             // Occasionally corrupt one byte of it.

@@ -66,10 +66,57 @@ pub fn origin(u: &mut Unstructured<'_>) -> Result<CellCoord> {
 }
 
 use trackletmapper_core::wire::{
-    CellObservation, CellReadback, ObservationBatch, PathChunk, PlanStatus, PlanSummary, Region,
-    Request, RequestFrame, Response, ResponseFrame, Stats, TileReply, TileRequest, WireError,
-    MAX_BATCH_CELLS, MAX_PATH_CHUNK, MAX_TILE_CELLS,
+    CellChunk, CellEncoder, CellObservation, CellReadback, ObservationBatch, PathChunk, PlanStatus,
+    PlanSummary, Region, Request, RequestFrame, Response, ResponseFrame, Stats, TileReply,
+    TileRequest, WindowState, WireError, MAX_BATCH_CELLS, MAX_CHUNK_BYTES, MAX_PATH_CHUNK,
+    MAX_TILE_CELLS,
 };
+
+/// Window side of the cell chunks [`request`] makes (the firmware target's coprocessor).
+pub const CHUNK_WINDOW: u16 = 16;
+
+/// A cell chunk for a `CHUNK_WINDOW`² window: half the time the first chunk of a
+/// well-formed frame (random cells in row order, coded by the host's encoder, so the
+/// decoder's deep paths are reached), else arbitrary bits and counts.
+pub fn cell_chunk(u: &mut Unstructured<'_>) -> Result<CellChunk> {
+    const W: usize = CHUNK_WINDOW as usize;
+    let last = CHUNK_WINDOW - 1;
+    if u.arbitrary()? {
+        let mut cells = Vec::new();
+        let (mut x, mut y) = (0u16, 0u16);
+        for _ in 0..u.int_in_range(1..=64)? {
+            match u.int_in_range(0u8..=3)? {
+                0 => {
+                    y += u.int_in_range(1..=3)?;
+                    x = u.int_in_range(0..=last)?;
+                }
+                1 => x += u.int_in_range(2..=9)?,
+                _ => x += 1,
+            }
+            if x > last || y > last {
+                break;
+            }
+            cells.push((x, y, u.arbitrary::<[u8; 4]>()?));
+        }
+        let mut first = None;
+        let capacity = u.int_in_range(21..=MAX_CHUNK_BYTES)?;
+        let _ = CellEncoder::<W, W, 4>::new().encode_frame(&cells, capacity, |c| {
+            first.get_or_insert(c);
+        });
+        if let Some(c) = first {
+            return Ok(c);
+        }
+    }
+    let mut bits = heapless::Vec::new();
+    for _ in 0..u.int_in_range(0..=MAX_CHUNK_BYTES)? {
+        let _ = bits.push(u.arbitrary()?);
+    }
+    Ok(CellChunk {
+        start: u.arbitrary()?,
+        cells: u.arbitrary()?,
+        bits,
+    })
+}
 
 fn cell(u: &mut Unstructured<'_>) -> Result<CellCoord> {
     Ok(CellCoord::new(u.arbitrary()?, u.arbitrary()?))
@@ -77,9 +124,14 @@ fn cell(u: &mut Unstructured<'_>) -> Result<CellCoord> {
 
 /// Any request (every variant reachable; collections up to their capacity).
 pub fn request(u: &mut Unstructured<'_>) -> Result<Request> {
-    Ok(match u.int_in_range(0u8..=10)? {
+    Ok(match u.int_in_range(0u8..=11)? {
         0 => Request::Hello {
-            version: u.arbitrary()?,
+            // Mostly this version, so that a session opens and the handlers are reached.
+            version: if u.ratio(3u8, 4u8)? {
+                trackletmapper_core::wire::PROTOCOL_VERSION
+            } else {
+                u.arbitrary()?
+            },
             capabilities: u.arbitrary()?,
         },
         1 => Request::SetOrigin { origin: cell(u)? },
@@ -119,7 +171,8 @@ pub fn request(u: &mut Unstructured<'_>) -> Result<Request> {
         }),
         8 => Request::Stats,
         9 => Request::Reset,
-        _ => Request::Diagnostics,
+        10 => Request::Diagnostics,
+        _ => Request::Cells(cell_chunk(u)?),
     })
 }
 
@@ -143,7 +196,7 @@ fn plan_status(u: &mut Unstructured<'_>) -> Result<PlanStatus> {
 }
 
 fn wire_error(u: &mut Unstructured<'_>) -> Result<WireError> {
-    Ok(match u.int_in_range(0u8..=8)? {
+    Ok(match u.int_in_range(0u8..=10)? {
         0 => WireError::BadCrc,
         1 => WireError::BadFraming,
         2 => WireError::Oversize,
@@ -154,13 +207,15 @@ fn wire_error(u: &mut Unstructured<'_>) -> Result<WireError> {
         5 => WireError::NoSession,
         6 => WireError::BadRegion,
         7 => WireError::NoSuchPlan,
+        8 => WireError::BadChunk,
+        9 => WireError::NoFrame,
         _ => WireError::Unsupported,
     })
 }
 
 /// Any response (every variant reachable; collections up to their capacity).
 pub fn response(u: &mut Unstructured<'_>) -> Result<Response> {
-    Ok(match u.int_in_range(0u8..=9)? {
+    Ok(match u.int_in_range(0u8..=10)? {
         0 => Response::Hello {
             version: u.arbitrary()?,
             capabilities: u.arbitrary()?,
@@ -169,6 +224,9 @@ pub fn response(u: &mut Unstructured<'_>) -> Result<Response> {
             classes: u.arbitrary()?,
             max_path: u.arbitrary()?,
             origin: cell(u)?,
+            window: u.arbitrary()?,
+            max_chunk: u.arbitrary()?,
+            hold_payload: u.arbitrary()?,
         },
         1 => Response::Ack,
         2 => Response::Observed {
@@ -232,11 +290,21 @@ pub fn response(u: &mut Unstructured<'_>) -> Result<Response> {
             cells_outside: u.arbitrary()?,
             plans: u.arbitrary()?,
             queue_depth: u.arbitrary()?,
+            buffered: u.arbitrary()?,
+            chunks: u.arbitrary()?,
+            chunks_refused: u.arbitrary()?,
         }),
         8 => Response::Diagnostics {
             stack_used: u.arbitrary()?,
             stack_size: u.arbitrary()?,
+            busy_ticks: u.arbitrary()?,
+            tick_hz: u.arbitrary()?,
+            busy_cells: u.arbitrary()?,
         },
+        9 => Response::Window(WindowState {
+            next: u.arbitrary()?,
+            sack: u.arbitrary()?,
+        }),
         _ => Response::Error(wire_error(u)?),
     })
 }

@@ -50,6 +50,10 @@ pub struct CoprocArgs {
     /// Timeout for plan requests, in milliseconds.
     #[arg(long, default_value_t = 3000)]
     plan_timeout_ms: u64,
+    /// The UART's rate in baud, if known (the host-native board's `--baud`; not for QEMU,
+    /// whose UART has no rate): retransmissions then follow the line instead of a timeout.
+    #[arg(long)]
+    baud: Option<u32>,
     /// Write the session report as JSON here (atomically).
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
@@ -83,6 +87,7 @@ pub fn run(args: CoprocArgs) -> anyhow::Result<()> {
     let config = LinkConfig {
         timeout: Duration::from_millis(args.timeout_ms),
         plan_timeout: Duration::from_millis(args.plan_timeout_ms),
+        baud: args.baud,
         ..LinkConfig::default()
     };
     let mut client = CoprocClient::connect(args.connect, config)
@@ -143,17 +148,28 @@ pub fn run(args: CoprocArgs) -> anyhow::Result<()> {
     bar.finish_and_clear();
     let l = report.link;
     println!(
-        "streamed {} frames, {} observations in {} batches in {:.2} s",
+        "streamed {} frames, {} observations in {} cell chunks in {:.2} s",
         report.frames,
         report.observations,
-        report.batches,
+        report.chunks,
         report.elapsed_ms as f64 / 1000.0
     );
     println!(
-        "link: {} requests, {} frames sent ({} retransmissions: {} timeouts, {} NAKs, {} corrupted answers), {} stale answers, {} bytes sent, {} received",
-        l.requests, l.frames_sent, l.retransmissions, l.timeouts, l.naks, l.rx_rejected, l.stale,
-        l.bytes_sent, l.bytes_received
+        "link: {} requests, {} frames sent ({} retransmissions, {} of them fast: {} timeouts, {} NAKs, {} corrupted answers), {} stale answers, {} bytes sent, {} received, chunks of {} bytes",
+        l.requests, l.frames_sent, l.retransmissions, l.fast_retransmissions, l.timeouts, l.naks,
+        l.rx_rejected, l.stale, l.bytes_sent, l.bytes_received, l.chunk_capacity
     );
+    if let Some(b) = report.busy {
+        let ns_per_tick = 1e9 / f64::from(b.tick_hz);
+        println!(
+            "coprocessor busy {:.1} ms of its clock ({} ticks at {} Hz) for {} cells: {:.0} ns a cell (under QEMU -icount shift=0: instructions a cell)",
+            b.ticks as f64 * ns_per_tick / 1e6,
+            b.ticks,
+            b.tick_hz,
+            b.cells,
+            b.ticks as f64 * ns_per_tick / f64::from(b.cells.max(1))
+        );
+    }
     let t = report.latency;
     println!(
         "per frame: source (segment + back-project) {:.2} ms mean / {:.2} p95, link {:.2} ms mean / {:.2} p95 -> {:.1} frames/s; {:.0} bytes = {:.2} ms at 921,600 baud",

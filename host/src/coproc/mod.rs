@@ -6,7 +6,8 @@
 //! computation with the core ([`mirror::Mirror`]): same map (region digest), same path,
 //! same cost.
 //!
-//! * [`client`]: the link (TCP), stop-and-wait retries, exactly-once requests, counters.
+//! * [`client`]: the link (TCP): a selective-repeat window for the map stream, stop-and-wait
+//!   for control requests, exactly-once delivery, chunk sizing, counters.
 //! * [`scenario`]: the built-in scripted street scene.
 //! * [`replay`]: a recording replayed as the robot would live — segment, back-project (the
 //!   mapping stage's code), stream.
@@ -26,10 +27,10 @@ pub mod scenario;
 use std::time::Instant;
 
 use trackletmapper_core::grid::CellCoord;
-use trackletmapper_core::wire::profile::{MAP_H, MAP_W};
+use trackletmapper_core::wire::profile::{CLASSES, MAP_H, MAP_W};
 use trackletmapper_core::wire::{
-    apply_move, CellObservation, ObservationBatch, PlanStatus, Region, Request, Response, Stats,
-    TileRequest, MAX_BATCH_CELLS, MAX_PATH_CHUNK, MAX_TILE_CELLS, PROTOCOL_VERSION,
+    apply_move, CellEncoder, CellObservation, PlanStatus, Region, Request, Response, Stats,
+    TileRequest, MAX_PATH_CHUNK, MAX_TILE_CELLS,
 };
 
 use client::response_name;
@@ -172,6 +173,15 @@ pub struct PlanCheck {
     pub total_us: u64,
 }
 
+/// The coprocessor's busy time (handling received bytes and answering), as it reports it.
+#[derive(Clone, Copy, Debug, serde::Serialize)]
+pub struct BusyTime {
+    pub ticks: u64,
+    pub tick_hz: u32,
+    /// Cells fused over that time.
+    pub cells: u32,
+}
+
 /// Everything a session observed.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct SessionReport {
@@ -180,7 +190,8 @@ pub struct SessionReport {
     pub observations: usize,
     /// Observations of cells outside the window at the time, not sent.
     pub observations_outside_window: usize,
-    pub batches: usize,
+    /// Cell chunks sent (v2 `Cells` requests).
+    pub chunks: usize,
     pub plans: Vec<PlanCheck>,
     pub digest_coproc: u32,
     pub digest_host: u32,
@@ -197,6 +208,8 @@ pub struct SessionReport {
     pub coproc_duplicates: u32,
     /// (peak stack bytes, stack size) if the firmware measures it.
     pub stack: Option<(u32, u32)>,
+    /// The firmware's time handling bytes, if it has a clock.
+    pub busy: Option<BusyTime>,
     pub elapsed_ms: u64,
     pub latency: LatencySummary,
     #[serde(skip)]
@@ -332,10 +345,7 @@ pub fn run_source(
     log: &mut dyn FnMut(String),
 ) -> Result<(SessionReport, Mirror), CoprocError> {
     let t0 = Instant::now();
-    match client.call(Request::Hello {
-        version: PROTOCOL_VERSION,
-        capabilities: 0,
-    })? {
+    match client.hello()? {
         Response::Hello {
             version,
             capabilities,
@@ -343,9 +353,11 @@ pub fn run_source(
             height,
             classes,
             max_path,
+            window,
+            max_chunk,
             ..
         } => log(format!(
-            "hello: protocol v{version}, capabilities {capabilities:#06b}, map {width}x{height}x{classes}, paths up to {max_path} cells"
+            "hello: protocol v{version}, capabilities {capabilities:#08b}, map {width}x{height}x{classes}, paths up to {max_path} cells, window {window} frames, cell chunks up to {max_chunk} bytes"
         )),
         r => return Err(unexpected("hello", &r)),
     }
@@ -365,7 +377,7 @@ pub fn run_source(
         frames: n,
         observations: 0,
         observations_outside_window: 0,
-        batches: 0,
+        chunks: 0,
         plans: Vec::new(),
         digest_coproc: 0,
         digest_host: 0,
@@ -380,11 +392,13 @@ pub fn run_source(
         coproc_frames_rejected: 0,
         coproc_duplicates: 0,
         stack: None,
+        busy: None,
         elapsed_ms: 0,
         latency: LatencySummary::default(),
         frame_timings: Vec::with_capacity(n),
     };
     let mut observed_cells: Vec<CellCoord> = Vec::new();
+    let mut encoder = Box::new(CellEncoder::<MAP_W, MAP_H, CLASSES>::new());
     for i in 0..n {
         let t_src = Instant::now();
         let frame = match next.take() {
@@ -405,10 +419,10 @@ pub fn run_source(
             options.margin,
         ) {
             origin = o;
-            client.call(Request::SetOrigin { origin })?;
+            client.send(Request::SetOrigin { origin })?;
             mirror.set_origin(origin);
         }
-        client.call(Request::Pose {
+        client.send(Request::Pose {
             cell: frame.robot,
             yaw_mrad: frame.yaw_mrad,
         })?;
@@ -425,27 +439,33 @@ pub fn run_source(
             .collect();
         report.observations_outside_window += frame.observations.len() - in_window.len();
         source.streamed(&in_window);
-        for batch in in_window.chunks(MAX_BATCH_CELLS) {
-            let cells: heapless::Vec<CellObservation, MAX_BATCH_CELLS> =
-                batch.iter().copied().collect();
-            let r = client.call(Request::Observe(ObservationBatch { cells }))?;
-            let (fused, outside) = mirror.observe(batch);
-            match r {
-                Response::Observed {
-                    fused: f,
-                    outside: o,
-                } if u32::from(f) == fused && u32::from(o) == outside => {}
-                Response::Observed { .. } => {
-                    return Err(CoprocError::Unexpected {
-                        request: "observe",
-                        got: "fused/outside counts that differ from the host's",
-                    })
-                }
-                r => return Err(unexpected("observe", &r)),
-            }
-            report.batches += 1;
-            report.observations += batch.len();
+        // Row order (fusion of a frame's distinct cells commutes), relative to the window.
+        let mut relative: Vec<(u16, u16, [u8; CLASSES])> = in_window
+            .iter()
+            .map(|o| {
+                let (dx, dy) = (o.cell.x - origin.x, o.cell.y - origin.y);
+                (dx as u16, dy as u16, o.probs)
+            })
+            .collect();
+        relative.sort_unstable_by_key(|&(x, y, _)| (y, x));
+        if relative
+            .windows(2)
+            .any(|w| (w[0].0, w[0].1) == (w[1].0, w[1].1))
+        {
+            return Err(CoprocError::Source(format!(
+                "frame {i} observes a cell twice (the observer averages each cell once per frame)"
+            )));
         }
+        let mut chunks = Vec::new();
+        encoder
+            .encode_frame(&relative, client.chunk_capacity(), |c| chunks.push(c))
+            .map_err(|e| CoprocError::Source(format!("coding frame {i}: {e}")))?;
+        report.chunks += chunks.len();
+        for chunk in chunks {
+            client.send(Request::Cells(chunk))?;
+        }
+        let (fused, _) = mirror.observe(&in_window);
+        report.observations += fused as usize;
         if let Some(o) = in_window.last() {
             observed_cells.push(o.cell);
         }
@@ -453,13 +473,18 @@ pub fn run_source(
             let l = client.stats();
             l.bytes_sent + l.bytes_received
         };
+        let last = i + 1 == n;
+        let plan_now = last || (options.plan_every > 0 && (i + 1) % options.plan_every == 0);
+        if plan_now {
+            // The frame's stream is applied before the plan; that wait is the frame's.
+            client.flush()?;
+        }
         report.frame_timings.push(FrameTiming {
             source_us,
             link_us: t_link.elapsed().as_micros() as u64,
             wire_bytes: bytes_after - bytes_before,
         });
-        let last = i + 1 == n;
-        if last || (options.plan_every > 0 && (i + 1) % options.plan_every == 0) {
+        if plan_now {
             let goal = source.goal(i, frame.robot, origin);
             let check = plan_and_check(client, &mut mirror, frame.robot, goal)?;
             log(format!(
@@ -534,6 +559,12 @@ pub fn run_source(
         report.tiles_checked += 1;
     }
     if let Response::Stats(s) = client.call(Request::Stats)? {
+        if s.chunks_refused > 0 || s.cells_fused as usize != report.observations {
+            return Err(CoprocError::Unexpected {
+                request: "stats",
+                got: "cell counts that differ from the host's (refused chunks or lost cells)",
+            });
+        }
         report.coproc_stats = s;
         report.coproc_frames_ok = s.frames_ok;
         report.coproc_frames_rejected = s.frames_rejected;
@@ -547,12 +578,22 @@ pub fn run_source(
     if let Response::Diagnostics {
         stack_used,
         stack_size,
+        busy_ticks,
+        tick_hz,
+        busy_cells,
     } = client.request(Request::Diagnostics)?
     {
         report.stack = Some((stack_used, stack_size));
         log(format!(
             "coprocessor stack: peak {stack_used} of {stack_size} bytes"
         ));
+        if tick_hz > 0 {
+            report.busy = Some(BusyTime {
+                ticks: busy_ticks,
+                tick_hz,
+                cells: busy_cells,
+            });
+        }
     }
     report.link = client.stats();
     report.elapsed_ms = t0.elapsed().as_millis() as u64;

@@ -84,14 +84,20 @@ pub fn replay(
 ) -> Result<ReplaySummary, DemoError> {
     let listener = TcpListener::bind(("127.0.0.1", 0)).map_err(err)?;
     let addr = listener.local_addr().map_err(err)?;
-    let board = std::thread::spawn(move || serve(listener, BoardConfig::default(), Some(1)));
+    let board_config = BoardConfig::default();
+    let baud = board_config.baud;
+    let board = std::thread::spawn(move || serve(listener, board_config, Some(1)));
     let rec = Recording::open(recording).map_err(err)?;
     let seg = Segmenter::load(model, None, None, 0).map_err(err)?;
     let mut source = RecordingReplay::new(&rec, seg, &ReplayOptions::default()).map_err(err)?;
     let options = SessionOptions::default();
     let mut log = |_line: String| {};
     let (report, compared, differing) = {
-        let mut client = CoprocClient::connect(addr, LinkConfig::default()).map_err(err)?;
+        let link = LinkConfig {
+            baud: Some(baud),
+            ..LinkConfig::default()
+        };
+        let mut client = CoprocClient::connect(addr, link).map_err(err)?;
         let mut limited = FirstFrames {
             inner: &mut source,
             limit: frames,
