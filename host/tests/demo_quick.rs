@@ -290,8 +290,41 @@ fn demo_outputs(out: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
         if rel.extension().is_some_and(|x| x == "json") {
             *bytes = common::without_timings(std::mem::take(bytes));
         }
+        if rel == Path::new("replay/replay.json") {
+            *bytes = without_link_traffic(std::mem::take(bytes));
+        }
     }
     files
+}
+
+/// A replay report without its link traffic, which depends on timing as much as a
+/// duration does: a retransmission timer that fires early repeats a frame, which the
+/// board answers as a duplicate. What the link delivers — map, digests, plans — is
+/// compared.
+fn without_link_traffic(bytes: Vec<u8>) -> Vec<u8> {
+    const TRAFFIC: [&str; 8] = [
+        "link",
+        "bytes_sent",
+        "bytes_received",
+        "retransmissions",
+        "wire_bytes_mean",
+        "coproc_frames_ok",
+        "coproc_frames_rejected",
+        "coproc_duplicates",
+    ];
+    fn strip(v: &mut Value) {
+        match v {
+            Value::Object(map) => {
+                map.retain(|k, _| !TRAFFIC.contains(&k.as_str()));
+                map.values_mut().for_each(strip);
+            }
+            Value::Array(items) => items.iter_mut().for_each(strip),
+            _ => {}
+        }
+    }
+    let mut v: Value = serde_json::from_slice(&bytes).unwrap();
+    strip(&mut v);
+    serde_json::to_vec_pretty(&v).unwrap()
 }
 
 /// report.json's figures: the tables, labels, routes and replay (no stage times, goals
@@ -309,7 +342,7 @@ fn report_figures(out: &Path) -> Value {
         .map(|(k, v)| (k.clone(), v.clone()))
         .collect();
     let bytes = serde_json::to_vec(&Value::Object(figures)).unwrap();
-    serde_json::from_slice(&common::without_timings(bytes)).unwrap()
+    serde_json::from_slice(&without_link_traffic(common::without_timings(bytes))).unwrap()
 }
 
 /// Kills the demo once each of `kills` holds (a stage's marker written, then a seeded

@@ -20,6 +20,7 @@ pub mod gen;
 pub mod grid;
 pub mod plan;
 pub mod raster;
+pub mod wire_cells;
 pub mod wire_frame;
 pub mod wire_message;
 // The host's parsers of outside files (issue 31).
@@ -42,13 +43,14 @@ pub(crate) fn assert_names(e: impl std::fmt::Display, file: &str) {
 pub type Check = fn(&[u8]);
 
 /// Every target: name and check function.
-pub const TARGETS: [(&str, Check); 15] = [
+pub const TARGETS: [(&str, Check); 16] = [
     ("raster", raster::check),
     ("footprint", footprint::check),
     ("grid", grid::check),
     ("plan", plan::check),
     ("wire_frame", wire_frame::check),
     ("wire_message", wire_message::check),
+    ("wire_cells", wire_cells::check),
     ("firmware", firmware::check),
     ("bag_message", bag_message::check),
     ("bag_file", bag_file::check),

@@ -400,16 +400,24 @@ impl CoprocClient {
             }
             self.rx.clear();
             self.rx_at = 0;
+            // Past the deadline, still take what has already arrived (answers that came
+            // while the host was busy are not late), without waiting.
             let now = Instant::now();
-            if now >= deadline {
-                return Ok(Rx::Timeout);
+            let poll = now >= deadline;
+            if poll {
+                self.stream.set_nonblocking(true).map_err(|e| self.io(e))?;
+            } else {
+                let wait = (deadline - now).max(Duration::from_micros(100));
+                self.stream
+                    .set_read_timeout(Some(wait))
+                    .map_err(|e| self.io(e))?;
             }
-            let wait = (deadline - now).max(Duration::from_micros(100));
-            self.stream
-                .set_read_timeout(Some(wait))
-                .map_err(|e| self.io(e))?;
             let mut buf = [0u8; 2048];
-            match self.stream.read(&mut buf) {
+            let read = self.stream.read(&mut buf);
+            if poll {
+                self.stream.set_nonblocking(false).map_err(|e| self.io(e))?;
+            }
+            match read {
                 Ok(0) => {
                     return Err(self.io(io::Error::new(
                         io::ErrorKind::UnexpectedEof,
