@@ -46,6 +46,14 @@ pub type DefaultCoprocessor = Coprocessor<
     { profile::MAX_PATH },
 >;
 
+// The whole state is the firmware's static RAM: it must fit the 192 KiB budget
+// (docs/BENCHMARKS.md, "Onboard replay, wire v2"; the Cortex-M4's `.bss` is this plus a
+// few bytes).
+const _: () = assert!(
+    core::mem::size_of::<DefaultCoprocessor>() <= 192 * 1024,
+    "the default coprocessor's state exceeds 192 KiB"
+);
+
 /// All firmware state (see the module docs). `CELLS` must be ≥ `W·H`.
 pub struct Coprocessor<
     const W: usize,

@@ -248,11 +248,6 @@ impl ClientSession {
         ClientSession { next: first_seq }
     }
 
-    /// The number the next request will carry.
-    pub fn next_seq(&self) -> u16 {
-        self.next
-    }
-
     /// Frames a new request with a fresh sequence number (reuse the returned frame as-is
     /// for every retry).
     pub fn frame(&mut self, request: Request) -> RequestFrame {

@@ -223,7 +223,6 @@ pub struct CoprocClient {
     pub last_rtt: Duration,
     limits: BoardLimits,
     in_flight: VecDeque<InFlight>,
-    board_next: u16,
     tx_count: u64,
     /// The retransmission timer's start: the last answer, or the send into an empty window,
     /// and its backoff factor (doubled per timeout, 1 after an answer).
@@ -285,7 +284,6 @@ impl CoprocClient {
                 hold_payload: 0,
             },
             in_flight: VecDeque::new(),
-            board_next: 0,
             tx_count: 0,
             timer: Instant::now(),
             backoff: 1,
@@ -303,7 +301,6 @@ impl CoprocClient {
     /// [`CoprocError::Version`], never a session.
     pub fn hello(&mut self) -> Result<Response, CoprocError> {
         self.in_flight.clear();
-        let seq = self.session.next_seq();
         let r = self.request(Request::Hello {
             version: PROTOCOL_VERSION,
             capabilities: 0,
@@ -321,7 +318,6 @@ impl CoprocClient {
                     max_chunk: usize::from(max_chunk).clamp(MIN_CHUNK, MAX_CHUNK_BYTES),
                     hold_payload: usize::from(hold_payload),
                 };
-                self.board_next = seq.wrapping_add(1);
                 Ok(r)
             }
             Response::Hello { version, .. }
@@ -663,7 +659,6 @@ impl CoprocClient {
             self.in_flight.pop_front();
             self.stats.requests += 1;
         }
-        self.board_next = state.next;
         for f in &mut self.in_flight {
             let i = f.seq.wrapping_sub(state.next).wrapping_sub(1);
             if i < 32 && state.sack & (1 << i) != 0 {
