@@ -302,8 +302,10 @@ fn demo_outputs(out: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
 /// board answers as a duplicate. What the link delivers — map, digests, plans — is
 /// compared.
 fn without_link_traffic(bytes: Vec<u8>) -> Vec<u8> {
-    const TRAFFIC: [&str; 8] = [
+    const TRAFFIC: [&str; 9] = [
         "link",
+        // The chunk length follows the measured loss, which counts first copies answered.
+        "chunks",
         "bytes_sent",
         "bytes_received",
         "retransmissions",
