@@ -283,6 +283,9 @@ pub fn annotate_area(
         .map(|(&(rec, _), g)| (rec.root.as_path(), g))
         .collect();
     let area = merge_area(&named, cfg.traffic.cell_size_m, cfg.traffic.max_area_gap_m)?;
+    // The shards are in the area's grid now (and in their files).
+    drop(named);
+    drop(shards);
     label_area(runs, &area, cfg, progress)
 }
 
@@ -363,7 +366,7 @@ pub fn label_area(
             ));
         }
         let started = Instant::now();
-        let (p, shard_stats, shard) = load_prepared(out, cfg)?;
+        let (p, shard_stats, shard_cells) = load_prepared(out, cfg)?;
         area.write_area(out, &cfg.traffic)?;
         // The carriageway cue reads this run's LiDAR ground.
         let evidence = Evidence::new(area, &cfg.traffic, false, Some(&p.ground));
@@ -381,7 +384,7 @@ pub fn label_area(
             stats: TrafficStats {
                 area_recordings: members.clone(),
                 shard: shard_stats,
-                shard_cells: shard.summary(&cfg.traffic),
+                shard_cells,
                 area_cells,
                 recordings_without_tracklets: without_tracklets,
                 grown_crossing_cells: grown,
@@ -421,11 +424,11 @@ fn prepare_config(cfg: &AnnotateConfig) -> AnnotateConfig {
     }
 }
 
-/// Reads back what [`annotate_shards`] wrote into `out`.
+/// Reads back what [`annotate_shards`] wrote into `out` (of its usage shard, the summary).
 fn load_prepared(
     out: &Path,
     cfg: &AnnotateConfig,
-) -> Result<(Prepared, ShardStats, UsageGrid), AnnotateError> {
+) -> Result<(Prepared, ShardStats, UsageSummary), AnnotateError> {
     let path = out.join(files::PREPARED);
     let bytes = std::fs::read(&path).map_err(|e| {
         AnnotateError::invalid(
@@ -456,7 +459,7 @@ fn load_prepared(
         prep_s: t.tracking + t.ground + t.tracklets + t.traffic,
         timings: file.timings_s,
     };
-    Ok((prepared, file.shard, shard))
+    Ok((prepared, file.shard, shard.summary(&cfg.traffic)))
 }
 
 /// What the area rule's labelling shares.
@@ -603,20 +606,28 @@ fn label(
             b.push([d.left, d.top, d.left + d.width, d.top + d.height]);
         }
     }
-    let frames: Vec<Result<Vec<Tally>, AnnotateError>> = (0..rec.camera_times.len())
+    let empty = || -> Result<Vec<Tally>, AnnotateError> {
+        Ok(cfg.variants.iter().map(|_| Tally::default()).collect())
+    };
+    // Reduced as the frames come (nothing kept per frame: memory does not grow with the
+    // run); rayon combines neighbouring ranges left to right, so the error reported is the
+    // first frame's that failed.
+    let tallies = (0..rec.camera_times.len())
         .into_par_iter()
         .map(|i| {
             let r = label_frame(&frame_ctx, &boxes_by_frame[i], i);
             progress.inc();
             r
         })
-        .collect();
-    let mut tallies: Vec<Tally> = cfg.variants.iter().map(|_| Tally::default()).collect();
-    for frame in frames {
-        for (total, f) in tallies.iter_mut().zip(frame?) {
-            total.merge(&f);
-        }
-    }
+        .reduce(empty, |left, right| match (left, right) {
+            (Ok(mut totals), Ok(frame)) => {
+                for (total, f) in totals.iter_mut().zip(&frame) {
+                    total.merge(f);
+                }
+                Ok(totals)
+            }
+            (Err(e), _) | (Ok(_), Err(e)) => Err(e),
+        })?;
     timings.labels = t.elapsed().as_secs_f64();
     timings.total = started.elapsed().as_secs_f64();
 
