@@ -450,8 +450,8 @@ pub const FUSION_STEPS_PER_M: f64 = 1000.0;
 /// Height bins kept per cell. A cell seen at more distinct heights than this merges the two
 /// neighbouring bins whose merge moves the least weight × distance (a streaming histogram
 /// in the manner of Ben-Haim & Tom-Tov, JMLR 2010, with that cost instead of the smallest
-/// gap, so the bins stay fine where the weight is — around the median). Below this many
-/// distinct heights the median is exact.
+/// gap, so the bins stay fine where the weight is — around the median). With at most this
+/// many distinct heights the median is exact.
 pub const HEIGHT_BINS_PER_CELL: usize = 16;
 
 /// Scans turned into observations (in parallel) before they are folded into the fusion:
@@ -463,8 +463,9 @@ const SCANS_PER_BATCH: usize = 8;
 /// weighted heights. Its size follows the area, never the number of scans.
 #[derive(Clone, Debug, Default)]
 pub struct GroundFusion {
-    /// `(iy, ix)` → index into `cells`. (The histograms sit in a vector of their own:
-    /// a vector grows in place, a hash table's growth copies every entry.)
+    /// `(iy, ix)` → index into `cells` (u32: 4 G cells would be 800 GB of histograms). The
+    /// histograms sit in a vector of their own: a vector grows in place, a hash table's
+    /// growth copies every entry.
     index: HashMap<(i64, i64), u32>,
     cells: Vec<CellHeights>,
 }
