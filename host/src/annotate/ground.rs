@@ -49,8 +49,8 @@
 //! and fold, in scan order, into a per-cell histogram of at most
 //! [`HEIGHT_BINS_PER_CELL`] weighted heights in 1 mm steps (the precision `ground.png`
 //! stores), so memory follows the area, not the run's length: an hour of passes over the
-//! same streets costs no more than the first. Below that many distinct heights a cell's
-//! median is exact; above, bins merge where it moves the least weight, and the median
+//! same streets costs no more than the first. With at most that many distinct heights a
+//! cell's median is exact; above, bins merge where it moves the least weight, and the median
 //! stays within 2 mm of the exact one (a test; on the default city's runs 0.01–0.05 % of the
 //! label pixels change against an exact median, no precision or recall figure moves).
 //!
@@ -510,24 +510,27 @@ impl CellHeights {
             }
             Err(i) => i,
         };
-        // K + 1 bins, sorted; then back to K by one merge if full.
-        let mut all = [HeightBin::default(); HEIGHT_BINS_PER_CELL + 1];
-        all[..at].copy_from_slice(&self.bins[..at]);
-        all[at] = new;
-        all[at + 1..=len].copy_from_slice(&self.bins[at..len]);
         if len < HEIGHT_BINS_PER_CELL {
-            self.bins[..=len].copy_from_slice(&all[..=len]);
+            self.bins.copy_within(at..len, at + 1);
+            self.bins[at] = new;
             self.len += 1;
             return;
         }
+        // Full: K + 1 bins, sorted, then back to K by one merge.
+        let mut all = [HeightBin::default(); HEIGHT_BINS_PER_CELL + 1];
+        all[..at].copy_from_slice(&self.bins[..at]);
+        all[at] = new;
+        all[at + 1..].copy_from_slice(&self.bins[at..]);
         let cost = |j: usize| {
             let (x, y) = (all[j], all[j + 1]);
             let gap = f64::from(y.z_steps) - f64::from(x.z_steps);
             let (wx, wy) = (f64::from(x.weight), f64::from(y.weight));
             gap * wx * wy / (wx + wy).max(f64::MIN_POSITIVE)
         };
-        let j = (1..HEIGHT_BINS_PER_CELL)
-            .fold(0, |best, j| if cost(j) < cost(best) { j } else { best });
+        // The first pair of least cost.
+        let j = (0..HEIGHT_BINS_PER_CELL)
+            .min_by(|&a, &b| cost(a).total_cmp(&cost(b)))
+            .unwrap_or(0);
         let (x, y) = (all[j], all[j + 1]);
         let (wx, wy) = (f64::from(x.weight), f64::from(y.weight));
         let z = if wx + wy > 0.0 {
